@@ -5,7 +5,9 @@ Four motifs, each a distinct smooth pattern of the 79-d pose over one bar
 (centre bounce + per-bone rotations about fixed axes, different bones,
 amplitudes, rhythms and rest angles per motif), danced bar by bar in a random
 arrangement and cross-faded over beats 3-4 like generated dances.  Motif i is
-danced to synth.py's timbre i.  Not a test module (no test_ prefix).
+danced to synth.py's timbre i.  Like a person, never the same way twice: each
+bar's motif is danced up to 1/16 bar early or late and with 80-120 % of its
+motion (:func:`bar_variations`).  Not a test module (no test_ prefix).
 """
 from __future__ import annotations
 
@@ -33,11 +35,12 @@ def motif_functions(n: int = N_MOTIFS, seed: int = 0):
         pos_amp = rng.uniform(0.2, 1.0, 3)
         pos_phase = rng.uniform(0, 2 * np.pi, 3)
 
-        def f(t, axes=axes, amp=amp, freq=freq, phase=phase, rest=rest, pos_amp=pos_amp, pos_phase=pos_phase):
+        def f(t, scale=1.0, axes=axes, amp=amp, freq=freq, phase=phase, rest=rest, pos_amp=pos_amp,
+              pos_phase=pos_phase):
             t = np.asarray(t, dtype=float).reshape(-1)
             pose = np.empty((t.size, POSE_DIM))
-            pose[:, :3] = pos_amp * np.sin(4 * np.pi * t[:, None] + pos_phase)
-            q = quat.from_axis_angle(axes, rest + amp * np.sin(2 * np.pi * freq * t[:, None] + phase))
+            pose[:, :3] = scale * pos_amp * np.sin(4 * np.pi * t[:, None] + pos_phase)
+            q = quat.from_axis_angle(axes, rest + scale * amp * np.sin(2 * np.pi * freq * t[:, None] + phase))
             for k in range(len(POSE_ROTATION_BONES)):
                 pose[:, pose_rotation_slice(k)] = q[:, k]
             return pose
@@ -45,13 +48,29 @@ def motif_functions(n: int = N_MOTIFS, seed: int = 0):
     return fns
 
 
+#: Each bar's motif is danced up to this much early or late (bars) ...
+MAX_TIMING_JITTER = 1.0 / 16.0
+#: ... and with its motion scaled by 1 ± this.
+MAX_AMPLITUDE_JITTER = 0.2
+
+
+def bar_variations(arrangement) -> tuple[np.ndarray, np.ndarray]:
+    """(shift (B,) bars, scale (B,)) of each bar's motif, the same for the same arrangement."""
+    a = np.asarray(arrangement)
+    rng = np.random.default_rng([len(a)] + [int(v) for v in a[:32]])
+    return (rng.uniform(-MAX_TIMING_JITTER, MAX_TIMING_JITTER, a.size),
+            rng.uniform(1 - MAX_AMPLITUDE_JITTER, 1 + MAX_AMPLITUDE_JITTER, a.size))
+
+
 def dance_poses(fns, arrangement, grid, times) -> np.ndarray:
-    """The dance of ``arrangement`` (motif per bar 0..B-1) at ``times (...)`` s: (..., 79)."""
+    """The dance of ``arrangement`` (motif per bar 0..B-1) at ``times (...)`` s: (..., 79),
+    each bar's motif shifted and scaled by :func:`bar_variations`."""
     times = np.asarray(times, dtype=float)
     pos = grid.time_to_position(times.reshape(-1))
     order = np.argsort(pos, kind="stable")
     frames = blend.window_frames(pos[order], np.arange(len(arrangement)))
-    poses = [fns[arrangement[n]](t) for n, (_, t) in enumerate(frames)]
+    shift, scale = bar_variations(arrangement)
+    poses = [fns[arrangement[n]](t - shift[n], scale[n]) for n, (_, t) in enumerate(frames)]
     out = np.empty((pos.size, POSE_DIM))
     out[order] = blend.blend_windows(pos.size, frames, poses)
     return out.reshape(times.shape + (POSE_DIM,))
@@ -82,7 +101,8 @@ def training_dance(fns, arr, bpm, seed, name) -> tuple[TrainingDance, np.ndarray
     feats = audio.compute_features(y, sr)
     bars = windows.full_window_bars(grid, 0.0, len(y) / sr)
     times = windows.window_times(grid, bars)
-    return (TrainingDance(name, bars, dance_poses(fns, arr, grid, times), windows.feature_windows(feats, grid, bars)),
+    return (TrainingDance(name, bars, dance_poses(fns, arr, grid, times), windows.feature_windows(feats, grid, bars),
+                          bar_seconds=windows.bar_durations(grid, bars)),
             arr[bars])
 
 

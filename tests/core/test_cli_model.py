@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from machinedancing.core import vmd
+from machinedancing.core.model import FORMAT_VERSION
 
 import choreography
 
@@ -51,8 +52,8 @@ def files(tmp_path_factory):
                                                 for i in range(12)))
     with np.load(d / "model.npz", allow_pickle=False) as npz:
         arrays = {k: npz[k] for k in npz.files}
-    with open(d / "v2.npz", "wb") as f:
-        np.savez(f, **dict(arrays, format_version=np.array(2)))
+    with open(d / "v99.npz", "wb") as f:
+        np.savez(f, **dict(arrays, format_version=np.array(99)))
     with open(d / "tampered.npz", "wb") as f:
         np.savez(f, **dict(arrays, vocab_theta=arrays["vocab_theta"][:, :1]))
     return d, grid
@@ -96,7 +97,7 @@ def test_info(files):
     assert proc.returncode == 0, proc.stderr
     assert "K = 4" in proc.stdout and "Kz = 4" in proc.stdout and "synthetic test data" in proc.stdout
     proc = run("info", d / "model.npz", "--json")
-    assert proc.returncode == 0 and '"format_version": 1' in proc.stdout
+    assert proc.returncode == 0 and f'"format_version": {FORMAT_VERSION}' in proc.stdout
 
 
 @pytest.mark.parametrize("case, args, words", [
@@ -108,7 +109,7 @@ def test_info(files):
     ("beats not increasing", ["song.wav", "--beats", "backwards.txt"], ["increase"]),
     ("garbage beats", ["song.wav", "--beats", "garbage.txt"], ["line 2"]),
     ("beats far too close", ["song.wav", "--beats", "microseconds.txt"], ["microseconds.txt", "in seconds"]),
-    ("model of another version", ["song.wav", "-m", "v2.npz"], ["version 2"]),
+    ("model of another version", ["song.wav", "-m", "v99.npz"], ["version 99", "retrain"]),
     ("model with tampered shapes", ["song.wav", "-m", "tampered.npz"], ["vocab_theta"]),
     ("not a model", ["song.wav", "-m", "garbage.txt"], ["not a MachineDancing model"]),
     ("bpm without downbeat", ["song.wav", "--bpm", "120"], ["--downbeat"]),
@@ -168,7 +169,7 @@ def test_the_bundled_model_is_used_without_m(files, tmp_path):
     d, _ = files
     proc = run("info")
     assert proc.returncode == 0, proc.stderr
-    assert "format version 1" in proc.stdout and "NON-COMMERCIAL" in proc.stdout
+    assert f"format version {FORMAT_VERSION}" in proc.stdout and "NON-COMMERCIAL" in proc.stdout
     out = tmp_path / "bundled.vmd"
     proc = run("generate", d / "song.wav", "-o", out, "-q")
     assert proc.returncode == 0, proc.stderr

@@ -62,7 +62,7 @@ class StandInModel:
             self.means.append(w.mean(axis=0))
         self.n_vocab = k
 
-    def choose_vocabularies(self, music, inside):
+    def choose_vocabularies(self, music, inside, bar_seconds=None):
         return np.arange(music.shape[0]) % self.n_vocab
 
     def window_poses(self, vocab, t, *, variation=0.0, rng=None):
@@ -161,9 +161,8 @@ def test_the_real_model_trains_and_generates_in_the_protocol(dances):
     names = [f["name"] for f in result.folds]
     assert names == ["leave out song", "leave out b", "song: last third"]
     assert result.folds[0]["notes"]  # leaving out the only song: a music-free model
-    # without music the model's sequence is drawn from its HMM prior; the Viterbi path is reported beside it
-    assert "model_viterbi_prior" in result.folds[0]["methods"] and "model_viterbi_prior" in result.folds[1]["methods"]
-    assert "model_viterbi_prior" not in result.folds[2]["methods"]
+    # with music or without, the model's vocabularies are chosen as generation chooses them
+    assert all(set(f["methods"]) >= {"model", "cut_and_paste", "real"} for f in result.folds)
     for fold in result.folds:
         run = fold["methods"]["model"]["runs"][0]
         assert all(np.isfinite(run[m]) for m, _, _ in evaluation.METRIC_COLUMNS)

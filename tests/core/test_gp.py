@@ -12,10 +12,12 @@ from machinedancing.core import gp
 S = 48
 GRID = -0.5 + (np.arange(S) + 0.5) / 32.0      # windows.GRID_T
 THETAS = [
-    np.log([0.1, 25.0]),       # ordinary
-    np.log([1e-3, 1e4]),       # both on bounds: tiny noise, white kernel
-    np.log([1e-3, 1e-2]),      # tiny noise, nearly constant kernel (ill-conditioned K_f)
-    np.log([3.0, 1.0]),        # large noise, smooth
+    np.log([0.1, 25.0, 1.0]),    # ordinary
+    np.log([1e-3, 1e4, 1.0]),    # both on bounds: tiny noise, white kernel
+    np.log([1e-3, 1e-2, 1.0]),   # tiny noise, nearly constant kernel (ill-conditioned K_f)
+    np.log([3.0, 1.0, 1.0]),     # large noise, smooth
+    np.log([0.02, 60.0, 4.0]),   # a large signal amplitude
+    np.log([0.05, 10.0, 0.2]),   # a small one
 ]
 
 
@@ -40,8 +42,8 @@ def _rel(a, b):
 
 def _dense_logpdf(times, values, theta):
     """Reference: the stacked likelihood by scipy's multivariate normal, column by column."""
-    noise, lam = gp.theta_to_params(theta)
-    k = gp.rbf_kernel(times, times, lam) + noise * np.eye(len(times))
+    noise, lam, amp = gp.theta_to_params(theta)
+    k = gp.kernel(times, times, theta) + noise * np.eye(len(times))
     return sum(multivariate_normal(mean=np.zeros(len(times)), cov=k).logpdf(values[:, j])
                for j in range(values.shape[1]))
 
@@ -59,11 +61,11 @@ def test_noise_is_per_observation_not_per_equal_time():
     # two windows on the same times: K must be J⊗K_f + σ²I, not k + σ² [t_i == t_j]
     rng = np.random.default_rng(2)
     y = _cluster(rng, 2, 3)
-    theta = np.log([0.2, 30.0])
-    noise, lam = gp.theta_to_params(theta)
+    theta = np.log([0.2, 30.0, 1.0])
+    noise, lam, amp = gp.theta_to_params(theta)
     times = np.tile(GRID, 2)
-    right = gp.rbf_kernel(times, times, lam) + noise * np.eye(2 * S)
-    wrong = gp.rbf_kernel(times, times, lam) + noise * (times[:, None] == times[None, :])
+    right = gp.kernel(times, times, theta) + noise * np.eye(2 * S)
+    wrong = gp.kernel(times, times, theta) + noise * (times[:, None] == times[None, :])
     vals = y.reshape(-1, 3)
     ll = gp.log_likelihood_general(theta, times, vals)
     ref_right = sum(multivariate_normal(cov=right).logpdf(vals[:, j]) for j in range(3))
@@ -107,7 +109,7 @@ def test_gradients_match_finite_differences(path):
     eps = 1e-5
     for theta in THETAS:
         _, grad = f(theta)
-        fd = np.array([(f(theta + e)[0] - f(theta - e)[0]) / (2 * eps) for e in eps * np.eye(2)])
+        fd = np.array([(f(theta + e)[0] - f(theta - e)[0]) / (2 * eps) for e in eps * np.eye(3)])
         assert np.max(np.abs(fd - grad)) < 1e-5 * max(1.0, float(np.max(np.abs(grad)))), (theta, fd, grad)
 
 
@@ -133,13 +135,13 @@ def test_predictive_density_has_the_khat_normaliser():
     rng = np.random.default_rng(5)
     m, d = 3, 2
     y = _cluster(rng, m, d)
-    theta = np.log([0.15, 20.0])
-    noise, lam = gp.theta_to_params(theta)
+    theta = np.log([0.15, 20.0, 1.0])
+    noise, lam, amp = gp.theta_to_params(theta)
     t_new = np.linspace(-0.4, 0.9, 11)
     times = np.tile(GRID, m)
-    k = gp.rbf_kernel(times, times, lam) + noise * np.eye(times.size)
-    a = gp.rbf_kernel(times, t_new, lam)                       # no noise term
-    b = gp.rbf_kernel(t_new, t_new, lam) + noise * np.eye(t_new.size)
+    k = gp.kernel(times, times, theta) + noise * np.eye(times.size)
+    a = gp.kernel(times, t_new, theta)                       # no noise term
+    b = gp.kernel(t_new, t_new, theta) + noise * np.eye(t_new.size)
     mean = a.T @ np.linalg.solve(k, y.reshape(-1, d))
     khat = b - a.T @ np.linalg.solve(k, a)
     new = rng.standard_normal((t_new.size, d))
@@ -153,7 +155,7 @@ def test_predictive_density_has_the_khat_normaliser():
 def test_leave_one_out_equals_refitting_without_the_window():
     rng = np.random.default_rng(6)
     y = _cluster(rng, 7, 3)
-    theta = np.log([0.1, 40.0])
+    theta = np.log([0.1, 40.0, 1.0])
     post = gp.GridPosterior.from_windows(y, GRID, theta)
     loo = post.log_predictive_loo(y)
     ref = [gp.GridPosterior.from_windows(np.delete(y, i, axis=0), GRID, theta).log_predictive(y[i])
@@ -170,7 +172,7 @@ def test_leave_one_out_equals_refitting_without_the_window():
 def test_posterior_depends_only_on_count_and_mean_window():
     rng = np.random.default_rng(7)
     y = _cluster(rng, 5, 3)
-    theta = np.log([0.2, 15.0])
+    theta = np.log([0.2, 15.0, 1.0])
     a = gp.GridPosterior.from_windows(y, GRID, theta)
     b = gp.GridPosterior(GRID, y.mean(axis=0), 5, theta)
     shuffled = y[::-1].copy()
@@ -199,18 +201,18 @@ def test_posterior_mean_recovers_the_function_and_samples_are_seeded():
     many = post.sample(t_frames, np.random.default_rng(0), size=2000)
     emp_var = many.var(axis=0).mean(axis=1)
     assert np.allclose(emp_var, np.diag(post.covariance(t_frames)), rtol=0.2, atol=1e-4)
-    # the prior (count 0) has mean zero and unit variance
+    # the prior (count 0) has mean zero and variance b² + a²
     prior = gp.GridPosterior(GRID, np.zeros((S, 2)), 0, fit.theta)
     assert np.all(prior.mean(t_frames) == 0)
-    assert np.allclose(np.diag(prior.covariance(t_frames)), 1.0)
+    assert np.allclose(np.diag(prior.covariance(t_frames)), gp.OFFSET_VAR + gp.theta_to_params(fit.theta)[2])
 
 
 def test_fit_recovers_noise_and_paths_fit_the_same_theta():
     rng = np.random.default_rng(9)
-    y = _cluster(rng, 30, 6, noise=0.25)
+    y = _cluster(rng, 30, 6, noise=0.07)
     fit = gp.fit_theta_grid(gp.GridStatistics.from_windows(y, GRID))
-    noise, lam = gp.theta_to_params(fit.theta)
-    assert noise == pytest.approx(0.25 ** 2, rel=0.1)
+    noise, lam, amp = gp.theta_to_params(fit.theta)
+    assert noise == pytest.approx(0.07 ** 2, rel=0.1)
     assert not fit.at_bound
     small = y[:3, :, :2]
     start = gp.DEFAULT_STARTS[:1]
@@ -236,15 +238,15 @@ def test_fit_on_one_smooth_window_stays_finite_and_bounded():
 
 
 def test_bad_shapes_are_rejected():
-    post = gp.GridPosterior(GRID, np.zeros((S, 3)), 2, np.log([0.1, 10.0]))
+    post = gp.GridPosterior(GRID, np.zeros((S, 3)), 2, np.log([0.1, 10.0, 1.0]))
     with pytest.raises(ValueError):
         post.log_predictive(np.zeros((2, S - 1, 3)))
     with pytest.raises(ValueError):
         post.log_predictive(np.zeros((2, S, 4)))
     with pytest.raises(ValueError):
-        gp.theta_to_params([0.0, math.nan])
+        gp.theta_to_params([0.0, math.nan, 0.0])
     with pytest.raises(ValueError):
-        gp.GridPosterior(GRID, np.zeros((S - 2, 3)), 2, np.log([0.1, 10.0]))
+        gp.GridPosterior(GRID, np.zeros((S - 2, 3)), 2, np.log([0.1, 10.0, 1.0]))
 
 
 def test_gram_form_equals_direct_form():
@@ -259,3 +261,25 @@ def test_gram_form_equals_direct_form():
             assert _rel(post.log_predictive(probe, grams), post.log_predictive(probe)) < 1e-9
             assert _rel(post.log_predictive_loo(y[:m], member_grams[:m]),
                         post.log_predictive_loo(y[:m])) < 1e-9
+
+
+def test_many_posteriors_score_as_each_does():
+    rng = np.random.default_rng(12)
+    probe = _cluster(rng, 9, 4)
+    grams = gp.window_grams(probe)
+    posts = [gp.GridPosterior.from_windows(_cluster(rng, m, 4), GRID, th)
+             for m, th in zip((1, 3, 7, 2, 5, 4), THETAS)]
+    many = gp.log_predictive_many(posts, probe, grams)
+    each = np.stack([p.log_predictive(probe) for p in posts], axis=1)
+    assert many.shape == (9, len(posts))
+    assert _rel(many, each) < 1e-9
+
+
+def test_amplitude_scales_the_prior_and_is_fitted():
+    # the prior's variance is b² + a²; a cluster of large motions fits a large a²
+    prior = gp.GridPosterior(GRID, np.zeros((S, 2)), 0, np.log([0.01, 25.0, 3.0]))
+    assert np.allclose(np.diag(prior.covariance(GRID)), gp.OFFSET_VAR + 3.0)
+    rng = np.random.default_rng(13)
+    big = 3.0 * _cluster(rng, 12, 5, noise=0.02)
+    fit = gp.fit_theta_grid(gp.GridStatistics.from_windows(big, GRID))
+    assert gp.theta_to_params(fit.theta)[2] > 2.0

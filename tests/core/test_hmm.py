@@ -75,3 +75,56 @@ def test_count_sequences_rejects_labels_out_of_range():
         hmm.count_sequences([np.array([0, 3])], [None], n_vocab=3, n_music=1)
     with pytest.raises(ValueError):
         hmm.log_normalize_counts(np.ones(3), 0.0)
+
+
+def _cycle_model(k=6):
+    """A chain whose most likely path cycles 0 -> 1 -> 0 ... and uninformative emissions."""
+    trans = np.full((k, k), np.log(0.02))
+    trans[0, 1] = trans[1, 0] = np.log(0.9)
+    trans -= np.logaddexp.reduce(trans, axis=1, keepdims=True)
+    return np.log(np.full(k, 1.0 / k)), trans
+
+
+def test_varied_viterbi_breaks_the_cycle_plain_viterbi_loops_on():
+    init, trans = _cycle_model()
+    emission = np.zeros((20, 6))
+    plain, _ = hmm.viterbi(init, trans, emission)
+    assert set(plain.tolist()) == {0, 1}                                   # 0 1 0 1 ...
+    varied = hmm.varied_viterbi(init, trans, emission, no_repeat=4, repeat_cost=10.0)
+    for n in range(20):                                                  # no state twice in 5 bars
+        window = varied[max(0, n - 4):n + 1]
+        assert np.unique(window).size == window.size
+    # no penalty: the plain Viterbi path
+    assert np.array_equal(hmm.varied_viterbi(init, trans, emission, no_repeat=0), plain)
+
+
+def test_varied_viterbi_repeats_when_the_music_asks_for_it():
+    init, trans = _cycle_model()
+    emission = np.full((6, 6), -20.0)
+    emission[:, 3] = 0.0                                                 # every bar: state 3, clearly
+    path = hmm.varied_viterbi(init, trans, emission, no_repeat=4, repeat_cost=4.0)
+    assert path.tolist() == [3] * 6
+    # only allowed states are used
+    allowed = np.ones(6, dtype=bool)
+    allowed[3] = False
+    assert 3 not in hmm.varied_viterbi(init, trans, emission, allowed=allowed).tolist()
+
+
+def test_balanced_speed_path_tilts_only_when_the_dance_is_off_speed():
+    rng = np.random.default_rng(0)
+    init, trans = _cycle_model(8)
+    emission = rng.normal(0, 0.1, (30, 8))
+    speeds = np.log(np.linspace(2.0, 12.0, 8))[None, :] * np.ones((30, 1))   # state k moves at speeds[k]
+
+    def decode(tilt):
+        return hmm.varied_viterbi(init, trans, emission + tilt, no_repeat=3, repeat_cost=4.0)
+
+    untilted = decode(0.0)
+    mean = np.mean(np.exp(speeds[np.arange(30), untilted]))
+    path, mu = hmm.balanced_speed_path(decode, speeds, np.log(mean), np.log(1.2))
+    assert mu == 0.0 and np.array_equal(path, untilted)                  # already on target
+    for target in (3.0, 10.0):                                           # too fast, too slow
+        path, mu = hmm.balanced_speed_path(decode, speeds, np.log(target), np.log(1.2))
+        got = np.mean(np.exp(speeds[np.arange(30), path]))
+        assert abs(np.log(got / target)) <= np.log(1.2) + 1e-9
+        assert (mu < 0) == (target < mean)

@@ -103,7 +103,7 @@ def shifted_alignments(ev, bpm, downbeat, shifts):
     return np.array(out)
 
 
-@pytest.mark.parametrize("name", ["galaxias", "magic_of_xyz", "suki_yuki_maji_magic"])
+@pytest.mark.parametrize("name", ["galaxias", "magic_of_xyz", "suki_yuki_maji_magic", "SpringShowerL"])
 def test_recorded_grids_of_unpaired_dances_beat_shifted_grids(shared_mmd, name):
     dance = manifest_dances()[name]
     ev = mb.motion_evidence(vmd.read_vmd(shared_mmd / dance["vmd"]))
@@ -118,12 +118,36 @@ def test_recorded_grids_of_unpaired_dances_beat_shifted_grids(shared_mmd, name):
         g = mb.estimate_motion_grid(evidence=ev, bpm=bpm * factor)
         assert g.alignment < a[0] - 0.01
     # the bar phase: the documented bar cue (novelty + key counts) is highest at the recorded
-    # bar starts, ahead of the same grid shifted by 1, 2 or 3 beats
+    # bar starts, ahead of the same grid shifted by 1, 2 or 3 beats (by a clear margin
+    # except for SpringShowerL, whose bar phase GRIDS.md calls a best guess)
     b, k = mb.grid_beat_frames(bpm, downbeat, ev.frames[0], ev.frames[-1])
     scores = mb.bar_phase_scores(ev, b)
     by_beat_in_bar = np.array([scores[(q - k[0]) % 4] for q in range(4)])
-    assert np.argmax(by_beat_in_bar) == 0 and by_beat_in_bar[0] > by_beat_in_bar[1:].max() + 0.03, \
+    margin = 0.0 if name == "SpringShowerL" else 0.03
+    assert np.argmax(by_beat_in_bar) == 0 and by_beat_in_bar[0] > by_beat_in_bar[1:].max() + margin, \
         by_beat_in_bar
+
+
+def test_kiss_me_tempo_from_its_copied_choreography(shared_mmd):
+    """Kiss me's speed minima peak at 161.9 BPM, but its copied stretches line up as whole
+    windows only at the recorded 152.09 BPM (training/GRIDS.md)."""
+    from machinedancing.core import manifest as manifest_mod, model as model_mod, pipeline
+
+    def partnered_fraction(bpm, downbeat):
+        spec = manifest_mod.DanceSpec(name="kiss", vmd=shared_mmd / "kiss_me_aishiteru_L.vmd", bpm=bpm,
+                                      downbeat_frame=downbeat)
+        w = pipeline.dance_windows(spec)
+        al = model_mod.align_pose_windows(w.pose_windows, model_mod.quaternion_reference(w.pose_windows))
+        z = model_mod.Standardizer.fit(al, model_mod.pose_std_floor()).transform(al)
+        steps = np.diff(z, axis=1).reshape(len(z), -1)
+        e = np.sum(steps ** 2, axis=1)
+        kept = (e[:, None] + e[None] + 2 * steps @ steps.T) / (2 * (e[:, None] + e[None]))
+        kept[np.abs(w.bars[:, None] - w.bars[None]) <= 1] = -1        # itself and its overlapping neighbours
+        return float(np.mean(kept.max(axis=1) > 0.9))
+
+    dance = manifest_dances()["kiss_me_aishiteru_L"]
+    at_recorded = partnered_fraction(dance["bpm"], dance["downbeat_frame"])
+    assert at_recorded > 0.5 > 3 * partnered_fraction(161.91, 44.15)
 
 
 def test_bar_cue_finds_wavefiles_bar_lines(shared_mmd):

@@ -2,11 +2,13 @@
 """End to end on a synthetic choreography with known structure, through real files.
 
 Four motifs (distinct smooth 79-d pose patterns, tests/core/choreography.py),
-each danced to its own synthetic timbre, in random arrangements: two dances
+each danced to its own synthetic timbre with timing jitter up to ±1/16 bar and
+±20 % amplitude, in random arrangements: two dances
 with songs (VMD + wav + beats file, the song starting at a VMD frame offset)
 and one without audio (BPM + downbeat frame).  Training through the manifest
-must recover the vocabulary (ARI ≥ 0.9) and generating for a new arrangement
-of the timbres must pick the matching motif in ≥ 90 % of bars.
+must recover the vocabulary (ARI ≥ 0.9), every vocabulary's mean must keep
+≥ 80 % of its motif's energy, and generating for a new arrangement of the
+timbres must pick the matching motif in ≥ 90 % of bars.
 """
 import os
 import subprocess
@@ -78,6 +80,25 @@ def test_training_recovers_the_vocabulary(trained):
     assert adjusted_rand_score(want, got) >= 0.9
     assert [d["name"] for d in summary["dances"]] == ["dance0", "dance1", "silent_dance"]
     assert summary["dances"][2]["music_windows"] == 0
+
+
+def test_every_vocabulary_keeps_the_energy_of_its_motif(trained):
+    """The posterior-mean window of each vocabulary moves as much as the motif it learnt,
+    on the part of the window its own bar plays alone (beats 1-2)."""
+    from machinedancing.core.energy import window_energy
+    from machinedancing.core.model import align_pose_windows
+
+    model, summary, labels, true = trained
+    mapping = choreography.vocab_to_motif(np.concatenate([labels[n] for n in true]),
+                                          np.concatenate([true[n] for n in true]))
+    fns = choreography.motif_functions()
+    solo = (model.grid_t >= 0.0) & (model.grid_t < 0.5)
+    assert set(mapping.values()) == set(range(choreography.N_MOTIFS))
+    for v, motif in mapping.items():
+        mean = model.vocab.posteriors(model.grid_t)[v].mean(model.grid_t[solo])
+        truth = model.pose_standardizer.transform(align_pose_windows(fns[motif](model.grid_t[solo]),
+                                                                     model.quat_reference))
+        assert window_energy(mean) >= 0.8 * window_energy(truth), (v, motif)
 
 
 def test_dances_without_audio_add_transitions_but_no_music_counts(trained):

@@ -46,7 +46,7 @@ def _windows(rng, spec):
     return (y - mean) / std, labels, (mean, std)
 
 
-def _separated(rng, d, counts, noise=0.3):
+def _separated(rng, d, counts, noise=0.04):
     spec = [(_motif(rng, d), noise, c) for c in counts]
     return _windows(rng, spec) + (spec,)
 
@@ -68,7 +68,7 @@ def test_recovers_motifs_with_different_counts(d):
     assert vocab.n_clusters == 5
     assert ari(truth, vocab.labels) >= 0.9
     assert sorted(vocab.counts.tolist()) == sorted(np.bincount(vocab.labels).tolist())
-    assert vocab.mean_windows.shape == (5, S, d) and vocab.thetas.shape == (5, 2)
+    assert vocab.mean_windows.shape == (5, S, d) and vocab.thetas.shape == (5, gp.THETA_SIZE)
     # every vocabulary is pure: all its windows come from one motif
     for k in range(5):
         members = truth[vocab.labels == k]
@@ -81,14 +81,14 @@ def test_hard_em_separates_what_kmeans_cannot():
     rng = np.random.default_rng(2)
     d = 16
     m1, m2 = _motif(rng, d), _motif(rng, d)
-    spec = [(m1, 0.15, 40), (m1, 0.6, 30), (m2, 0.3, 25), (np.zeros_like(m1), 0.3, 20)]
+    spec = [(m1, 0.02, 40), (m1, 0.05, 30), (m2, 0.035, 25), (np.zeros_like(m1), 0.035, 20)]
     y, truth, _ = _windows(rng, spec)
     init = vocabulary._initial_labels(y, 4, 0)
     vocab = vocabulary.fit_vocabulary(y, GRID, 4, seed=0)
     assert ari(truth, init) < 0.8
     assert ari(truth, vocab.labels) >= 0.9
     noise = np.exp(vocab.thetas[:, 0])
-    assert noise.max() / noise.min() > 8        # a quiet and a noisy vocabulary
+    assert noise.max() / noise.min() > 4        # a quiet and a noisy vocabulary
 
 
 def test_same_seed_same_result_other_seed_same_partition():

@@ -29,7 +29,9 @@ from . import quat
 from .skeleton import POSE_DIM, POSE_ROTATION_BONES
 from .windows import WINDOW_END, WINDOW_START
 
-__all__ = ["WINDOW_START", "WINDOW_END", "window_frames", "crossfade_weight", "blend_windows"]
+__all__ = ["WINDOW_START", "WINDOW_END", "SOLO_SPAN", "window_frames", "crossfade_weight", "blend_windows"]
+#: The part of a window (normalised time) that no neighbour blends into: beats 1–2.
+SOLO_SPAN = (0.0, 0.5)
 #: Weight floor so a frame covered by a single window at its very edge still takes it.
 _WEIGHT_FLOOR = 1e-9
 

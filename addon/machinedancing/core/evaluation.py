@@ -58,9 +58,9 @@ DEFAULT_VARIATION = 0.5
 #: The time split: this fraction of a song's bars trains, the rest is generated.
 TIME_SPLIT_FRACTION = 2.0 / 3.0
 #: The part of a window that no neighbour blends into (normalised time).
-NOVELTY_CORE = (0.0, 0.5)
+NOVELTY_CORE = blend.SOLO_SPAN
 #: A window nearer than this (MMD units, mean joint distance; ≈ 4 mm) to a training window is a copy.
-COPY_THRESHOLD = 0.05
+COPY_THRESHOLD = metrics.COPY_DISTANCE
 MUSIC_DIM = 32
 
 Progress = Callable[[float, str], None]
@@ -110,8 +110,11 @@ class EvalDance:
     def training_dance(self):
         from .model import TrainingDance
 
+        from .windows import bar_durations
+
         return TrainingDance(name=self.name, bars=np.asarray(self.bars), pose_windows=self.pose_windows,
-                             music_windows=self.music_windows, info={})
+                             music_windows=self.music_windows, info={},
+                             bar_seconds=bar_durations(self.grid, self.bars))
 
     def source(self) -> baselines.SourceDance:
         return baselines.SourceDance(name=self.name, grid=self.grid, bars=np.asarray(self.bars),
@@ -279,12 +282,13 @@ class ModelMethod:
     """The model's dance on a target's grid: a vocabulary per bar, then posterior means (+ variation) at any times.
 
     With music (the target has a song and the model learnt P(z | v)) the
-    vocabularies are the Viterbi path over the target's music windows, as
-    :meth:`.model.Model.generate` does.  Without music there is no evidence
-    and the Viterbi path is one fixed sequence (in practice the most
-    self-repeating vocabulary over and over), so by default the sequence is
-    drawn from the HMM prior (initial and transition probabilities) with the
-    run's seed; ``sequence="viterbi"`` keeps the Viterbi path anyway.  Each
+    vocabularies are chosen from the target's music windows and tempo exactly as
+    :meth:`.model.Model.generate` does (:meth:`~.model.Model.choose_vocabularies`:
+    Viterbi with no vocabulary recurring within a few bars, the speed prior at the
+    target's tempo).  Without music (a music-free model or target) the music
+    emission is the same for every vocabulary and the tempo and the HMM decide.
+    ``sequence="prior sample"`` draws the sequence from the HMM prior (initial and
+    transition probabilities) with the run's seed instead.  Each
     window's poses come from :meth:`~.model.Model.window_poses` with one
     generator seeded by ``seed`` drawn window by window, cross-faded by
     :mod:`.blend`, exactly as in generation.
@@ -309,12 +313,15 @@ class ModelMethod:
             inside = np.zeros((n, s), dtype=bool)
         tables = getattr(self.model, "tables", None)
         if sequence == "auto":
-            sequence = "viterbi" if self.uses_music or tables is None else "prior sample"
+            sequence = "viterbi"
         self.sequence = sequence
         if sequence == "prior sample":
             self.labels = sample_prior_sequence(tables.log_initial, tables.log_transition, n, seed=self.seed)
         elif sequence == "viterbi":
-            self.labels = np.asarray(self.model.choose_vocabularies(music, inside))
+            from .windows import bar_durations
+
+            self.labels = np.asarray(self.model.choose_vocabularies(
+                music, inside, bar_durations(target.grid, target.bars)))
         else:
             raise ValueError(f"sequence must be 'auto', 'viterbi' or 'prior sample', got {sequence!r}")
 
@@ -596,15 +603,6 @@ def evaluate(dances: Sequence[EvalDance], *, seeds: int = DEFAULT_SEEDS, fps: fl
             m0 = ModelMethod("model", "model (posterior mean)", trained, target, seed=seed, variation=0.0)
             r = render_method(m0, ctx["frame_times"], sample_times, sample_index)
             add("model", m0.label, measure(r, ctx), r, seed)
-            if m0.sequence == "prior sample":
-                note = ("no music to follow: the model rows draw each run's vocabulary sequence from the HMM "
-                        "prior (seeded); 'Viterbi on the prior' is the single most likely sequence instead")
-                if note not in fold_out["notes"]:
-                    fold_out["notes"].append(note)
-                mp = ModelMethod("model_viterbi_prior", "model, Viterbi on the prior (no music)", trained,
-                                 target, seed=seed, variation=0.0, sequence="viterbi")
-                r = render_method(mp, ctx["frame_times"], sample_times, sample_index)
-                add("model_viterbi_prior", mp.label, measure(r, ctx), r, seed)
             if seed == 0:
                 examples.setdefault(fold.name, {})["_classified"] = classify_windows(trained.model,
                                                                                      target.pose_windows)
@@ -850,7 +848,6 @@ def figure_speed_vs_beats(path, fold: Fold, example: dict, ctx_times, fps: float
 
 
 _LABELS = {"real": "real dance", "model": "model (posterior mean)", "model_sampled": "model (sampled)",
-           "model_viterbi_prior": "model, Viterbi on the prior",
            "cut_and_paste": "random cut-and-paste", "retrieval": "music retrieval"}
 
 
@@ -914,7 +911,7 @@ def _cell(fold: dict, key: str, metric: str, fmt: str) -> str:
     return _fmt(m, fmt)
 
 
-_METHOD_ORDER = ("model", "model_sampled", "model_viterbi_prior", "cut_and_paste", "retrieval", "real",
+_METHOD_ORDER = ("model", "model_sampled", "cut_and_paste", "retrieval", "real",
                  "training_real")
 
 

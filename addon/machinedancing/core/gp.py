@@ -5,23 +5,35 @@ The model (the paper's eq. (5)–(10), with its slips corrected).  A cluster's M
 windows are noisy observations of one function f over normalised time t (one
 bar = 1.0):
 
-    y_i = f(t_i) + e_i,   f ~ GP(0, k),   k(t, t') = exp(-λ/2 (t - t')²),   e_i ~ N(0, σ²)
+    y_i = f(t_i) + e_i,   f ~ GP(0, k),   k(t, t') = b² + a² exp(-λ/2 (t - t')²),   e_i ~ N(0, σ²)
 
-with **unit signal amplitude and zero mean**, the noise independent per
-*observation* (δ on observation indices, not on equal times: stacked windows
-share time values), and the d output dimensions independent with the same
-kernel (the matrix-variate form of eq. (6)):
+with **zero mean**, a constant term b² (:data:`OFFSET_VAR`) for the pose the
+window stands in, a signal amplitude a² fitted per cluster for its motion, the noise
+independent per *observation* (δ on observation indices, not on equal times:
+stacked windows share time values), and the d output dimensions independent
+with the same kernel (the matrix-variate form of eq. (6)):
 
     log p(D | t) = -½ tr(Dᵀ K⁻¹ D) - (d/2) log|K| - (n d / 2) log 2π,
     K_ij = k(t_i, t_j) + σ² δ_ij.
 
-Because the amplitude is fixed at 1 and the mean at 0, callers must
-**standardise the data** (per dimension over the training set: subtract the
-mean, divide by the standard deviation) before using anything here.
+The paper's kernel is the RBF alone, with unit amplitude.  A window of
+standardised poses is mostly an offset (the pose it stands in, up to a few
+units from the training mean in each dimension) plus a motion around it (a
+fraction of a unit, changing on every beat), and one RBF must fit both: with the
+noise bounded (a cluster may not call its members' differences noise, see
+:data:`NOISE_VAR_MAX`) it takes long lengthscales for the offset and smooths the
+motion away (fitted lengthscales 0.1–0.9 bar; the posterior mean of a pair of
+windows kept 0.08–0.28 of their energy where their plain mean kept 0.5).  The
+constant term b² takes the offset (one unit of variance, the spread every
+dimension has after standardisation), the amplitude a² lets each cluster say
+how large its motion is, and the lengthscale then follows the motion.  Because the mean is 0,
+callers must **standardise the data** (per dimension over the training set:
+subtract the mean, divide by the standard deviation) before using anything here.
 
 Hyperparameters, one parameterisation everywhere:
 
-    θ = (log σ², log λ)        σ² the noise variance, λ the RBF precision (1/lengthscale²)
+    θ = (log σ², log λ, log a²)   σ² the noise variance, λ the RBF precision
+                                  (1/lengthscale²), a² the signal variance
 
 (the paper writes σ⁻² in eq. (6) and λ² in eq. (9)/(10); we use σ² and λ
 throughout).  The cross-covariance A between training and new times has no
@@ -35,7 +47,7 @@ Two paths with identical semantics:
   stacked and the full (Σ S_m)² kernel is factorised (``log_likelihood_general``,
   ``fit_theta_general``, ``GeneralPosterior``);
 - **shared grid**: all M windows on one grid t (S,).  The stacked kernel is
-  J_M ⊗ K_f + σ² I (K_f = k(t, t)).  In the orthonormal basis of R^M made of the
+  J_M ⊗ K_f + σ² I (K_f = k(t, t), amplitude included).  In the orthonormal basis of R^M made of the
   window-mean direction 1/√M and its M−1 complements, it splits into
   M K_f + σ² I acting on √M·ȳ and σ² I on the residuals Y_m − ȳ, so the exact
   likelihood needs only (M, ȳ (S,d), Σ‖Y_m − ȳ‖²): O(S³ + M·S·d)
@@ -60,31 +72,44 @@ import numpy as np
 from scipy.linalg import cho_solve, cholesky, solve_triangular
 
 __all__ = [
-    "THETA_BOUNDS", "DEFAULT_STARTS", "rbf_kernel", "theta_to_params", "params_to_theta",
+    "THETA_BOUNDS", "THETA_SIZE", "OFFSET_VAR", "NOISE_VAR_MAX", "NOISE_VAR_MIN", "DEFAULT_STARTS",
+    "rbf_kernel", "kernel", "theta_to_params", "params_to_theta",
     "GridStatistics", "FitResult",
     "log_likelihood_general", "log_likelihood_grid", "log_likelihood_windows",
     "fit_theta_general", "fit_theta_grid",
-    "GridPosterior", "GeneralPosterior", "window_grams", "single_threaded_blas",
+    "GridPosterior", "GeneralPosterior", "window_grams", "log_predictive_many", "single_threaded_blas",
 ]
 
 _LOG_2PI = math.log(2.0 * math.pi)
 
-#: Bounds of θ = (log σ², log λ) for every fit.  σ² ∈ [1e-3, 10] (on standardised
-#: data: a noise floor of 3 % of a dimension's spread, so a cluster of one or two
-#: near-identical windows cannot drive its noise to zero and its density to
-#: infinity); λ ∈ [1e-2, 1e4], i.e. lengthscales from 10 bars (constant) down to
-#: 0.01 bar (a third of a grid cell: white).
-THETA_BOUNDS: tuple[tuple[float, float], tuple[float, float]] = (
-    (math.log(1e-3), math.log(10.0)),
+#: Largest noise variance σ² a fit may take (standardised data).  Without it a
+#: cluster can explain its members as noise around a near-constant function: hard
+#: EM then sends every window that fits no tight vocabulary there, and that
+#: vocabulary's mean window is a still pose.  At σ² ≤ NOISE_VAR_MAX a window the
+#: clusters do not explain costs its squared distance / σ² wherever it goes, so it
+#: joins the nearest move (or stays alone), and the posterior mean of f shrinks the
+#: members' mean ȳ by no more than σ²/M against the unit signal variance.  The
+#: value is chosen by held-out density and energy kept (docs/ARCHITECTURE.md).
+NOISE_VAR_MAX = 0.01
+#: Smallest noise variance: 3 % of a dimension's spread, so a cluster of one or two
+#: near-identical windows cannot drive its noise to zero and its density to infinity.
+NOISE_VAR_MIN = 1e-3
+#: Bounds of θ = (log σ², log λ, log a²) for every fit: σ² ∈ [NOISE_VAR_MIN, NOISE_VAR_MAX];
+#: λ ∈ [1e-2, 1e4], i.e. lengthscales from 10 bars (constant) down to 0.01 bar (a
+#: third of a grid cell: white); a² ∈ [1e-2, 1e2] (standardised data: a tenth to ten
+#: times a dimension's spread).
+THETA_BOUNDS: tuple[tuple[float, float], ...] = (
+    (math.log(NOISE_VAR_MIN), math.log(NOISE_VAR_MAX)),
     (math.log(1e-2), math.log(1e4)),
+    (math.log(1e-2), math.log(1e2)),
 )
 
-#: Deterministic multi-start points of every fit, θ = (log σ², log λ):
-#: (σ² 0.1, lengthscale 0.2 bar), (σ² 0.01, 0.05 bar), (σ² 0.5, 0.7 bar).
-DEFAULT_STARTS: tuple[tuple[float, float], ...] = (
-    (math.log(0.1), math.log(25.0)),
-    (math.log(0.01), math.log(400.0)),
-    (math.log(0.5), math.log(2.0)),
+#: Deterministic multi-start points of every fit, θ = (log σ², log λ, log a²):
+#: (σ² 0.03, lengthscale 0.2 bar, a² 1), (σ² 0.01, 0.05 bar, a² 1), (σ² 0.05, 0.7 bar, a² 1).
+DEFAULT_STARTS: tuple[tuple[float, float, float], ...] = (
+    (math.log(0.03), math.log(25.0), 0.0),
+    (math.log(0.01), math.log(400.0), 0.0),
+    (math.log(0.05), math.log(2.0), 0.0),
 )
 
 
@@ -113,17 +138,24 @@ def single_threaded_blas():
         _blas_limit_depth -= 1
 
 
-def theta_to_params(theta) -> tuple[float, float]:
-    """θ = (log σ², log λ) -> (σ², λ)."""
+#: Number of hyperparameters in θ.
+THETA_SIZE = 3
+#: b², the prior variance of the constant term of every kernel (the pose a window stands
+#: in): standardised data have unit variance per dimension.
+OFFSET_VAR = 1.0
+
+
+def theta_to_params(theta) -> tuple[float, float, float]:
+    """θ = (log σ², log λ, log a²) -> (σ², λ, a²)."""
     theta = np.asarray(theta, dtype=float)
-    if theta.shape != (2,) or not np.all(np.isfinite(theta)):
-        raise ValueError(f"theta must be 2 finite numbers (log σ², log λ), got {theta!r}")
-    return float(np.exp(theta[0])), float(np.exp(theta[1]))
+    if theta.shape != (THETA_SIZE,) or not np.all(np.isfinite(theta)):
+        raise ValueError(f"theta must be 3 finite numbers (log σ², log λ, log a²), got {theta!r}")
+    return float(np.exp(theta[0])), float(np.exp(theta[1])), float(np.exp(theta[2]))
 
 
-def params_to_theta(noise_var: float, lam: float) -> np.ndarray:
-    """(σ², λ) -> θ = (log σ², log λ) as a (2,) array."""
-    return np.array([math.log(noise_var), math.log(lam)])
+def params_to_theta(noise_var: float, lam: float, amplitude: float = 1.0) -> np.ndarray:
+    """(σ², λ, a²) -> θ = (log σ², log λ, log a²) as a (3,) array."""
+    return np.array([math.log(noise_var), math.log(lam), math.log(amplitude)])
 
 
 def rbf_kernel(t1, t2, lam: float) -> np.ndarray:
@@ -142,11 +174,18 @@ def _exp_neg(x: np.ndarray) -> np.ndarray:
     return out
 
 
-def _kernel_and_dlam(t, lam):
-    """K_f (n,n) and ∂K_f/∂log λ = -(λ/2) r² ⊙ K_f (n,n)."""
+def kernel(t1, t2, theta) -> np.ndarray:
+    """The noise-free kernel b² + a² exp(-λ/2 (t1_i - t2_j)²) at θ: (n,) × (m,) -> (n, m)."""
+    _, lam, amp = theta_to_params(theta)
+    return OFFSET_VAR + amp * rbf_kernel(t1, t2, lam)
+
+
+def _kernel_and_dlam(t, lam, amplitude):
+    """K_f = b² + a² exp(-λ/2 r²) (n,n), its RBF part (= ∂K_f/∂log a²) and
+    ∂K_f/∂log λ = -(λ/2) r² ⊙ (RBF part) (n,n)."""
     r2 = (t[:, None] - t[None, :]) ** 2
-    k = _exp_neg(0.5 * lam * r2)
-    return k, (-0.5 * lam) * r2 * k
+    k_rbf = amplitude * _exp_neg(0.5 * lam * r2)
+    return OFFSET_VAR + k_rbf, k_rbf, (-0.5 * lam) * r2 * k_rbf
 
 
 def _chol(a: np.ndarray) -> np.ndarray:
@@ -210,7 +249,7 @@ class GridStatistics:
 
 @dataclass(frozen=True)
 class FitResult:
-    """A hyperparameter fit: ``theta (2,)`` = (log σ², log λ), its ``log_likelihood``,
+    """A hyperparameter fit: ``theta (3,)`` = (log σ², log λ, log a²), its ``log_likelihood``,
     ``n_evaluations`` of the likelihood+gradient, and whether θ sits on a bound."""
 
     theta: np.ndarray
@@ -228,16 +267,16 @@ def log_likelihood_general(theta, times, values, eval_gradient: bool = False):
     ``times (n,)`` the normalised time of every observation (windows stacked one after
     the other: equal times across windows are fine, the noise is per observation),
     ``values (n,d)`` the standardised observations.  Returns the float log p, or
-    ``(log p, gradient (2,))`` w.r.t. θ = (log σ², log λ) when ``eval_gradient``.
+    ``(log p, gradient (3,))`` w.r.t. θ = (log σ², log λ, log a²) when ``eval_gradient``.
     Cost O(n³) (the full stacked kernel is factorised).
     """
-    noise, lam = theta_to_params(theta)
+    noise, lam, amp = theta_to_params(theta)
     t = np.asarray(times, dtype=float).reshape(-1)
     y = np.asarray(values, dtype=float)
     if y.ndim != 2 or y.shape[0] != t.shape[0]:
         raise ValueError(f"values must be (n, d) with n = len(times) = {t.shape[0]}, got {y.shape}")
     n, d = y.shape
-    kf, dk_dlam = _kernel_and_dlam(t, lam)
+    kf, k_rbf, dk_dlam = _kernel_and_dlam(t, lam, amp)
     k = kf + noise * np.eye(n)
     chol = _chol(k)
     alpha = cho_solve((chol, True), y, check_finite=False)
@@ -245,27 +284,34 @@ def log_likelihood_general(theta, times, values, eval_gradient: bool = False):
     ll = -0.5 * float(np.sum(y * alpha)) - 0.5 * d * logdet - 0.5 * n * d * _LOG_2PI
     if not eval_gradient:
         return ll
-    # ∂ll/∂θ_j = ½ tr((α αᵀ − d K⁻¹) ∂K/∂θ_j), ∂K/∂log σ² = σ² I, ∂K/∂log λ = dk_dlam
-    g_noise, g_lam = _gradient(chol, kf, dk_dlam, alpha, noise, 1, d)
-    return ll, np.array([g_noise, g_lam])
+    # ∂ll/∂θ_j = ½ tr((α αᵀ − d K⁻¹) ∂K/∂θ_j), ∂K/∂log σ² = σ² I, ∂K/∂log λ = dk_dlam,
+    # ∂K/∂log a² = the RBF part of K_f
+    return ll, np.array(_gradient(chol, kf, k_rbf, dk_dlam, alpha, noise, 1, d))
 
 
-def _gradient(chol, kf, dk_dlam, alpha, noise: float, m: int, d: int) -> tuple[float, float]:
-    """Gradient of −½ tr(Yᵀ A⁻¹ Y) − (d/2) log|A| w.r.t. θ = (log σ², log λ), where
-    A = m K_f + σ² I = L Lᵀ (``chol``, n × n), α = A⁻¹ Y (n, d), ``dk_dlam`` = ∂K_f/∂log λ:
-    ½ tr((α αᵀ − d A⁻¹) ∂A/∂θ_j) with ∂A/∂log σ² = σ² I and ∂A/∂log λ = m ∂K_f.
+def _gradient(chol, kf, k_rbf, dk_dlam, alpha, noise: float, m: int, d: int) -> tuple[float, float, float]:
+    """Gradient of −½ tr(Yᵀ A⁻¹ Y) − (d/2) log|A| w.r.t. θ = (log σ², log λ, log a²), where
+    A = m K_f + σ² I = L Lᵀ (``chol``, n × n), K_f = b² 11ᵀ + K_rbf (``k_rbf`` the a² RBF
+    part), α = A⁻¹ Y (n, d), ``dk_dlam`` = ∂K_f/∂log λ: ½ tr((α αᵀ − d A⁻¹) ∂A/∂θ_j) with
+    ∂A/∂log σ² = σ² I, ∂A/∂log λ = m ∂K_f and ∂A/∂log a² = m K_rbf.
 
     No inverse is formed: one solve against K_f gives X = A⁻¹ K_f, and A⁻¹ = (I − m X) / σ²
-    turns the traces into σ² tr A⁻¹ = n − m tr X and tr(A⁻¹ ∂K_f) = −m ⟨X, ∂K_f⟩ / σ²
-    (∂K_f is symmetric with a zero diagonal); the α αᵀ term is ⟨α αᵀ, ∂K_f⟩.
+    turns the traces into σ² tr A⁻¹ = n − m tr X, tr(A⁻¹ ∂K_f) = −m ⟨X, ∂K_f⟩ / σ²
+    (∂K_f is symmetric with a zero diagonal) and tr(A⁻¹ K_rbf) = tr X − b² 1ᵀA⁻¹1 (one
+    more solve, against 1); the α αᵀ terms are ⟨α αᵀ, ∂K_f⟩ and ⟨α αᵀ, K_rbf⟩.
     """
     n = chol.shape[0]
     x = cho_solve((chol, True), kf, check_finite=False)                   # A⁻¹ K_f, (n, n)
-    noise_trace = n - m * float(np.trace(x))                              # σ² tr A⁻¹
+    ones = cho_solve((chol, True), np.ones(n), check_finite=False)        # A⁻¹ 1
+    trace_x = float(np.trace(x))
+    noise_trace = n - m * trace_x                                         # σ² tr A⁻¹
     dk_trace = -m * float(np.sum(x * dk_dlam)) / noise                    # tr(A⁻¹ ∂K_f)
+    rbf_trace = trace_x - OFFSET_VAR * float(np.sum(ones))                # tr(A⁻¹ K_rbf)
+    outer = alpha @ alpha.T
     g_noise = 0.5 * (noise * float(np.sum(alpha * alpha)) - d * noise_trace)
-    g_lam = 0.5 * m * (float(np.sum((alpha @ alpha.T) * dk_dlam)) - d * dk_trace)
-    return g_noise, g_lam
+    g_lam = 0.5 * m * (float(np.sum(outer * dk_dlam)) - d * dk_trace)
+    g_amp = 0.5 * m * (float(np.sum(outer * k_rbf)) - d * rbf_trace)
+    return g_noise, g_lam, g_amp
 
 
 def log_likelihood_grid(theta, stats: GridStatistics, eval_gradient: bool = False):
@@ -273,14 +319,14 @@ def log_likelihood_grid(theta, stats: GridStatistics, eval_gradient: bool = Fals
 
     Identical in value to :func:`log_likelihood_general` on the stacked windows, at
     O(S³ + S² d) given ``stats`` (see the module docstring for the decomposition).
-    Returns the float log p, or ``(log p, gradient (2,))`` w.r.t. θ = (log σ², log λ).
+    Returns the float log p, or ``(log p, gradient (3,))`` w.r.t. θ = (log σ², log λ, log a²).
     """
-    noise, lam = theta_to_params(theta)
+    noise, lam, amp = theta_to_params(theta)
     t = stats.t
     m = stats.count
     ybar = stats.mean_window
     s, d = ybar.shape
-    kf, dk_dlam = _kernel_and_dlam(t, lam)
+    kf, k_rbf, dk_dlam = _kernel_and_dlam(t, lam, amp)
     c = m * kf + noise * np.eye(s)                # covariance along the window-mean direction
     chol = _chol(c)
     ymean = math.sqrt(m) * ybar                   # the data projected on 1/√M
@@ -293,9 +339,9 @@ def log_likelihood_grid(theta, stats: GridStatistics, eval_gradient: bool = Fals
           - 0.5 * m * s * d * _LOG_2PI)
     if not eval_gradient:
         return ll
-    g_noise, g_lam = _gradient(chol, kf, dk_dlam, alpha, noise, m, d)     # the window-mean direction
-    g_noise += 0.5 * stats.residual_ss / noise - 0.5 * d * n_resid       # the residuals' σ² I
-    return ll, np.array([g_noise, g_lam])
+    g_noise, g_lam, g_amp = _gradient(chol, kf, k_rbf, dk_dlam, alpha, noise, m, d)   # the window-mean direction
+    g_noise += 0.5 * stats.residual_ss / noise - 0.5 * d * n_resid           # the residuals' σ² I
+    return ll, np.array([g_noise, g_lam, g_amp])
 
 
 def log_likelihood_windows(theta, windows, t, eval_gradient: bool = False):
@@ -331,7 +377,7 @@ def _fit(neg_ll_and_grad, starts, bounds) -> FitResult:
 
 def fit_theta_grid(stats: GridStatistics, *, starts=DEFAULT_STARTS, bounds=THETA_BOUNDS) -> FitResult:
     """Maximise :func:`log_likelihood_grid` over θ with L-BFGS-B from each of ``starts``
-    (a sequence of (2,) points), within ``bounds``; the best local optimum wins.
+    (a sequence of (3,) points), within ``bounds``; the best local optimum wins.
 
     Deterministic: the same statistics and starts give the same θ.  A single window
     (M = 1) is fine: the bounds keep σ² ≥ 1e-3.
@@ -406,6 +452,28 @@ def _matrix_normal_logpdf_grams(y, grams, lin, offset, chol) -> np.ndarray:
     return -0.5 * quad - 0.5 * d * logdet - 0.5 * s * d * _LOG_2PI
 
 
+def log_predictive_many(posteriors, windows, grams) -> np.ndarray:
+    """Predictive log density of ``windows (N,S,d)`` under each of ``posteriors`` (K
+    :class:`GridPosterior` on one grid, each with count ≥ 1) -> (N, K).
+
+    The Gram form of :meth:`GridPosterior.log_predictive` for all K at once: with
+    Q_k = C_k⁻¹ (S,S) and R_k = C_k⁻¹ μ_k (S,d) of each posterior, the quadratic
+    forms of all N windows are two matrix products, ``grams (N,S,S)`` @ [Q_k] and
+    ``windows`` @ [R_k]: O(N·K·S·(S + d)) in two BLAS calls instead of K passes.
+    """
+    y = np.asarray(windows, dtype=float)
+    nwin, s, d = y.shape
+    if grams.shape != (nwin, s, s):
+        raise ValueError(f"grams must be ({nwin}, {s}, {s}), got {grams.shape}")
+    forms = [p.predictive_quadratic_form() for p in posteriors]
+    q = np.stack([f[0].reshape(-1) for f in forms], axis=1)              # (S², K)
+    r = np.stack([f[1].reshape(-1) for f in forms], axis=1)              # (S·d, K)
+    const = np.array([f[2] for f in forms])                               # (K,)
+    logdet = np.array([f[3] for f in forms])
+    quad = grams.reshape(nwin, -1) @ q - 2.0 * (y.reshape(nwin, -1) @ r) + const[None]
+    return -0.5 * quad - 0.5 * d * logdet[None] - 0.5 * s * d * _LOG_2PI
+
+
 def _draw(mean: np.ndarray, cov: np.ndarray, rng, size) -> np.ndarray:
     """Samples of a matrix normal: mean (T,d), row covariance cov (T,T), iid columns."""
     rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
@@ -431,7 +499,7 @@ class GridPosterior:
     """The posterior of one cluster's f, from its sufficient statistics on a shared grid.
 
     ``t (S,)`` the grid, ``mean_window (S,d)`` ȳ the mean of the cluster's (standardised)
-    windows, ``count`` M (0 gives the prior), ``theta (2,)`` = (log σ², log λ).
+    windows, ``count`` M (0 gives the prior), ``theta (3,)`` = (log σ², log λ, log a²).
     Given ȳ, f(t) is observed with noise σ²/M, so every quantity below equals the
     one conditioned on all M stacked windows (:class:`GeneralPosterior`).
 
@@ -448,8 +516,8 @@ class GridPosterior:
         if self.count < 0:
             raise ValueError("count must be >= 0")
         self.theta = np.asarray(theta, dtype=float).copy()
-        self.noise_var, self.lam = theta_to_params(self.theta)
-        self._kf = rbf_kernel(self.t, self.t, self.lam)
+        self.noise_var, self.lam, self.amplitude = theta_to_params(self.theta)
+        self._kf = self._kernel(self.t, self.t)
         if self.count > 0:
             # f(t) observed as ȳ with noise σ²/M
             self._chol = _chol(self._kf + (self.noise_var / self.count) * np.eye(s))
@@ -458,6 +526,7 @@ class GridPosterior:
             self._chol = None
             self._alpha = np.zeros_like(self.mean_window)
         self._grid_pred_chol = None
+        self._quadratic_form = None
         self._loo = None
 
     @classmethod
@@ -470,23 +539,25 @@ class GridPosterior:
     def n_dims(self) -> int:
         return int(self.mean_window.shape[1])
 
+    def _kernel(self, t1, t2) -> np.ndarray:
+        return OFFSET_VAR + self.amplitude * rbf_kernel(t1, t2, self.lam)
+
     # -- f at any times
     def mean(self, t_new) -> np.ndarray:
         """Posterior mean of f at ``t_new (T,)`` -> (T,d) (standardised units)."""
         t_new = np.asarray(t_new, dtype=float).reshape(-1)
         if self.count == 0:
             return np.zeros((t_new.shape[0], self.n_dims))
-        return rbf_kernel(t_new, self.t, self.lam) @ self._alpha
+        return self._kernel(t_new, self.t) @ self._alpha
 
     def covariance(self, t_new) -> np.ndarray:
         """Posterior covariance of f (noise-free) between the times ``t_new (T,)`` -> (T,T);
         the same for every output dimension."""
         t_new = np.asarray(t_new, dtype=float).reshape(-1)
-        prior = rbf_kernel(t_new, t_new, self.lam)
+        prior = self._kernel(t_new, t_new)
         if self.count == 0:
             return prior
-        v = solve_triangular(self._chol, rbf_kernel(self.t, t_new, self.lam), lower=True,
-                             check_finite=False)
+        v = solve_triangular(self._chol, self._kernel(self.t, t_new), lower=True, check_finite=False)
         return prior - v.T @ v
 
     def sample(self, t_new, rng=None, size: int | None = None) -> np.ndarray:
@@ -532,6 +603,22 @@ class GridPosterior:
         else:
             out = _matrix_normal_logpdf(y - mean[None], self._grid_pred_chol)
         return float(out[0]) if single else out
+
+    def predictive_quadratic_form(self) -> tuple[np.ndarray, np.ndarray, float, float]:
+        """(Q (S,S), R (S,d), c, log|C|) of the predictive on this grid: for a window Y,
+        tr((Y − μ)ᵀ C⁻¹ (Y − μ)) = ⟨Q, Y Yᵀ⟩ − 2 ⟨R, Y⟩ + c, with C the predictive row
+        covariance, μ the posterior mean on the grid, Q = C⁻¹ (the one precision matrix gp
+        forms, see :func:`_matrix_normal_logpdf_grams`), R = C⁻¹ μ, c = ⟨μ, C⁻¹ μ⟩.  Cached."""
+        if self._quadratic_form is None:
+            if self._grid_pred_chol is None:
+                self._grid_pred_chol = _chol(self.predictive_covariance(self.t))
+            chol = self._grid_pred_chol
+            s = self.t.shape[0]
+            w = solve_triangular(chol, np.eye(s), lower=True, check_finite=False)
+            v = solve_triangular(chol, self.mean_window_posterior(), lower=True, check_finite=False)
+            self._quadratic_form = (w.T @ w, w.T @ v, float(np.sum(v * v)),
+                                    float(2.0 * np.sum(np.log(np.diag(chol)))))
+        return self._quadratic_form
 
     def mean_window_posterior(self) -> np.ndarray:
         """Posterior mean of f on the grid, (S,d)."""
@@ -593,7 +680,7 @@ class _LooOperator:
 class GeneralPosterior:
     """The posterior of f given stacked observations at arbitrary times (general path).
 
-    ``times (n,)``, ``values (n,d)`` (standardised), ``theta (2,)`` = (log σ², log λ).
+    ``times (n,)``, ``values (n,d)`` (standardised), ``theta (3,)`` = (log σ², log λ, log a²).
     Same methods and semantics as :class:`GridPosterior` (``mean``, ``covariance``,
     ``sample``, ``predictive_covariance``, ``log_predictive_at``) at O(n³).
     """
@@ -604,9 +691,9 @@ class GeneralPosterior:
         if self.values.ndim != 2 or self.values.shape[0] != self.times.shape[0]:
             raise ValueError("values must be (n, d) with n = len(times)")
         self.theta = np.asarray(theta, dtype=float).copy()
-        self.noise_var, self.lam = theta_to_params(self.theta)
+        self.noise_var, self.lam, self.amplitude = theta_to_params(self.theta)
         n = self.times.shape[0]
-        k = rbf_kernel(self.times, self.times, self.lam) + self.noise_var * np.eye(n)
+        k = self._kernel(self.times, self.times) + self.noise_var * np.eye(n)
         self._chol = _chol(k)
         self._alpha = cho_solve((self._chol, True), self.values, check_finite=False)
 
@@ -622,16 +709,18 @@ class GeneralPosterior:
     def n_dims(self) -> int:
         return int(self.values.shape[1])
 
+    def _kernel(self, t1, t2) -> np.ndarray:
+        return OFFSET_VAR + self.amplitude * rbf_kernel(t1, t2, self.lam)
+
     def mean(self, t_new) -> np.ndarray:
         """Posterior mean of f at ``t_new (T,)`` -> (T,d): Aᵀ K⁻¹ D* (A without noise)."""
-        return rbf_kernel(t_new, self.times, self.lam) @ self._alpha
+        return self._kernel(t_new, self.times) @ self._alpha
 
     def covariance(self, t_new) -> np.ndarray:
         """Posterior covariance of f at ``t_new (T,)`` -> (T,T): k(t',t') − Aᵀ K⁻¹ A."""
         t_new = np.asarray(t_new, dtype=float).reshape(-1)
-        v = solve_triangular(self._chol, rbf_kernel(self.times, t_new, self.lam), lower=True,
-                             check_finite=False)
-        return rbf_kernel(t_new, t_new, self.lam) - v.T @ v
+        v = solve_triangular(self._chol, self._kernel(self.times, t_new), lower=True, check_finite=False)
+        return self._kernel(t_new, t_new) - v.T @ v
 
     def sample(self, t_new, rng=None, size: int | None = None) -> np.ndarray:
         """A draw of f at ``t_new (T,)`` -> (T,d) (or (size,T,d)); seeded by ``rng``."""

@@ -31,7 +31,8 @@ import numpy as np
 __all__ = [
     "SMOOTHING_INITIAL", "SMOOTHING_TRANSITION", "SMOOTHING_MUSIC",
     "HmmCounts", "HmmTables", "count_sequences", "tables_from_counts",
-    "log_normalize_counts", "music_emission", "viterbi", "sequence_log_probability",
+    "log_normalize_counts", "music_emission", "viterbi", "varied_viterbi", "balanced_speed_path",
+    "sequence_log_probability",
 ]
 
 #: Additive smoothing (pseudo-counts per cell).  Transitions and P(z|v) are
@@ -192,6 +193,102 @@ def viterbi(log_initial: np.ndarray, log_transition: np.ndarray,
     for n in range(N - 1, 0, -1):
         path[n - 1] = back[n, path[n]]
     return path, float(score[path[-1]])
+
+
+def varied_viterbi(log_initial: np.ndarray, log_transition: np.ndarray, log_emission: np.ndarray, *,
+                   no_repeat: int = 8, repeat_cost: float = 4.0, horizon: int = 4,
+                   allowed: np.ndarray | None = None) -> np.ndarray:
+    """The most likely state sequence with a cost on recurring states, by receding-horizon Viterbi.
+
+    Plain Viterbi (:func:`viterbi`) returns the single most probable path, and when
+    the emissions hardly tell bars apart (a song unlike the training music) that
+    path is the chain's most probable cycle: a vocabulary that repeats itself, or a
+    few that follow each other, over and over.  Here a state that the path used in
+    the last ``no_repeat`` bars costs ``repeat_cost`` nats more.  Bar n takes the
+    first state of the best path from bar n − 1's state over bars n .. n + H − 1
+    (H = ``horizon``) with the states of bars n − ``no_repeat`` .. n − 1 penalised,
+    plus, from bar n + H − 1 on, the best unpenalised continuation to the song's end
+    (one backward Viterbi pass gives it for every bar and state).  Evidence stronger
+    than the cost (music that asks for the same move again) still repeats a state.
+    ``no_repeat`` = 0 gives :func:`viterbi`'s path.
+
+    Args:
+        log_initial: (K,).  log_transition: (K, K) ``[from, to]``.  log_emission: (N, K).
+        allowed: (K,) bool, the states the path may use (default all; at least one).
+
+    Returns:
+        path (N,) int64.  Deterministic (ties go to the lowest state index).
+    """
+    log_emission = np.asarray(log_emission, dtype=float)
+    n_bars, k = log_emission.shape
+    allowed = np.ones(k, dtype=bool) if allowed is None else np.asarray(allowed, dtype=bool)
+    if allowed.shape != (k,) or not np.any(allowed):
+        raise ValueError(f"allowed must be ({k},) with at least one state")
+    states = np.flatnonzero(allowed)              # decode over the allowed states only
+    log_initial = np.asarray(log_initial, dtype=float)[states]
+    log_transition = np.asarray(log_transition, dtype=float)[np.ix_(states, states)]
+    emission = log_emission[:, states]
+    k = states.size
+    to_go = np.zeros((n_bars, k))                 # best continuation after bar n from each state
+    for n in range(n_bars - 2, -1, -1):
+        to_go[n] = np.max(log_transition + (emission[n + 1] + to_go[n + 1])[None, :], axis=1)
+    path = np.empty(n_bars, dtype=np.int64)
+    cols = np.arange(k)
+    for n in range(n_bars):
+        e = emission[n:n + min(horizon, n_bars - n)].copy()
+        if no_repeat > 0 and n > 0:
+            e[:, np.unique(path[max(0, n - no_repeat):n])] -= repeat_cost
+        score = (log_initial if n == 0 else log_transition[path[n - 1]]) + e[0]
+        first = cols
+        for h in range(1, e.shape[0]):
+            cand = score[:, None] + log_transition
+            best = np.argmax(cand, axis=0)
+            score = cand[best, cols] + e[h]
+            first = first[best]
+        path[n] = first[int(np.argmax(score + to_go[n + e.shape[0] - 1]))]
+    return states[path]
+
+
+def balanced_speed_path(decode, log_speed: np.ndarray, target_log_speed: float, tolerance: float, *,
+                        max_tilt: float = 20.0, iterations: int = 12) -> tuple[np.ndarray, float]:
+    """A decoded path whose mean speed lies within ``tolerance`` of the target, by tilting.
+
+    ``decode(tilt (N, K)) -> path (N,)`` decodes with ``tilt`` added to the emission;
+    ``log_speed (N, K)`` is the log speed (units / s) each state would move at in each
+    bar.  The tilt is μ · log_speed: μ > 0 favours livelier states, μ < 0 calmer ones.
+    With μ = 0 the decoder's own path is kept when its mean speed (the mean of the
+    chosen states' speeds) is within ``tolerance`` (in log) of ``exp(target_log_speed)``;
+    otherwise μ is found by bisection to bring it to the nearer edge of that band, so
+    the dance as a whole moves like real dances while each bar still follows the music.
+
+    Returns:
+        (path (N,), μ).
+    """
+    log_speed = np.asarray(log_speed, dtype=float)
+    rows = np.arange(log_speed.shape[0])
+
+    def off_target(path) -> float:          # log of the path's mean speed minus the target
+        return float(np.log(np.mean(np.exp(log_speed[rows, path])))) - target_log_speed
+
+    path = decode(np.zeros_like(log_speed))
+    error = off_target(path)
+    if abs(error) <= tolerance or log_speed.shape[0] == 0:
+        return path, 0.0
+    goal = np.sign(error) * tolerance                  # the nearer edge of the band
+    lo, hi = (-max_tilt, 0.0) if error > 0 else (0.0, max_tilt)
+    best = (abs(error) - tolerance, path, 0.0)         # (distance outside the band, path, μ)
+    for _ in range(iterations):
+        mu = 0.5 * (lo + hi)
+        candidate = decode(mu * log_speed)
+        err = off_target(candidate)
+        outside = max(abs(err) - tolerance, 0.0)
+        if outside < best[0] or (outside == 0.0 and abs(mu) < abs(best[2])):
+            best = (outside, candidate, mu)
+        if err > goal:
+            hi = mu
+        else:
+            lo = mu
+    return best[1], best[2]
 
 
 def sequence_log_probability(path: Iterable[int], log_initial: np.ndarray,

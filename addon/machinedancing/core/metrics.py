@@ -62,7 +62,7 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = [
-    "BEAT_SIGMA_S", "FACT_ORDER_S", "BAILANDO_SMOOTH_S", "CONTACT_HEIGHT", "CONTACT_SPEED",
+    "BEAT_SIGMA_S", "COPY_DISTANCE", "FACT_ORDER_S", "BAILANDO_SMOOTH_S", "CONTACT_HEIGHT", "CONTACT_SPEED",
     "KINETIC_JOINTS", "GEOMETRIC_FEATURES", "SOLE_JOINTS",
     "body_joint_indices", "joint_speed", "speed_times",
     "motion_beats_fact", "motion_beats_bailando", "alignment_over", "beat_alignment_fact",
@@ -83,6 +83,9 @@ BAILANDO_SMOOTH_S = 5.0 / 60.0
 CONTACT_HEIGHT = 0.5
 #: ... and slow while its 3-D speed is at most this (MMD units / s, 12.5 ≈ 1 m/s).
 CONTACT_SPEED = 12.5
+#: A window nearer than this (MMD units, mean joint distance after centring; ≈ 4 mm) to
+#: another is a copy of it.
+COPY_DISTANCE = 0.05
 #: The sole points: (bone name, rest height above the floor in MMD units).
 SOLE_JOINTS = (("左足首", 1.34), ("右足首", 1.34), ("左つま先", 0.0), ("右つま先", 0.0))
 #: Joints of the kinetic features.

@@ -4,7 +4,7 @@
 What a model holds (everything generation needs, nothing per training window):
 
 - the shared window grid ``GRID_T (S,)``;
-- the dance vocabularies v (K): per vocabulary θ = (log σ², log λ), the window
+- the dance vocabularies v (K): per vocabulary θ = (log σ², log λ, log a²), the window
   count M and the mean window ȳ (S, 79) of its standardised windows: the GP
   posterior depends on the data only through (M, ȳ) (``gp.GridPosterior``);
 - the music clusters z (Kz): the same for standardised (S, 32) feature windows;
@@ -61,7 +61,9 @@ __all__ = [
 ]
 
 FORMAT_NAME = "machinedancing-model"
-FORMAT_VERSION = 1
+#: 2: bounded noise, vocabularies split until they move, the speed target (``speed_target``)
+#: and the generation settings in the metadata; 1: the first format (no longer read).
+FORMAT_VERSION = 2
 
 #: Floors of the per-dimension standard deviation: centre position (MMD units,
 #: 0.1 ≈ 8 mm), quaternion components (0.01 ≈ 1.1° of rotation), music features
@@ -71,6 +73,32 @@ STD_FLOOR_QUATERNION = 0.01
 STD_FLOOR_MUSIC = 1e-3
 
 MUSIC_DIM = 32
+#: Two training windows this close (mean squared difference per standardised element)
+#: are one window danced twice: choreography copied and pasted in the editor.  The
+#: vocabularies see it once (a vocabulary of two copies would generate a copy); the
+#: HMM still counts every bar.
+DUPLICATE_MSE = 0.03
+#: Generation never uses a vocabulary of fewer unique windows than this: a
+#: vocabulary of one window generates (almost) that window, a copy.
+MIN_GENERATED_MEMBERS = 2
+#: A vocabulary of at most this many windows whose mean is a copy of one of them (two
+#: near-identical windows, say) is not generated; in a larger one the mean passing close
+#: to one member is a move several windows agree on.
+COPY_CHECK_MAX_MEMBERS = 3
+#: Generation: a vocabulary used in the last NO_REPEAT_BARS bars costs REPEAT_COST nats
+#: more (``hmm.varied_viterbi``), looking VITERBI_HORIZON bars ahead.  3 nats outweighs
+#: what makes a path cycle (an observed transition is about 2.4 nats more likely than an
+#: unobserved one, a vocabulary that follows itself 1.6 nats more than others) but not
+#: music that clearly asks for the same move (a music cluster seen with one vocabulary
+#: 15 times and never with another: 5 nats).  32 bars: a move comes back after a
+#: chorus, not within one (8 bars gave cycles of 9-15 vocabularies over a 3-minute song,
+#: 32 bars 35-46 distinct vocabularies per song).
+NO_REPEAT_BARS = 32
+REPEAT_COST = 3.0
+VITERBI_HORIZON = 4
+#: Generation keeps the dance's mean upper-body speed within this factor (in log) of the
+#: training windows' mean speed, at the song's own tempo (``hmm.balanced_speed_path``).
+SPEED_TOLERANCE = math.log(1.2)
 #: Music standardisation blocks: MFCC 1..16 and ΔMFCC 1..16 each share one spread.
 MUSIC_BLOCKS = (slice(0, 16), slice(16, 32))
 #: How music feature windows are standardised before the music GPs see them:
@@ -217,15 +245,22 @@ class GpClusters:
     """K GP clusters on the shared grid, by their sufficient statistics.
 
     Attributes:
-        theta: (K, 2) float64 (log σ², log λ).
+        theta: (K, 3) float64 (log σ², log λ, log a²).
         count: (K,) int64 windows per cluster (≥ 1).
         mean_window: (K, S, d) mean standardised window ȳ.
+        generated: (K,) bool, the vocabularies generation may use (dance vocabularies:
+            :func:`copy_free_vocabularies`); None for music clusters.
+        spread: (K,) the members' variance about their mean per element (unbiased; 0 for
+            one member): how much the windows of a vocabulary differ.  None: unknown (0).
     """
 
     theta: np.ndarray
     count: np.ndarray
     mean_window: np.ndarray
+    generated: np.ndarray | None = None
+    spread: np.ndarray | None = None
     _posteriors: list | None = field(default=None, repr=False, compare=False)
+    _variation_posteriors: dict = field(default_factory=dict, repr=False, compare=False)
 
     @property
     def num_clusters(self) -> int:
@@ -243,12 +278,30 @@ class GpClusters:
                                               self.theta[k]) for k in range(self.num_clusters)]
         return self._posteriors
 
+    def variation_posterior(self, grid_t: np.ndarray, k: int):
+        """The posterior of cluster ``k``'s f for drawing variations: the members' own spread
+        (:attr:`spread`) as their noise where it exceeds the fitted σ², so a draw differs
+        from the mean as much as the members' disagreement leaves f uncertain (σ²/M),
+        not as little as the noise bound says."""
+        k = int(k)
+        if k not in self._variation_posteriors:
+            from .gp import GridPosterior
+            theta = self.theta[k].copy()
+            if self.spread is not None:
+                theta[0] = max(theta[0], math.log(max(float(self.spread[k]), 1e-12)))
+            self._variation_posteriors[k] = GridPosterior(grid_t, self.mean_window[k].astype(float),
+                                                          int(self.count[k]), theta)
+        return self._variation_posteriors[k]
+
     def log_predictive(self, grid_t: np.ndarray, windows: np.ndarray) -> np.ndarray:
         """Predictive log density of standardised windows ``(N, S, d)`` under each cluster: (N, K)."""
+        from .gp import log_predictive_many, window_grams
+
         posts = self.posteriors(grid_t)
         if windows.shape[0] == 0:
             return np.zeros((0, self.num_clusters))
-        return np.stack([p.log_predictive(windows) for p in posts], axis=1)
+        windows = np.asarray(windows, dtype=float)
+        return log_predictive_many(posts, windows, window_grams(windows))
 
 
 def _clusters_from_vocabulary(vocabulary, windows: np.ndarray, grid_t: np.ndarray
@@ -256,17 +309,22 @@ def _clusters_from_vocabulary(vocabulary, windows: np.ndarray, grid_t: np.ndarra
     """Non-empty clusters of a fitted ``vocabulary.Vocabulary``, relabelled 0..K-1.
 
     Returns the clusters and the (N,) labels of ``windows`` in the new numbering.
-    The sufficient statistics are recomputed from the windows and the labels, so
-    they match the labels exactly.
+    The sufficient statistics are recomputed from the windows (shifted as the
+    vocabulary registered them) and the labels, so they match the labels exactly.
     """
     labels = np.asarray(vocabulary.labels, dtype=np.int64)
+    if getattr(vocabulary, "shifts", None) is not None:          # registered members (vocabulary_energy)
+        from .vocabulary_energy import shift_windows
+        windows = shift_windows(windows, vocabulary.shifts)
     thetas = np.asarray(_vocab_thetas(vocabulary), dtype=float)
     used = np.unique(labels)
     new = np.full(max(int(labels.max()) + 1, thetas.shape[0]), -1, dtype=np.int64)
     new[used] = np.arange(used.size)
     counts = np.array([np.sum(labels == u) for u in used], dtype=np.int64)
     means = np.stack([windows[labels == u].mean(axis=0) for u in used])
-    return GpClusters(thetas[used], counts, means), new[labels]
+    spread = np.array([np.mean((windows[labels == u] - m) ** 2) * c / max(c - 1, 1)
+                       for u, m, c in zip(used, means, counts)])
+    return GpClusters(thetas[used], counts, means, spread=spread), new[labels]
 
 
 def _vocab_thetas(vocabulary) -> np.ndarray:
@@ -286,6 +344,8 @@ class TrainingDance:
         pose_windows: (N, S, 79) raw poses on the window grid (MMD units, quaternions).
         music_windows: (N, S, 32) raw feature windows, or None for a dance without audio.
         info: free-form facts for the training summary (grid source, tempo, ...).
+        bar_seconds: (N,) duration of each window's bar in seconds (for the speed prior), or
+            None to take it from ``info["tempo_bpm"]`` (4/4), or to leave the dance out of it.
     """
 
     name: str
@@ -293,12 +353,23 @@ class TrainingDance:
     pose_windows: np.ndarray
     music_windows: np.ndarray | None = None
     info: dict = field(default_factory=dict)
+    bar_seconds: np.ndarray | None = None
+
+    def window_bar_seconds(self) -> np.ndarray | None:
+        """(N,) seconds per bar of the windows, or None when unknown."""
+        if self.bar_seconds is not None:
+            return np.asarray(self.bar_seconds, dtype=float)
+        bpm = self.info.get("tempo_bpm") if self.info else None
+        if bpm:
+            return np.full(self.pose_windows.shape[0], 240.0 / float(bpm))
+        return None
 
 
 def fit_model(dances: Sequence[TrainingDance], grid_t: np.ndarray, *, n_vocab: int | None = None,
               n_music: int | None = None, seed: int = 0, progress: Progress | None = None,
               data_terms: str = DATA_TERMS_UNKNOWN, feature_settings: dict | None = None,
-              extra_summary: dict | None = None, music_normalisation: str = "song-mean") -> "Model":
+              extra_summary: dict | None = None, music_normalisation: str = "song-mean",
+              min_energy_kept: float | None = None) -> "Model":
     """Fit vocabularies, music clusters and the HMM from training windows.
 
     Args:
@@ -306,8 +377,11 @@ def fit_model(dances: Sequence[TrainingDance], grid_t: np.ndarray, *, n_vocab: i
             one with music for the music side.
         grid_t: (S,) the shared window grid.
         n_vocab, n_music: K and Kz, or None to let ``vocabulary.fit_vocabulary`` choose.
+            ``n_vocab`` is the K hard EM starts from: vocabularies whose mean keeps
+            less than ``min_energy_kept`` of their members' energy are then split.
         seed: seeds the clusterings' initialisation (same seed, same model).
         progress: ``progress(fraction, message)``.
+        min_energy_kept: None = ``vocabulary_energy.MIN_ENERGY_KEPT``; 0 splits nothing.
 
     Raises:
         TrainingDataError: no windows, or no dance with music.
@@ -337,10 +411,24 @@ def fit_model(dances: Sequence[TrainingDance], grid_t: np.ndarray, *, n_vocab: i
     music_z = np.concatenate([normalise_music(d.music_windows, music_std, music_normalisation)
                               for d in with_music])
 
-    progress(0.0, f"dance vocabulary: clustering {dance_z.shape[0]} windows")
-    vocab_fit = fit_vocabulary(dance_z, grid_t, n_clusters=n_vocab, seed=seed,
-                               progress=_sub_progress(progress, 0.0, 0.75))
-    vocab, vocab_labels = _clusters_from_vocabulary(vocab_fit, dance_z, grid_t)
+    from .vocabulary_energy import MIN_ENERGY_KEPT
+
+    min_kept = MIN_ENERGY_KEPT if min_energy_kept is None else float(min_energy_kept)
+    original = first_copies(dance_z, DUPLICATE_MSE)
+    unique = np.flatnonzero(original == np.arange(original.size))
+    progress(0.0, f"dance vocabulary: clustering {unique.size} windows "
+                  f"({original.size - unique.size} copies of others set aside)")
+    k_start = None if n_vocab is None else min(int(n_vocab), unique.size)
+    vocab_fit = fit_vocabulary(dance_z[unique], grid_t, n_clusters=k_start, seed=seed,
+                               progress=_sub_progress(progress, 0.0, 0.75),
+                               min_energy_kept=min_kept if min_kept > 0 else None)
+    vocab, unique_labels = _clusters_from_vocabulary(vocab_fit, dance_z[unique], grid_t)
+    position = np.full(original.size, -1, dtype=np.int64)
+    position[unique] = np.arange(unique.size)
+    vocab_labels = unique_labels[position[original]]           # a copy takes its original's label
+    mean_log_speed = training_mean_log_speed(dances, grid_t)
+    speed_target = (np.array([0.0, 0.0]) if mean_log_speed is None          # no tempo known: no target
+                    else np.array([mean_log_speed, SPEED_TOLERANCE]))
     progress(0.75, f"music clusters: clustering {music_z.shape[0]} windows")
     music_fit = fit_vocabulary(music_z, grid_t, n_clusters=n_music, seed=seed,
                                progress=_sub_progress(progress, 0.75, 0.97))
@@ -378,6 +466,9 @@ def fit_model(dances: Sequence[TrainingDance], grid_t: np.ndarray, *, n_vocab: i
         "music_cluster_sizes": music_clusters.count.tolist(),
         "seed": int(seed),
         "n_vocab_requested": n_vocab,
+        "duplicate_windows": int(original.size - unique.size),
+        "energy_splits": int(vocab_fit.energy_splits),
+        "mean_speed_units_per_second": None if mean_log_speed is None else round(math.exp(mean_log_speed), 3),
         "n_music_requested": n_music,
         "training_log_predictive_per_window": vocab_ll / dance_z.shape[0],
         "training_seconds": round(time.perf_counter() - t0, 2),
@@ -401,16 +492,100 @@ def fit_model(dances: Sequence[TrainingDance], grid_t: np.ndarray, *, n_vocab: i
             "std_floor_music": STD_FLOOR_MUSIC},
         "smoothing": {"initial": smoothing[0], "transition": smoothing[1], "music_given_vocab": smoothing[2]},
         "music_normalisation": music_normalisation,
+        "vocabularies": {"noise_var_bounds": [gp_bounds_noise()[0], gp_bounds_noise()[1]],
+                         "min_energy_kept": min_kept, "duplicate_mse": DUPLICATE_MSE},
+        "generation": {"min_members": MIN_GENERATED_MEMBERS, "no_repeat_bars": NO_REPEAT_BARS,
+                       "repeat_cost": REPEAT_COST, "horizon_bars": VITERBI_HORIZON},
         "training": summary,
         "data_terms": data_terms,
     }
     progress(1.0, f"model: {vocab.num_clusters} vocabularies, {music_clusters.num_clusters} music clusters")
     model = Model(grid_t=grid_t, vocab=vocab, music=music_clusters, counts=counts, smoothing=smoothing,
                   quat_reference=reference, pose_standardizer=pose_std, music_standardizer=music_std,
-                  metadata=metadata)
+                  metadata=metadata, speed_target=speed_target)
     model.training_labels = TrainingLabels(tuple(d.name for d in dances), tuple(per_dance_vocab),
                                            tuple(per_dance_music))
+    model.vocab.generated = copy_free_vocabularies(model, poses[unique], unique_labels)
+    summary["generated_vocabularies"] = int(np.count_nonzero(model.vocab.generated))
     return model
+
+
+def copy_free_vocabularies(model: "Model", member_windows: np.ndarray, labels: np.ndarray) -> np.ndarray:
+    """(K,) bool: the vocabularies generation may use.
+
+    A vocabulary needs at least ``MIN_GENERATED_MEMBERS`` windows, and the mean window
+    (the posterior mean, in poses) of a small one (at most ``COPY_CHECK_MAX_MEMBERS``)
+    must not be a copy of one of its members: its joints
+    (centred as :func:`.metrics.window_distances` does) at least
+    :data:`.metrics.COPY_DISTANCE` from every member's, over the whole window and over
+    the part no neighbour blends into (``blend.SOLO_SPAN``).  ``member_windows (N, S, 79)``
+    are the raw training windows the vocabularies were fitted on, ``labels (N,)`` theirs.
+    """
+    from .metrics import COPY_DISTANCE, body_joint_indices, window_distances
+    from .skeleton import STANDARD
+
+    body = body_joint_indices(STANDARD)
+    out = model.vocab.count >= MIN_GENERATED_MEMBERS
+    s = model.grid_t.size
+
+    def joints(windows):
+        w = np.asarray(windows, dtype=float)
+        return STANDARD.joints_from_pose(w.reshape(-1, POSE_DIM)).reshape(w.shape[0], s, -1, 3)[:, :, body]
+
+    solo = (model.grid_t >= blend.SOLO_SPAN[0]) & (model.grid_t < blend.SOLO_SPAN[1])
+    for k in np.flatnonzero(out & (model.vocab.count <= COPY_CHECK_MAX_MEMBERS)):
+        mean = joints(model.window_poses(int(k), model.grid_t)[None])
+        members = joints(member_windows[labels == k])
+        nearest = min(window_distances(mean, members).min(),          # the whole window, and the
+                      window_distances(mean[:, solo], members[:, solo]).min())   # part played alone
+        out[k] = bool(nearest >= COPY_DISTANCE)
+    return out
+
+
+def gp_bounds_noise() -> tuple[float, float]:
+    """(σ²_min, σ²_max) of every GP fit (``gp.THETA_BOUNDS``)."""
+    from .gp import NOISE_VAR_MAX, NOISE_VAR_MIN
+    return NOISE_VAR_MIN, NOISE_VAR_MAX
+
+
+def first_copies(windows: np.ndarray, tol: float) -> np.ndarray:
+    """For each of ``windows (N, S, d)``, the first window it copies: (N,) int.
+
+    Window j copies an earlier window i when their mean squared difference per
+    element is below ``tol``; a window that copies nothing earlier maps to itself.
+    """
+    x = np.asarray(windows, dtype=float).reshape(np.shape(windows)[0], -1)
+    n, size = x.shape
+    sq = np.einsum("nf,nf->n", x, x)
+    out = np.arange(n)
+    for start in range(0, n, 256):                    # (256, N) blocks of the distance matrix
+        rows = slice(start, min(n, start + 256))
+        dist = (sq[rows, None] + sq[None, :] - 2.0 * x[rows] @ x.T) / size
+        for r, i in enumerate(range(rows.start, rows.stop)):
+            earlier = np.flatnonzero(dist[r, :i] < tol)
+            if earlier.size:
+                out[i] = out[earlier[0]]
+    return out
+
+
+def training_mean_log_speed(dances: Sequence[TrainingDance], grid_t: np.ndarray) -> float | None:
+    """log of the training windows' mean upper-body speed in units per second.
+
+    Each window's speed in units per bar (``energy.window_speed_per_bar``) over its bar's
+    duration; dances whose tempo is unknown are left out (all unknown: None).
+    """
+    from .energy import window_speed_per_bar
+
+    step = float(np.median(np.diff(grid_t)))
+    speeds = []
+    for d in dances:
+        seconds = d.window_bar_seconds()
+        if seconds is None or d.pose_windows.shape[0] == 0:
+            continue
+        speeds.append(window_speed_per_bar(d.pose_windows, step) / np.maximum(seconds, 1e-6))
+    if not speeds:
+        return None
+    return math.log(max(float(np.mean(np.concatenate(speeds))), 1e-3))
 
 
 @dataclass(frozen=True)
@@ -506,16 +681,19 @@ ARRAY_SPEC: dict[str, tuple[str, tuple]] = {
     "pose_std": ("f", ("D",)),
     "music_mean": ("f", ("Dm",)),
     "music_std": ("f", ("Dm",)),
-    "vocab_theta": ("f", ("K", 2)),
+    "vocab_theta": ("f", ("K", 3)),
     "vocab_count": ("i", ("K",)),
     "vocab_mean_window": ("f", ("K", "S", "D")),
-    "music_theta": ("f", ("Kz", 2)),
+    "vocab_generated": ("i", ("K",)),
+    "vocab_spread": ("f", ("K",)),
+    "music_theta": ("f", ("Kz", 3)),
     "music_count": ("i", ("Kz",)),
     "music_mean_window": ("f", ("Kz", "S", "Dm")),
     "occurrence_counts": ("f", ("K",)),
     "transition_counts": ("f", ("K", "K")),
     "cooccurrence_counts": ("f", ("K", "Kz")),
     "smoothing": ("f", (3,)),
+    "speed_target": ("f", (2,)),
 }
 #: Largest model file member we agree to read (bytes), so a tampered header cannot
 #: make us allocate gigabytes.
@@ -529,7 +707,8 @@ class Model:
 
     def __init__(self, *, grid_t, vocab: GpClusters, music: GpClusters, counts: hmm.HmmCounts,
                  smoothing, quat_reference, pose_standardizer: Standardizer,
-                 music_standardizer: Standardizer, metadata: dict, path: Path | None = None):
+                 music_standardizer: Standardizer, metadata: dict, path: Path | None = None,
+                 speed_target=None):
         self.grid_t = np.asarray(grid_t, dtype=float)
         self.vocab = vocab
         self.music = music
@@ -542,7 +721,16 @@ class Model:
         self.path = path
         self.training_labels: TrainingLabels | None = None
         self.music_normalisation = str(metadata.get("music_normalisation", "song-mean"))
+        #: (log of the training windows' mean upper-body speed in units / s, log tolerance);
+        #: tolerance 0: no target (no training dance had a known tempo)
+        self.speed_target = np.zeros(2) if speed_target is None else np.asarray(speed_target, dtype=float)
+        generation = metadata.get("generation", {}) if isinstance(metadata.get("generation"), dict) else {}
+        self.min_generated_members = int(generation.get("min_members", MIN_GENERATED_MEMBERS))
+        self.no_repeat_bars = int(generation.get("no_repeat_bars", NO_REPEAT_BARS))
+        self.viterbi_horizon = int(generation.get("horizon_bars", VITERBI_HORIZON))
+        self.repeat_cost = float(generation.get("repeat_cost", REPEAT_COST))
         self._tables: hmm.HmmTables | None = None
+        self._vocab_speed: np.ndarray | None = None
 
     # -- facts
     @property
@@ -607,26 +795,70 @@ class Model:
             out[i] = [p.log_predictive_at(t, z[i][inside[i]][None])[0] for p in posts]
         return out
 
-    def choose_vocabularies(self, music_windows: np.ndarray, inside: np.ndarray | None = None
-                            ) -> np.ndarray:
-        """Viterbi (eq. 13) over the song's bars: (N,) vocabulary per window."""
+    @property
+    def generated_vocabularies(self) -> np.ndarray:
+        """(K,) bool: the vocabularies generation may use (:func:`copy_free_vocabularies`);
+        all of them when none qualifies (a tiny model)."""
+        allowed = self.vocab.generated
+        if allowed is None:
+            allowed = self.vocab.count >= self.min_generated_members
+        allowed = np.asarray(allowed, dtype=bool)
+        return allowed if np.any(allowed) else np.ones_like(allowed)
+
+    @property
+    def vocabulary_speed_per_bar(self) -> np.ndarray:
+        """(K,) upper-body speed of each vocabulary's posterior-mean window, units per bar."""
+        if self._vocab_speed is None:
+            from .energy import window_speed_per_bar
+
+            windows = np.stack([self.window_poses(v, self.grid_t) for v in range(self.n_vocab)])
+            self._vocab_speed = window_speed_per_bar(windows, float(np.median(np.diff(self.grid_t))))
+        return self._vocab_speed
+
+    def choose_vocabularies(self, music_windows: np.ndarray, inside: np.ndarray | None = None,
+                            bar_seconds: np.ndarray | None = None) -> np.ndarray:
+        """The song's vocabulary per bar: (N,).
+
+        Viterbi (eq. 13) over the music emission (eq. 11), among the vocabularies of
+        :attr:`generated_vocabularies`, with a vocabulary used in the last
+        ``no_repeat_bars`` bars costing ``repeat_cost`` nats (``hmm.varied_viterbi``).
+        Given ``bar_seconds (N,)``, the song's tempo: if that path's mean speed (each
+        chosen vocabulary's speed per bar over its bar's duration) is outside the band
+        of :attr:`speed_target`, the emission is tilted towards livelier or calmer
+        vocabularies until it is inside (``hmm.balanced_speed_path``; a model trained
+        without any known tempo has no target).
+        """
         tables = self.tables
         emission = hmm.music_emission(self.music_log_likelihood(music_windows, inside),
                                       tables.log_music_given_vocab)
-        path, _ = hmm.viterbi(tables.log_initial, tables.log_transition, emission)
+        allowed = self.generated_vocabularies
+
+        def decode(tilt):
+            return hmm.varied_viterbi(tables.log_initial, tables.log_transition, emission + tilt,
+                                      no_repeat=self.no_repeat_bars, repeat_cost=self.repeat_cost,
+                                      horizon=self.viterbi_horizon, allowed=allowed)
+        if bar_seconds is None or not self.speed_target[1] > 0:
+            return decode(0.0)
+        seconds = np.maximum(np.asarray(bar_seconds, dtype=float), 1e-6)
+        log_speed = np.log(np.maximum(self.vocabulary_speed_per_bar, 1e-6))[None, :] - np.log(seconds)[:, None]
+        path, _ = hmm.balanced_speed_path(decode, log_speed, float(self.speed_target[0]),
+                                          float(self.speed_target[1]))
         return path
 
     def window_poses(self, vocab: int, t: np.ndarray, *, variation: float = 0.0,
                      rng: np.random.Generator | None = None) -> np.ndarray:
         """Poses of vocabulary ``vocab`` at normalised times ``t (T,)``: (T, 79), unit quaternions.
 
-        The posterior mean, plus ``variation`` × (a posterior sample − the mean) when
-        ``variation`` > 0 (``rng`` draws it).
+        The posterior mean, plus ``variation`` × (a draw of f − its mean) when ``variation``
+        > 0 (``rng`` draws it): a smooth function from the posterior of f with the members'
+        own spread as their noise (``GpClusters.variation_posterior``), never observation
+        noise.
         """
         post = self.vocab.posteriors(self.grid_t)[int(vocab)]
         z = post.mean(t)
         if variation > 0.0 and t.size:
-            z = z + variation * (post.sample(t, rng) - z)
+            wide = self.vocab.variation_posterior(self.grid_t, int(vocab))
+            z = z + variation * (wide.sample(t, rng) - wide.mean(t))
         pose = self.pose_standardizer.inverse(z)
         pose[:, 3:] = quat.normalize(pose[:, 3:].reshape(-1, len(POSE_ROTATION_BONES), 4)).reshape(pose.shape[0], -1)
         return pose
@@ -665,11 +897,10 @@ class Model:
         sample_times = window_times(grid, bars)
         inside = (sample_times >= 0.0) & (sample_times <= duration)
         lap("music windows")
-        tables = self.tables
-        emission = hmm.music_emission(self.music_log_likelihood(music, inside), tables.log_music_given_vocab)
-        lap("emissions")
-        path, _ = hmm.viterbi(tables.log_initial, tables.log_transition, emission)
-        lap("viterbi")
+        from .windows import bar_durations
+        bar_seconds = bar_durations(grid, bars)
+        path = self.choose_vocabularies(music, inside, bar_seconds)
+        lap("emissions + viterbi")
         progress(0.4, "dance windows")
         num_frames = int(math.floor(duration * fps + 1e-9)) + 1
         times = np.arange(num_frames) / fps
@@ -707,6 +938,10 @@ class Model:
             "vocab_theta": self.vocab.theta.astype(np.float64),
             "vocab_count": self.vocab.count.astype(np.int64),
             "vocab_mean_window": self.vocab.mean_window.astype(np.float32),
+            "vocab_generated": (np.ones(self.n_vocab) if self.vocab.generated is None
+                                else np.asarray(self.vocab.generated)).astype(np.int64),
+            "vocab_spread": (np.zeros(self.n_vocab) if self.vocab.spread is None
+                             else np.asarray(self.vocab.spread)).astype(np.float64),
             "music_theta": self.music.theta.astype(np.float64),
             "music_count": self.music.count.astype(np.int64),
             "music_mean_window": self.music.mean_window.astype(np.float32),
@@ -714,6 +949,7 @@ class Model:
             "transition_counts": self.counts.transition.astype(np.float64),
             "cooccurrence_counts": self.counts.cooccurrence.astype(np.float64),
             "smoothing": self.smoothing.astype(np.float64),
+            "speed_target": self.speed_target.astype(np.float64),
         }
 
     def save(self, path) -> None:
@@ -805,7 +1041,7 @@ def load_model(path) -> Model:
     if int(version) != FORMAT_VERSION:
         raise ModelFileError(f"{path}: model file format version {int(version)}, but this add-on reads "
                              f"version {FORMAT_VERSION}; retrain the model with this add-on "
-                             f"(python -m machinedancing train) or use a matching add-on version")
+                             f"(python -m machinedancing train) or use the bundled model")
     dims = {"S": GRID_T.size, "D": POSE_DIM, "Dm": MUSIC_DIM, "B": len(POSE_BONES), "R": len(POSE_ROTATION_BONES)}
     if "vocab_count" in arrays and arrays["vocab_count"].ndim == 1:
         dims["K"] = arrays["vocab_count"].shape[0]
@@ -853,6 +1089,8 @@ def load_model(path) -> Model:
             raise _fail(path, f"{name} must not be negative")
     if np.any(arrays["smoothing"] <= 0):
         raise _fail(path, "the smoothing constants must be positive")
+    if not 0.0 <= arrays["speed_target"][1] < 5.0 or abs(arrays["speed_target"][0]) > 10.0:
+        raise _fail(path, "its speed target is implausible")
     try:
         metadata = json.loads(str(arrays["metadata_json"]))
         if not isinstance(metadata, dict):
@@ -868,8 +1106,13 @@ def load_model(path) -> Model:
                 if k in features and features[k] != current[k]]
         if diff:
             raise _fail(path, f"it was trained with other audio feature settings ({', '.join(diff)})")
+    if np.any((arrays["vocab_generated"] != 0) & (arrays["vocab_generated"] != 1)):
+        raise _fail(path, "vocab_generated must hold 0 or 1 per vocabulary")
+    if np.any(arrays["vocab_spread"] < 0) or np.any(arrays["vocab_spread"] > _MAX_STANDARDISED):
+        raise _fail(path, "vocab_spread must be a plausible variance per vocabulary")
     vocab = GpClusters(arrays["vocab_theta"].astype(float), arrays["vocab_count"].astype(np.int64),
-                       arrays["vocab_mean_window"].astype(float))
+                       arrays["vocab_mean_window"].astype(float), arrays["vocab_generated"].astype(bool),
+                       arrays["vocab_spread"].astype(float))
     music = GpClusters(arrays["music_theta"].astype(float), arrays["music_count"].astype(np.int64),
                        arrays["music_mean_window"].astype(float))
     counts = hmm.HmmCounts(arrays["occurrence_counts"].astype(float), arrays["transition_counts"].astype(float),
@@ -879,4 +1122,4 @@ def load_model(path) -> Model:
                  pose_standardizer=Standardizer(arrays["pose_mean"].astype(float), arrays["pose_std"].astype(float)),
                  music_standardizer=Standardizer(arrays["music_mean"].astype(float),
                                                  arrays["music_std"].astype(float)),
-                 metadata=metadata, path=path)
+                 metadata=metadata, path=path, speed_target=arrays["speed_target"].astype(float))

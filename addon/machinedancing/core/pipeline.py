@@ -281,8 +281,11 @@ class DanceWindows:
         return np.asarray(bake_poses(self.motion, self.offset_frames + VMD_FPS * times), dtype=float)
 
     def training_dance(self) -> TrainingDance:
+        from .windows import bar_durations
+
         return TrainingDance(name=self.name, bars=self.bars, pose_windows=self.pose_windows,
-                             music_windows=self.music_windows, info=self.info)
+                             music_windows=self.music_windows, info=self.info,
+                             bar_seconds=bar_durations(self.grid, self.bars))
 
 
 def prepare_dance(spec, *, progress: Progress | None = None) -> TrainingDance:

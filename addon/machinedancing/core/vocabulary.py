@@ -91,14 +91,18 @@ class Vocabulary:
     """K GP vocabularies fitted to N windows on grid ``t (S,)``.
 
     ``labels (N,)`` cluster of each training window (0..K-1); ``thetas (K,2)`` per
-    cluster θ = (log σ², log λ); ``counts (K,)`` windows per cluster (all ≥ 1);
+    cluster θ = (log σ², log λ, log a²); ``counts (K,)`` windows per cluster (all ≥ 1);
     ``mean_windows (K,S,d)`` mean of each cluster's windows; ``residual_ss (K,)``
     Σ‖Y − ȳ‖² per cluster; ``log_likelihood`` Σ_k stacked marginal log-likelihood at
     θ_k (J without the labels' term); ``iterations`` hard-EM iterations run in all;
     ``converged`` whether the last run reached a fixed point; ``criterion`` "given"
     or "bic"; ``candidates (C,)`` and ``candidate_scores (C,)`` the K tried and their
     BIC (empty when K was given); ``requested_clusters`` the K asked for (or the
-    candidate chosen) before any cluster was dropped; ``split_merge_moves`` accepted.
+    candidate chosen) before any cluster was dropped; ``split_merge_moves`` accepted;
+    ``energy_splits`` clusters added by splitting vocabularies that kept too little energy;
+    ``shifts (N,)`` each window's time shift in its vocabulary's registration (grid samples,
+    ``vocabulary_energy.shift_windows``; None: not registered), ``mean_windows`` being the
+    means of the registered windows.
     """
 
     t: np.ndarray
@@ -115,6 +119,8 @@ class Vocabulary:
     candidate_scores: np.ndarray = field(default_factory=lambda: np.zeros(0))
     requested_clusters: int = 0
     split_merge_moves: int = 0
+    energy_splits: int = 0
+    shifts: np.ndarray | None = None
     _posteriors: dict = field(default_factory=dict, repr=False, compare=False)
 
     @property
@@ -143,9 +149,7 @@ class Vocabulary:
         """
         y = _check_windows(windows, self.t.shape[0], self.n_dims)
         grams = gp.window_grams(y)
-        out = np.empty((y.shape[0], self.n_clusters))
-        for k in range(self.n_clusters):
-            out[:, k] = self.posterior(k).log_predictive(y, grams)
+        out = gp.log_predictive_many([self.posterior(k) for k in range(self.n_clusters)], y, grams)
         if loo_labels is not None:
             loo_labels = np.asarray(loo_labels)
             if loo_labels.shape != (y.shape[0],):
@@ -165,17 +169,54 @@ class Vocabulary:
 
 
 def fit_vocabulary(windows, t, n_clusters: int | None = None, *, seed: int = 0, max_iter: int = 30,
-                   candidates=DEFAULT_CANDIDATES, progress=None) -> Vocabulary:
+                   candidates=DEFAULT_CANDIDATES, progress=None,
+                   min_energy_kept: float | None = None) -> Vocabulary:
     """Cluster ``windows (N,S,d)`` (standardised) on grid ``t (S,)`` into GP vocabularies.
 
     ``n_clusters``: K, or None to choose K by BIC over ``candidates`` (those ≤ N // 3,
-    at least one; increasing, stopping once BIC stops improving); ``seed`` fixes the k-means++ initialisation (same seed, same
-    result); ``max_iter`` caps the hard-EM iterations; ``progress(fraction, message)``
-    is called as the work advances.  Returns a :class:`Vocabulary`.
+    at least one; increasing, stopping once BIC stops improving); ``seed`` fixes the
+    k-means++ initialisation (same seed, same result); ``max_iter`` caps the hard-EM
+    iterations; ``progress(fraction, message)`` is called as the work advances.
+    ``min_energy_kept``: after hard EM, split every cluster whose posterior-mean window
+    keeps less than this fraction of its members' energy
+    (:func:`.vocabulary_energy.enforce_energy_kept`; the dance vocabularies use
+    ``MIN_ENERGY_KEPT``), so K may end above ``n_clusters``; None leaves hard EM's result.
+    Returns a :class:`Vocabulary`.
     """
     with gp.single_threaded_blas():   # S×S work: one BLAS thread is faster
-        return _fit_vocabulary(windows, t, n_clusters, seed=seed, max_iter=max_iter,
-                               candidates=candidates, progress=progress)
+        vocab = _fit_vocabulary(windows, t, n_clusters, seed=seed, max_iter=max_iter,
+                                candidates=candidates, progress=progress)
+        if min_energy_kept is not None:
+            vocab = _split_still_vocabularies(vocab, np.asarray(windows, dtype=float), min_energy_kept)
+        return vocab
+
+
+def _split_still_vocabularies(vocab: Vocabulary, y: np.ndarray, min_kept: float) -> Vocabulary:
+    """``vocab`` with every cluster that keeps too little energy split (θ refitted)."""
+    from .vocabulary_energy import enforce_energy_kept
+
+    def fit_theta(members):
+        stats = gp.GridStatistics.from_windows(members, vocab.t)
+        return gp.fit_theta_grid(stats, starts=(_data_start(stats),)).theta
+
+    from .vocabulary_energy import shift_windows
+
+    labels, judged, shifts = enforce_energy_kept(y, vocab.t, vocab.labels, fit_theta, min_kept=min_kept)
+    k = int(labels.max()) + 1
+    # every cluster fits its own θ now, pairs and single windows too: a vocabulary of a
+    # move is as smooth as its own mean, not as the median cluster (σ² stays bounded);
+    # clusters of two or more keep the θ they were judged at, on their registered members
+    registered = shift_windows(y, shifts)
+    state = _ClusterState(registered, vocab.t, labels, k, judged, min_fit=1)
+    return Vocabulary(
+        t=vocab.t, labels=labels, thetas=state.thetas.copy(),
+        counts=np.array([st.count for st in state.stats], dtype=np.int64),
+        mean_windows=np.stack([st.mean_window for st in state.stats]),
+        residual_ss=np.array([st.residual_ss for st in state.stats]),
+        log_likelihood=float(np.sum(state.log_likelihoods)), iterations=vocab.iterations,
+        converged=vocab.converged, criterion=vocab.criterion, candidates=vocab.candidates,
+        candidate_scores=vocab.candidate_scores, requested_clusters=vocab.requested_clusters,
+        split_merge_moves=vocab.split_merge_moves, energy_splits=k - vocab.n_clusters, shifts=shifts)
 
 
 def _fit_vocabulary(windows, t, n_clusters, *, seed, max_iter, candidates, progress) -> Vocabulary:
@@ -280,12 +321,15 @@ def _initial_labels(y, k, seed) -> np.ndarray:
     return best[0]
 
 
-def _data_start(stats: gp.GridStatistics) -> tuple[float, float]:
-    """A start for θ from the data: σ² the within-cluster variance, lengthscale 0.2 bar."""
+def _data_start(stats: gp.GridStatistics) -> tuple[float, float, float]:
+    """A start for θ from the data: σ² the within-cluster variance, lengthscale 0.2 bar,
+    a² the mean square of the cluster's mean window."""
     s, d = stats.mean_window.shape
     var = stats.residual_ss / max(1, (stats.count - 1) * s * d)
-    lo, hi = gp.THETA_BOUNDS[0]
-    return (float(np.clip(math.log(max(var, 1e-12)), lo, hi)), math.log(25.0))
+    signal = float(np.mean(stats.mean_window ** 2))
+    (lo, hi), _, (alo, ahi) = gp.THETA_BOUNDS
+    return (float(np.clip(math.log(max(var, 1e-12)), lo, hi)), math.log(25.0),
+            float(np.clip(math.log(max(signal, 1e-12)), alo, ahi)))
 
 
 def _principal_coordinates(x, n_components: int) -> np.ndarray:
@@ -310,18 +354,18 @@ def _principal_coordinates(x, n_components: int) -> np.ndarray:
 class _ClusterState:
     """Statistics and θ of the clusters for one labelling."""
 
-    def __init__(self, y, t, labels, k, previous_thetas=None):
+    def __init__(self, y, t, labels, k, previous_thetas=None, min_fit: int = MIN_FIT_COUNT):
         self.k = k
         self.stats = []
         fitted = np.full(k, False)
-        self.thetas = np.zeros((k, 2))
+        self.thetas = np.zeros((k, gp.THETA_SIZE))
         self.log_likelihoods = np.zeros(k)
         for j in range(k):
             members = y[labels == j]
             self.stats.append(gp.GridStatistics.from_windows(members, t))
         for j in range(k):
             st = self.stats[j]
-            if st.count >= MIN_FIT_COUNT:
+            if st.count >= min_fit:
                 if previous_thetas is not None and np.all(np.isfinite(previous_thetas[j])):
                     start = tuple(previous_thetas[j])               # warm start in later iterations
                 else:
@@ -343,9 +387,8 @@ class _ClusterState:
 
 def _scores(y, grams, labels, posteriors) -> np.ndarray:
     """(N,K) predictive log densities; each window's own cluster leave-one-out."""
-    out = np.empty((y.shape[0], len(posteriors)))
+    out = gp.log_predictive_many(posteriors, y, grams)
     for j, post in enumerate(posteriors):
-        out[:, j] = post.log_predictive(y, grams)
         idx = np.flatnonzero(labels == j)
         if idx.size:
             out[idx, j] = post.log_predictive_loo(y[idx], grams[idx])
@@ -412,7 +455,7 @@ def _hard_em(y, t, k, seed, max_iter, report) -> Vocabulary:
         if proposal is None:
             break
         k_new = int(proposal[0].max()) + 1
-        thetas = np.vstack([state.thetas, np.full((k_new - k, 2), np.nan)])
+        thetas = np.vstack([state.thetas, np.full((k_new - k, gp.THETA_SIZE), np.nan)])
         reseeds_new = np.concatenate([reseeds, np.zeros(k_new - k, dtype=int)])
         thetas[list(proposal[1])] = np.nan      # changed clusters start their θ afresh
         result = _em_run(y, t, grams, proposal[0], k_new, thetas, reseeds_new, max_iter, report,

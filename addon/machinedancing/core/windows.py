@@ -53,6 +53,12 @@ def window_times(grid: BeatGrid, bars, t=GRID_T) -> np.ndarray:
     return grid.position_to_time(bars[:, None] + np.asarray(t, dtype=float)[None, :])
 
 
+def bar_durations(grid: BeatGrid, bars) -> np.ndarray:
+    """(N,) seconds from the start of each of ``bars (N,)`` to the next bar line on ``grid``."""
+    bars = np.asarray(bars, dtype=float).reshape(-1)
+    return np.asarray(grid.position_to_time(bars + 1.0) - grid.position_to_time(bars), dtype=float)
+
+
 def window_vmd_frames(grid: BeatGrid, bars, *, fps: float = 30.0, offset_frames: float = 0.0,
                   t=GRID_T) -> np.ndarray:
     """(N, S) fractional VMD frames of the grid samples: ``offset_frames + fps * window_times``.

@@ -1,0 +1,171 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Vocabularies that are moves: split any cluster whose mean window does not move.
+
+A vocabulary generates its GP posterior mean window.  When its members do not
+dance the same move, their motions cancel in the mean (two unrelated windows
+keep about half of their energy, M of them about 1/M: see :mod:`.energy`) and the
+vocabulary generates a near-still pose however much its members moved.  Hard EM
+cannot see this: its predictive densities reward being near a cluster's mean,
+and a mean of different moves is near many windows.
+
+:func:`enforce_energy_kept` therefore splits, after hard EM, every cluster whose
+posterior-mean window keeps less than ``min_kept`` of its members' mean energy,
+until none does.  A split cuts the cluster in two by its members' *motion* (the
+steps between grid samples, so the pose a move stands in does not matter): a
+2-means on the stepped windows seeded by the two members whose motions agree
+least.  A window whose motion agrees with no other member's ends up alone: a
+vocabulary of one, which generation never uses (its mean would be a copy of it;
+see ``model``), rather than a still mean shared by many.
+
+Members that dance the same move a little early or late still cancel each
+other's accents: a move with three accents per bar danced 1/16 bar off keeps
+only about 60 % of its energy in the plain mean.  So a cluster's members are
+first **registered in time** (:func:`register_members`): each is shifted by a
+whole number of grid samples, at most :data:`MAX_SHIFT_SAMPLES` (1/16 bar), to
+the shift that best matches the others' mean, the shifts centred on zero.  The
+vocabulary's GP is fitted to the registered windows; generation plays it on the
+song's own beats (the mean shift, zero).
+
+Shapes: N windows, S grid samples, d dims, K clusters, M members.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from . import gp
+from .energy import window_energy
+
+__all__ = ["MIN_ENERGY_KEPT", "MAX_SHIFT_SAMPLES", "shift_windows", "register_members",
+           "posterior_energy_kept", "mean_energy_kept", "split_by_motion", "enforce_energy_kept"]
+
+#: Every vocabulary of two or more windows keeps at least this fraction of its
+#: members' mean energy in its posterior-mean window (two windows whose motions are
+#: unrelated keep about half).
+MIN_ENERGY_KEPT = 0.5
+_LLOYD_STEPS = 10
+#: Largest time shift of a member in registration, in grid samples (2 × 1/32 bar).
+MAX_SHIFT_SAMPLES = 2
+_REGISTRATION_ROUNDS = 3
+
+
+def shift_windows(windows, shifts) -> np.ndarray:
+    """``windows (M,S,d)`` played ``shifts (M,)`` grid samples later (int; the edge sample is
+    held where a shift runs past the window): out[m, s] = windows[m, clip(s − shift_m)]."""
+    w = np.asarray(windows, dtype=float)
+    shifts = np.asarray(shifts, dtype=np.int64).reshape(-1)
+    s = w.shape[1]
+    index = np.clip(np.arange(s)[None, :] - shifts[:, None], 0, s - 1)          # (M, S)
+    return np.take_along_axis(w, index[:, :, None], axis=1)
+
+
+def register_members(members, *, max_shift: int = MAX_SHIFT_SAMPLES) -> tuple[np.ndarray, np.ndarray]:
+    """Align ``members (M,S,d)`` in time: (registered (M,S,d), shifts (M,) int samples).
+
+    Each round, every member takes the shift in −max_shift..max_shift that brings it
+    closest (squared distance over the samples no shift runs past) to the mean of the
+    others as registered so far; the shifts are then centred (their median subtracted,
+    so the vocabulary stays on the beat).  One member, or ``max_shift`` 0: unchanged.
+    """
+    y = np.asarray(members, dtype=float)
+    m, s, _ = y.shape
+    shifts = np.zeros(m, dtype=np.int64)
+    if m < 2 or max_shift <= 0:
+        return y.copy(), shifts
+    inner = slice(max_shift, s - max_shift)
+    candidates = np.arange(-max_shift, max_shift + 1)
+    # every member at every candidate shift: (C, M, S, d)
+    moved = np.stack([shift_windows(y, np.full(m, c)) for c in candidates])
+    for _ in range(_REGISTRATION_ROUNDS):
+        current = moved[shifts + max_shift, np.arange(m)]                          # (M, S, d)
+        total = current.sum(axis=0)
+        others = (total[None] - current) / (m - 1)                                 # (M, S, d)
+        cost = np.sum((moved[:, :, inner] - others[None, :, inner]) ** 2, axis=(2, 3))   # (C, M)
+        new = candidates[np.argmin(cost, axis=0)]
+        new = np.clip(new - int(np.round(np.median(new))), -max_shift, max_shift)
+        if np.array_equal(new, shifts):
+            break
+        shifts = new
+    return moved[shifts + max_shift, np.arange(m)], shifts
+
+
+def posterior_energy_kept(members, t, theta) -> float:
+    """Energy of the posterior-mean window of ``members (M,S,d)`` at θ over their mean energy."""
+    post = gp.GridPosterior.from_windows(members, t, theta)
+    return float(window_energy(post.mean_window_posterior()) / max(float(np.mean(window_energy(members))), 1e-12))
+
+
+def mean_energy_kept(members) -> float:
+    """Energy of the mean of ``members (M,S,d)`` over their mean energy (1 for one member).
+
+    The posterior mean of f is this mean shrunk by at most σ²/M (``gp.NOISE_VAR_MAX``) and
+    smoothed at the cluster's own lengthscale, which the θ refitted after a split sets.
+    """
+    members = np.asarray(members, dtype=float)
+    return float(window_energy(members.mean(axis=0)) / max(float(np.mean(window_energy(members))), 1e-12))
+
+
+def split_by_motion(members) -> np.ndarray:
+    """Cut ``members (M,S,d)`` (M ≥ 2) in two by motion -> (M,) bool (True: the second part).
+
+    2-means on the flattened steps Δ (M, (S−1)·d), seeded by the pair with the least
+    inner product of steps (the two motions that agree least); both parts non-empty.
+    """
+    m = members.shape[0]
+    steps = np.diff(np.asarray(members, dtype=float), axis=1).reshape(m, -1)
+    gram = steps @ steps.T
+    a, b = np.unravel_index(int(np.argmin(gram + np.diag(np.full(m, np.inf)))), gram.shape)
+    centre_a, centre_b = steps[a].copy(), steps[b].copy()
+    side = np.zeros(m, dtype=bool)
+    for _ in range(_LLOYD_STEPS):
+        new = (steps @ centre_b - 0.5 * centre_b @ centre_b) > (steps @ centre_a - 0.5 * centre_a @ centre_a)
+        new[a], new[b] = False, True
+        if np.array_equal(new, side):
+            break
+        side = new
+        centre_a, centre_b = steps[~side].mean(axis=0), steps[side].mean(axis=0)
+    return side
+
+
+def enforce_energy_kept(windows, t, labels, fit_theta, *, min_kept: float = MIN_ENERGY_KEPT):
+    """Register every cluster's members and split clusters until the posterior-mean
+    window of every cluster of ≥ 2 keeps ``min_kept`` of its registered members' mean
+    energy (:func:`register_members`, :func:`posterior_energy_kept`).
+
+    Args:
+        windows: (N, S, d) standardised windows.
+        t: (S,) the grid.
+        labels: (N,) cluster of each window, 0..K-1, every cluster non-empty.
+        fit_theta: ``members (M,S,d) -> θ`` the hyperparameters a cluster of these
+            members gets (each part of a split is judged at its own θ).
+
+    Returns:
+        (labels (N,), thetas (K', 3), shifts (N,)): the new labels 0..K'-1 (old clusters
+        keep their index, new ones are appended), the θ every cluster of ≥ 2 was judged at
+        (NaN rows for clusters of one, which are not judged) and every window's shift in
+        its cluster's registration (grid samples, :func:`shift_windows`).
+    """
+    y = np.asarray(windows, dtype=float)
+    labels = np.asarray(labels, dtype=np.int64).copy()
+    shifts = np.zeros(labels.size, dtype=np.int64)
+    k0 = int(labels.max()) + 1
+    thetas: list = [None] * k0
+    queue = list(range(k0))
+    while queue:
+        k = queue.pop()
+        idx = np.flatnonzero(labels == k)
+        shifts[idx] = 0
+        if idx.size < 2:
+            continue
+        registered, shifts[idx] = register_members(y[idx])
+        thetas[k] = np.asarray(fit_theta(registered), dtype=float)
+        if posterior_energy_kept(registered, t, thetas[k]) >= min_kept:
+            continue
+        side = split_by_motion(y[idx])
+        labels[idx[side]] = len(thetas)
+        thetas.append(None)
+        queue.extend([k, len(thetas) - 1])
+    out = np.full((len(thetas), gp.THETA_SIZE), np.nan)
+    for k, th in enumerate(thetas):
+        if th is not None:
+            out[k] = th
+    return labels, out, shifts
