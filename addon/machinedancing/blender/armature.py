@@ -18,6 +18,8 @@ import numpy as np
 
 import bpy
 
+from ..core.retarget import STANDARD_TAILS as STANDARD_TAILS_MMD   # (J, 3) rest tails, MMD units
+from ..core.retarget import standard_rest_directions
 from ..core.skeleton import STANDARD
 
 #: Metres per MMD unit (what mmd_tools uses).
@@ -61,40 +63,9 @@ blender_to_mmd_quaternions = mmd_to_blender_quaternions
 
 # --------------------------------------------------------------------------- the standard rig
 
-def _standard_tails_mmd() -> np.ndarray:
-    """(J, 3) tail of each standard bone in MMD units: its main child's head, or a short extension."""
-    heads = STANDARD.rest_heads
-    h = {n: heads[i] for i, n in enumerate(STANDARD.names)}
-    tails = {}
-    main_child = {
-        "上半身": "上半身2", "上半身2": "首", "首": "頭",
-        "左肩": "左腕", "左腕": "左ひじ", "左ひじ": "左手首",
-        "右肩": "右腕", "右腕": "右ひじ", "右ひじ": "右手首",
-        "左足": "左ひざ", "左ひざ": "左足首", "左足首": "左つま先",
-        "右足": "右ひざ", "右ひざ": "右足首", "右足首": "右つま先",
-        "左足ＩＫ": "左つま先ＩＫ", "右足ＩＫ": "右つま先ＩＫ",
-    }
-    for bone, child in main_child.items():
-        tails[bone] = h[child]
-    tails["センター"] = h["センター"] + np.array([0.0, -1.2, 0.0])
-    tails["頭"] = h["頭"] + np.array([0.0, 1.7, 0.0])
-    tails["下半身"] = 0.5 * (h["左足"] + h["右足"])
-    for side in "左右":
-        elbow, wrist = h[side + "ひじ"], h[side + "手首"]
-        tails[side + "手首"] = wrist + 0.45 * (wrist - elbow)
-        tails[side + "つま先"] = h[side + "つま先"] + np.array([0.0, 0.0, -0.8])
-        tails[side + "つま先ＩＫ"] = h[side + "つま先ＩＫ"] + np.array([0.0, -1.0, 0.0])
-    return np.array([tails[n] for n in STANDARD.names])
-
-
-#: (J, 3) rest tails of the standard bones, MMD units.
-STANDARD_TAILS_MMD = _standard_tails_mmd()
-
-
 def standard_rest_directions_blender() -> np.ndarray:
     """(J, 3) unit head->tail direction of each standard bone at rest, in Blender's frame."""
-    d = mmd_to_blender_positions(STANDARD_TAILS_MMD - STANDARD.rest_heads, 1.0)
-    return d / np.linalg.norm(d, axis=-1, keepdims=True)
+    return mmd_to_blender_positions(standard_rest_directions(), 1.0)
 
 
 def _ensure_object_mode(context) -> None:

@@ -1,15 +1,14 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """Any humanoid armature: find its bones, and move MMD poses onto it through each bone's rest.
 
-Bone names (:func:`auto_map`): the Japanese MMD names (``左腕``, also ``腕.L``),
-mmd_tools' / PMX English names (``Arm.L``, ``arm_L``, ``UpperBody``), Mixamo
-(``mixamorig:LeftArm``), Rigify deform bones (``DEF-upper_arm.L``), VRM humanoid
-names (``leftUpperArm``, VRoid's ``J_Bip_L_UpperArm``) and common ``.L``/``.R``
-names (``upper_arm.L``, ``forearm_R``, ``thigh.L``...).  The family matching the
-most bones wins and the others fill its gaps.  Required roles (hips, spine,
-head, arms, elbows, legs, knees) must be found; 上半身2 (chest), centre,
-neck, shoulders, wrists and ankles are optional: a missing 上半身2 is folded
-into 上半身, a missing centre puts the translation on the hips bone.
+Bone names (:func:`auto_map`, from :mod:`..core.bone_map`, shared with the BVH
+converter): the Japanese MMD names, mmd_tools' / PMX English names, Mixamo,
+Rigify deform bones, VRM / VRoid, Rokoko, Poser / Second Life, Blender's
+meta-rig and common ``.L``/``.R`` names.  The family matching the most bones
+wins and the others fill its gaps.  Required roles (hips, spine, head, arms,
+elbows, legs, knees) must be found; 上半身2 (chest), centre, neck, shoulders,
+wrists and ankles are optional: a missing 上半身2 is folded into 上半身, a
+missing centre puts the translation on the hips bone.
 
 Retargeting (:class:`Retarget`) works on world-space bone rotations, not raw
 local quaternions.  For each frame it takes the MMD skeleton's world rotations
@@ -26,6 +25,9 @@ A is the identity and this is exactly mmd_tools' bone-local conversion
 ``basis = R⁻¹ · M(q) · R``.  Lengths are scaled by 0.08 × (the rig's leg length /
 the standard leg length): 0.08 on the standard armature.
 
+The rest alignment, the body frame and the world rotations -> 79-d pose step are
+the core's (:mod:`..core.retarget`), which the BVH converter shares.
+
 The dance is placed in the rig's own body frame: up = legs' midpoint -> head,
 left = right -> left (legs and arms), found from the rest joints in world space
 and matched to the standard armature's.  So a rig turned in its object, or
@@ -36,200 +38,22 @@ Arrays: T frames; J = 26 standard joints; quaternions x, y, z, w.
 """
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..core import quat
-from ..core.errors import UserInputError
-from ..core.skeleton import POSE_BONES, POSE_POSITION_BONE, POSE_ROTATION_BONES, STANDARD
+from ..core.bone_map import (FAMILIES, FAMILY_LABELS, OPTIONAL_ROLES, REQUIRED_ROLES, ROLES, BoneMap,
+                             BoneMappingError, auto_map)
+from ..core.retarget import (BODY_FRAME_ROLES, body_rotation, pose_from_world_rotations, pose_to_world,
+                             rest_alignment, standard_leg_length)
+from ..core.skeleton import POSE_POSITION_BONE, STANDARD
 from .armature import (MMD_TO_METRES, blender_to_mmd_positions, blender_to_mmd_quaternions,
                        mmd_to_blender_positions, mmd_to_blender_quaternions,
                        standard_rest_directions_blender)
 
-
-class BoneMappingError(UserInputError):
-    """An armature whose bones cannot be matched to the standard MMD humanoid."""
-
-
-#: The roles a dance drives: the standard bones of the 79-d pose.
-ROLES = POSE_BONES
-#: Roles that must be found on an armature.
-REQUIRED_ROLES = ("下半身", "上半身", "頭", "左腕", "左ひじ", "右腕", "右ひじ", "左足", "左ひざ", "右足", "右ひざ")
-OPTIONAL_ROLES = tuple(r for r in ROLES if r not in REQUIRED_ROLES)
-#: Roles whose rest direction is matched to MMD's (limbs always; torso when close, see _alignment).
-LIMB_ROLES = tuple(s + b for s in "左右" for b in ("肩", "腕", "ひじ", "手首", "足", "ひざ", "足首"))
-TORSO_ALIGNED_ROLES = ("上半身", "上半身2", "首", "頭")
-
-_SIDES = {"左": "L", "右": "R"}
-
-
-def _key(name: str) -> str:
-    """Name compared without case, spaces, dots, underscores, hyphens or colons."""
-    return re.sub(r"[\s._\-:]", "", name).lower()
-
-
-def _strip_mixamo(name: str) -> str:
-    return re.sub(r"^mixamorig\d*[:_]?", "", name, flags=re.IGNORECASE)
-
-
-def _sided(role: str) -> tuple[str | None, str]:
-    """('L'|'R'|None, stem) of a role: '左腕' -> ('L', '腕')."""
-    if role[0] in _SIDES:
-        return _SIDES[role[0]], role[1:]
-    return None, role
-
-
-# Per family: role stem -> candidate names.  Sided stems get the family's side forms.
-_MMD_TOOLS_EN = {
-    "センター": ["Center"], "上半身": ["UpperBody", "upper body", "upper_body"],
-    "上半身2": ["UpperBody2", "upper body2", "upper body 2", "upper_body2"],
-    "首": ["Neck"], "頭": ["Head"], "下半身": ["LowerBody", "lower body", "lower_body"],
-    "肩": ["Shoulder"], "腕": ["Arm"], "ひじ": ["Elbow"], "手首": ["Wrist"],
-    "足": ["Leg"], "ひざ": ["Knee"], "足首": ["Ankle"],
-}
-_MIXAMO = {
-    "下半身": ["Hips"], "上半身": ["Spine"], "上半身2": ["Spine2", "Spine1"], "首": ["Neck"], "頭": ["Head"],
-    "肩": ["Shoulder"], "腕": ["Arm"], "ひじ": ["ForeArm"], "手首": ["Hand"],
-    "足": ["UpLeg"], "ひざ": ["Leg"], "足首": ["Foot"],
-}
-_RIGIFY = {
-    "下半身": ["spine"], "上半身": ["spine.001"], "上半身2": ["spine.003", "spine.002"],
-    "首": ["spine.004"], "頭": ["spine.006", "spine.005"],
-    "肩": ["shoulder"], "腕": ["upper_arm"], "ひじ": ["forearm"], "手首": ["hand"],
-    "足": ["thigh"], "ひざ": ["shin"], "足首": ["foot"],
-}
-_VRM = {
-    "下半身": ["hips"], "上半身": ["spine"], "上半身2": ["upperChest", "chest"], "首": ["neck"], "頭": ["head"],
-    "肩": ["Shoulder"], "腕": ["UpperArm"], "ひじ": ["LowerArm"], "手首": ["Hand"],
-    "足": ["UpperLeg"], "ひざ": ["LowerLeg"], "足首": ["Foot"],
-}
-_VROID = {
-    "下半身": ["Hips"], "上半身": ["Spine"], "上半身2": ["UpperChest", "Chest"], "首": ["Neck"], "頭": ["Head"],
-    "肩": ["Shoulder"], "腕": ["UpperArm"], "ひじ": ["LowerArm"], "手首": ["Hand"],
-    "足": ["UpperLeg"], "ひざ": ["LowerLeg"], "足首": ["Foot"],
-}
-_GENERIC = {
-    "センター": ["root_center", "center"], "下半身": ["hips", "pelvis", "hip"], "上半身": ["spine", "spine1", "abdomen"],
-    "上半身2": ["chest", "upper_chest", "spine2", "spine_02", "spine.002"], "首": ["neck"], "頭": ["head"],
-    "肩": ["shoulder", "clavicle", "collar"], "腕": ["upper_arm", "upperarm", "arm"],
-    "ひじ": ["forearm", "lower_arm", "lowerarm", "elbow"], "手首": ["hand", "wrist"],
-    "足": ["thigh", "upper_leg", "upperleg", "upleg"], "ひざ": ["shin", "calf", "lower_leg", "lowerleg", "knee"],
-    "足首": ["foot", "ankle"],
-}
-
-
-def _family_candidates(family: str, role: str) -> list[str]:
-    """Candidate bone names (any case/separators) of one role in one naming family."""
-    side, stem = _sided(role)
-    if family == "mmd":
-        if side is None:
-            return [role]
-        return [role, f"{stem}.{side}", f"{stem}_{side}"]
-    table = {"mmd_en": _MMD_TOOLS_EN, "mixamo": _MIXAMO, "rigify": _RIGIFY, "vrm": _VRM, "vroid": _VROID,
-             "generic": _GENERIC}[family]
-    stems = table.get(stem if side else role, [])
-    if side is None:
-        if family == "rigify":
-            return [f"DEF-{s}" for s in stems]
-        if family == "vroid":
-            return [f"J_Bip_C_{s}" for s in stems]
-        return list(stems)
-    word = {"L": "Left", "R": "Right"}[side]
-    out = []
-    for s in stems:
-        if family == "mixamo":
-            out.append(f"{word}{s}")
-        elif family == "vrm":
-            out.append(f"{word.lower()}{s}")
-        elif family == "vroid":
-            out.append(f"J_Bip_{side}_{s}")
-        elif family == "rigify":
-            out.append(f"DEF-{s}.{side}")
-        elif family == "mmd_en":
-            out += [f"{s}.{side}", f"{s}_{side}", f"{word}{s}"]
-        else:  # generic: suffix or prefix side markers
-            out += [f"{s}.{side}", f"{s}_{side}", f"{side}_{s}", f"{word}{s}", f"{s}{word}", f"{side}{s}"]
-    return out
-
-
-FAMILIES = ("mmd", "mmd_en", "mixamo", "rigify", "vroid", "vrm", "generic")
-FAMILY_LABELS = {"mmd": "MMD (Japanese)", "mmd_en": "MMD English / mmd_tools", "mixamo": "Mixamo",
-                 "rigify": "Rigify (DEF-)", "vroid": "VRoid", "vrm": "VRM humanoid", "generic": ".L/.R names"}
-
-
-@dataclass
-class BoneMap:
-    """Which rig bone plays each standard role.
-
-    Attributes:
-        bones: role (Japanese standard name) -> rig bone name, for the roles found.
-        family: the naming family that matched most bones.
-    """
-
-    bones: dict[str, str]
-    family: str = "custom"
-
-    @property
-    def missing_required(self) -> list[str]:
-        return [r for r in REQUIRED_ROLES if r not in self.bones]
-
-    @property
-    def missing_optional(self) -> list[str]:
-        return [r for r in OPTIONAL_ROLES if r not in self.bones]
-
-    def check(self, armature_name: str = "the armature") -> None:
-        """Raise :class:`BoneMappingError` naming what is missing (nothing found, or required roles)."""
-        if not self.bones:
-            raise BoneMappingError(
-                f"{armature_name}: no bone matches a humanoid (MMD, Mixamo, Rigify DEF-, VRM or .L/.R names); "
-                "map the bones in the MachineDancing panel or create the standard armature")
-        missing = self.missing_required
-        if missing:
-            names = ", ".join(f"{r} ({STANDARD.names_en[STANDARD.index(r)]})" for r in missing)
-            raise BoneMappingError(
-                f"{armature_name}: required bone(s) not found: {names}; "
-                "pick them in the MachineDancing panel's bone mapping")
-
-
-def _match_family(family: str, by_key: dict[str, str], used: set[str]) -> dict[str, str]:
-    found: dict[str, str] = {}
-    for role in ROLES:
-        for cand in _family_candidates(family, role):
-            name = by_key.get(_key(cand))
-            if name is not None and name not in used and name not in found.values():
-                found[role] = name
-                break
-    return found
-
-
-def auto_map(bone_names) -> BoneMap:
-    """Map standard roles to bones of an armature from their names.
-
-    Args:
-        bone_names: the armature's bone names (any order).
-
-    Returns:
-        A :class:`BoneMap` (possibly incomplete; call ``.check()``).
-    """
-    names = list(bone_names)
-    by_key: dict[str, str] = {}
-    for n in names:  # Mixamo prefixes (mixamorig:, mixamorig1:) are not part of the name
-        by_key.setdefault(_key(n), n)
-        by_key.setdefault(_key(_strip_mixamo(n)), n)
-    results = {f: _match_family(f, by_key, set()) for f in FAMILIES}
-    best = max(FAMILIES, key=lambda f: (len(results[f]), -FAMILIES.index(f)))
-    mapping = dict(results[best])
-    if not mapping:
-        return BoneMap({}, "none")
-    for f in FAMILIES:  # fill the gaps from the other families
-        if f == best:
-            continue
-        for role, name in _match_family(f, by_key, set(mapping.values())).items():
-            mapping.setdefault(role, name)
-    ordered = {r: mapping[r] for r in ROLES if r in mapping}
-    return BoneMap(ordered, best)
+__all__ = ["FAMILIES", "FAMILY_LABELS", "OPTIONAL_ROLES", "REQUIRED_ROLES", "ROLES", "BoneMap",
+           "BoneMappingError", "auto_map", "RigRest", "BoneChannels", "Retarget", "pose_to_world"]
 
 
 # --------------------------------------------------------------------------- the rig at rest
@@ -291,12 +115,6 @@ class RigRest:
                    np.array([rot.x, rot.y, rot.z, rot.w]), float(np.mean(np.abs(np.array(scale)))))
 
 
-def _standard_leg_length_mmd() -> float:
-    h = STANDARD.rest_heads
-    i, k, a = STANDARD.index("左足"), STANDARD.index("左ひざ"), STANDARD.index("左足首")
-    return float(np.linalg.norm(h[k] - h[i]) + np.linalg.norm(h[a] - h[k]))
-
-
 # --------------------------------------------------------------------------- retargeting
 
 @dataclass
@@ -341,14 +159,8 @@ class Retarget:
         mmd_dirs = standard_rest_directions_blender()
         self.align = {}
         for role, bone in self.map.items():
-            i = rig.index(bone)
             target = quat.rotate(self._g, mmd_dirs[STANDARD.index(role)])
-            own = rig.rest_dir[i]
-            cos = float(np.clip(np.dot(target, own), -1.0, 1.0))
-            if role in LIMB_ROLES or (role in TORSO_ALIGNED_ROLES and cos > np.cos(np.radians(60.0))):
-                self.align[bone] = quat.rotation_between(own, target)
-            else:
-                self.align[bone] = quat.identity()
+            self.align[bone] = rest_alignment(role, rig.rest_dir[rig.index(bone)], target)
         self.scale = MMD_TO_METRES * self._rig_size_ratio()
 
     def _body_rotation(self) -> np.ndarray:
@@ -358,22 +170,11 @@ class Retarget:
         for the standard armature; the identity on the standard armature however it is rolled,
         the rig's own facing for a rig turned in its object or resting along other axes.
         """
-        from .armature import MMD_TO_METRES as unit
-
-        def frame(points: dict) -> np.ndarray:
-            up = points["頭"] - 0.5 * (points["左足"] + points["右足"])
-            left = points["左足"] - points["右足"] + points["左腕"] - points["右腕"]
-            up = up / np.linalg.norm(up)
-            left = left - np.dot(left, up) * up
-            left = left / np.linalg.norm(left)
-            m = np.stack([left, np.cross(up, left), up], axis=-1)   # columns: images of X, Y, Z
-            return quat.from_matrix(m)
-
-        names = ("頭", "左足", "右足", "左腕", "右腕")
         rig = self.rig
-        rig_pts = {n: quat.rotate(rig.object_rot, rig.rest_head[rig.index(self.map[n])]) for n in names}
-        mmd_pts = {n: mmd_to_blender_positions(STANDARD.rest_heads[STANDARD.index(n)], unit) for n in names}
-        return quat.multiply(frame(rig_pts), quat.conjugate(frame(mmd_pts)))
+        rig_pts = {n: quat.rotate(rig.object_rot, rig.rest_head[rig.index(self.map[n])]) for n in BODY_FRAME_ROLES}
+        mmd_pts = {n: mmd_to_blender_positions(STANDARD.rest_heads[STANDARD.index(n)], MMD_TO_METRES)
+                   for n in BODY_FRAME_ROLES}
+        return body_rotation(rig_pts, mmd_pts)
 
     def _rig_size_ratio(self) -> float:
         """Rig leg length (world) / the standard armature's (0.08 × MMD); 1 on the standard armature."""
@@ -386,7 +187,7 @@ class Retarget:
         else:
             shin = thigh
         rig_len = float(thigh + shin) * rig.object_scale
-        mmd_len = _standard_leg_length_mmd() * MMD_TO_METRES
+        mmd_len = standard_leg_length() * MMD_TO_METRES
         return rig_len / mmd_len if rig_len > 1e-9 else 1.0
 
     @property
@@ -492,31 +293,8 @@ class Retarget:
             if name == self.translation_bone:
                 d_arm = (head - rig.rest_head[i]) * rig.object_scale
                 centre_offset = blender_to_mmd_positions(quat.rotate(self._g_inv, d_arm), self.scale)
-        # world rotations of all standard roles: missing ones hang from their parent unchanged
-        world = {}
-        for j, name in enumerate(STANDARD.names):
-            if name == POSE_POSITION_BONE:
-                world[name] = quat.identity((T,))  # the centre's rotation lives in its children
-            elif name in world_mmd:
-                world[name] = world_mmd[name]
-            else:
-                p = STANDARD.parents[j]
-                world[name] = world[STANDARD.names[p]] if p >= 0 else quat.identity((T,))
-        if "上半身2" not in self.map and "上半身2" in world_mmd:
-            world["上半身"] = world_mmd["上半身2"]
-            world["上半身2"] = world_mmd["上半身2"]
-        pose = np.zeros((T, 3 + 4 * len(POSE_ROTATION_BONES)))
-        pose[:, :3] = centre_offset
-        for k, name in enumerate(POSE_ROTATION_BONES):
-            p = STANDARD.parents[STANDARD.index(name)]
-            parent_world = world[STANDARD.names[p]] if p >= 0 else quat.identity((T,))
-            local = quat.normalize(quat.multiply(quat.conjugate(parent_world), world[name]))
-            pose[:, 3 + 4 * k:7 + 4 * k] = quat.make_continuous(local, axis=0)
-        return pose
+        if "上半身2" not in self.map and "上半身2" in world_mmd:   # the rig's one spine bone drives both
+            world_mmd["上半身"] = world_mmd["上半身2"]
+        # missing roles hang from their parent unchanged
+        return pose_from_world_rotations(world_mmd, centre_offset)
 
-
-def pose_to_world(pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """MMD world rotations (T, J, 4) and heads (T, J, 3) of 79-d poses (T, 79)."""
-    rot, trans = STANDARD.pose_to_local(pose)
-    heads, world = STANDARD.forward_kinematics(rot, trans)
-    return world, heads

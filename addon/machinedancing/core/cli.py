@@ -19,7 +19,7 @@ import sys
 from .errors import UserInputError
 
 #: Modules contributing subcommands, in the order ``--help`` lists them.
-COMMAND_MODULES = ("cli_motion", "cli_audio", "cli_model", "cli_evaluate")
+COMMAND_MODULES = ("cli_motion", "cli_mocap", "cli_audio", "cli_model", "cli_evaluate")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Motion commands: ``vmd info``, ``vmd copy`` and ``bake``.
+"""Motion commands: ``vmd info``, ``vmd copy`` and ``bake`` (of a VMD; a BVH goes to :mod:`.cli_mocap`).
 
 Every command reports bad input as one line on stderr (through the dispatcher in
 :mod:`.cli`) and exits with code 2.
@@ -158,25 +158,38 @@ def _add_bake_command(subparsers) -> None:
     import argparse
 
     bake = subparsers.add_parser(
-        "bake", help="bake a VMD dance into the paper's 79-d poses and joint positions (.npz)",
+        "bake", help="bake a VMD dance (or a BVH capture) into the paper's 79-d poses and joint positions (.npz)",
         description="Sample the motion of IN.vmd at --fps on the standard MMD skeleton, solve the "
                     "leg IK as MMD does, and write the 79-d pose sequence (centre position + 19 "
-                    "quaternions) with the joint positions to OUT.npz.",
+                    "quaternions) with the joint positions to OUT.npz.  A BVH motion capture "
+                    "(IN.bvh) is retargeted onto the standard skeleton as `convert` does (frames "
+                    "count from its first frame; --map for its joint names).",
         epilog=BAKE_NPZ_LAYOUT, formatter_class=argparse.RawDescriptionHelpFormatter)
-    bake.add_argument("input", metavar="IN.vmd", help="the VMD motion to bake")
+    bake.add_argument("input", metavar="IN.vmd", help="the VMD motion (or .bvh capture) to bake")
     bake.add_argument("-o", "--output", metavar="OUT.npz", required=True,
                       help="where to write the arrays (written atomically)")
     bake.add_argument("--fps", type=float, default=30.0,
                       help="samples per second (default 30, MMD's own rate; any rate up to 1000, "
                            "fractional frames are interpolated with the VMD's curves)")
+    from .cli_mocap import JOINT_MAP_HELP
+
+    bake.add_argument("--map", default=None, metavar="MAP.toml", help="BVH only: " + JOINT_MAP_HELP)
     bake.set_defaults(run=run_bake)
 
 
 def run_bake(args) -> int:
     import math
 
+    from .bvh import is_bvh_file
     from .errors import UserInputError
     from .fileio import check_output_path
+
+    if is_bvh_file(args.input):
+        from .cli_mocap import run_bake_capture
+
+        return run_bake_capture(args)
+    if args.map is not None:
+        raise UserInputError(f"--map is for BVH captures; {args.input} is baked as a VMD (drop --map)")
 
     if not (math.isfinite(args.fps) and 0.0 < args.fps <= 1000.0):
         raise UserInputError(f"--fps {args.fps:g} is not a sampling rate; give one between 0 and "

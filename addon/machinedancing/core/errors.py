@@ -48,3 +48,21 @@ class ModelFileError(UserInputError):
 
 class TrainingDataError(UserInputError):
     """Training input with no usable dance, or a manifest that cannot be followed."""
+
+
+class BvhFormatError(UserInputError):
+    """A file that is not a well-formed BVH motion capture.
+
+    Attributes: ``path`` (or None), ``line`` (1-based, or None).
+    """
+
+    def __init__(self, message: str, *, path=None, line: int | None = None):
+        self.path = path
+        self.line = line
+        where = []
+        if path is not None:
+            where.append(str(path))
+        if line is not None:
+            where.append(f"line {line}")
+        prefix = ", ".join(where)
+        super().__init__(f"{prefix}: {message}" if prefix else message)

@@ -6,7 +6,9 @@
   i / fps from the song's time 0);
 - :func:`dance_to_vmd` / :func:`write_dance_vmd` — a generated dance as a VMD
   that plays in MMD (FK keys for the 20 pose bones, IK off, frame 0 = song time 0);
-- :func:`write_dance_npz` — the poses and their beat grid as a ``.npz``.
+- :func:`write_dance_npz` — the poses and their beat grid as a ``.npz``;
+- :func:`capture_dance` — a BVH motion capture on the standard skeleton, as a
+  dance :func:`write_dance_vmd` writes (``convert``).
 
 Nothing here prints: progress goes through ``progress(fraction 0..1, message)``.
 Bad input raises :class:`~.errors.UserInputError` subclasses.
@@ -25,7 +27,7 @@ from .model import (DATA_TERMS_UNKNOWN, GeneratedDance, Laps, Model, TrainingDan
                     single_threaded_blas)
 
 __all__ = ["BUNDLED_MODEL", "VMD_FPS", "GeneratedDance", "resolve_model", "song_beat_grid",
-           "generate_dance", "dance_to_vmd", "write_dance_vmd", "write_dance_npz",
+           "generate_dance", "dance_to_vmd", "write_dance_vmd", "write_dance_npz", "capture_dance",
            "DanceWindows", "dance_windows", "prepare_dance", "train"]
 
 #: The model shipped with the add-on.
@@ -231,6 +233,30 @@ def write_dance_npz(dance: GeneratedDance, path) -> None:
     with atomic_output(path, suffix=".npz") as tmp:
         with open(tmp, "wb") as f:
             np.savez(f, **arrays)
+
+
+def capture_dance(bvh_path, *, fps: float = VMD_FPS, joint_map=None) -> GeneratedDance:
+    """A BVH motion capture on the standard skeleton (:mod:`.bvh_retarget`), sampled at i / fps s
+    from its first frame: a :class:`GeneratedDance` without beats (``grid`` None, no bars), which
+    :func:`write_dance_vmd` writes as FK keys with IK off.
+
+    Args:
+        bvh_path: the .bvh file.
+        fps: samples per second (1..1000; 30 = one per VMD frame).
+        joint_map: a joint map file (TOML) for names the automatic matching does not know, or None.
+
+    Raises:
+        BvhFormatError: a malformed file; BoneMappingError: joints that do not map; UserInputError: bad fps.
+    """
+    from .bvh_retarget import load_capture, sample_times
+
+    if not (np.isfinite(fps) and 1.0 <= fps <= 1000.0):
+        raise UserInputError(f"fps must be between 1 and 1000, got {fps:g}; e.g. --fps 30")
+    capture = load_capture(bvh_path, joint_map)
+    times = sample_times(capture, fps)
+    pose = capture.poses_at(times).astype(np.float32)
+    return GeneratedDance(pose=pose, times=times, fps=float(fps), grid=None, bars=np.zeros(0, dtype=np.int64),
+                          vocab=np.zeros(0, dtype=np.int64), duration=float(capture.motion.duration))
 
 
 # ----------------------------------------------------------------------------- training
