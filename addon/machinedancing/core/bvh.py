@@ -43,6 +43,8 @@ CHANNEL_NAMES = ("Xposition", "Yposition", "Zposition", "Xrotation", "Yrotation"
 _CANONICAL = {c.lower(): c for c in CHANNEL_NAMES}
 _AXIS = {"X": 0, "Y": 1, "Z": 2}
 _FIX = "export the capture again as BVH, or repair the file in a text editor"
+#: Largest magnitude accepted for an offset or a channel value (file units, degrees).
+MAX_VALUE = 1e9
 
 
 @dataclass(frozen=True)
@@ -208,9 +210,9 @@ def _finite_numbers(tokens: list[str], what: str, path, line: int) -> np.ndarray
     except ValueError:
         raise BvhFormatError(f"{what} must be numbers, got {' '.join(tokens)!r}; {_FIX}",
                              path=path, line=line) from None
-    if not np.all(np.isfinite(values)):
-        raise BvhFormatError(f"{what} must be finite numbers, got {' '.join(tokens)!r}; {_FIX}",
-                             path=path, line=line)
+    if not np.all(np.isfinite(values)) or np.any(np.abs(values) > MAX_VALUE):
+        raise BvhFormatError(f"{what} must be finite numbers below {MAX_VALUE:g}, got {' '.join(tokens)!r}; "
+                             f"{_FIX}", path=path, line=line)
     return values
 
 
@@ -400,12 +402,12 @@ def _locate_bad_number(lines: list[str], start: int, path) -> BvhFormatError:
     for i in range(start, len(lines)):
         for tok in lines[i].split():
             try:
-                ok = np.isfinite(float(tok))
+                ok = abs(float(tok)) <= MAX_VALUE
             except ValueError:
                 ok = False
             if not ok:
-                return BvhFormatError(f"frame data must be finite numbers, got {tok[:30]!r}; {_FIX}",
-                                      path=path, line=i + 1)
+                return BvhFormatError(f"frame data must be finite numbers below {MAX_VALUE:g}, got {tok[:30]!r}; "
+                                      f"{_FIX}", path=path, line=i + 1)
     return BvhFormatError(f"frame data must be numbers; {_FIX}", path=path)
 
 
@@ -444,7 +446,7 @@ def parse_bvh(data, path=None) -> BvhMotion:
         values = np.array(tokens[:need], dtype=np.float64)
     except ValueError:
         raise _locate_bad_number(lines, i, path) from None
-    if not np.all(np.isfinite(values)):
+    if not np.all(np.abs(values) <= MAX_VALUE):          # also NaN
         raise _locate_bad_number(lines, i, path)
     end_sites = np.array([e if e is not None else np.full(3, np.nan) for e in h.end_sites]).reshape(-1, 3)
     return BvhMotion(

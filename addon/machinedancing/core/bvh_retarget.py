@@ -128,6 +128,18 @@ def map_capture_joints(motion: BvhMotion, joint_map=None) -> BoneMap:
     return bone_map
 
 
+def _check_rest_body(points: dict, where: str) -> None:
+    """Refuse a rest pose without a body frame: the head on the hips, or left and right in one place."""
+    up = points["頭"] - 0.5 * (points["左足"] + points["右足"])
+    left = points["左足"] - points["右足"] + points["左腕"] - points["右腕"]
+    size = float(np.linalg.norm(up))
+    across = float(np.linalg.norm(left - np.dot(left, up) / max(size, 1e-300) ** 2 * up))
+    if not (size > 1e-9 and across > 1e-6 * size):
+        raise BoneMappingError(f"{where}: the rest pose has no upright body (the head on the hips, or the left "
+                               f"and right hips and arms in one place), so its front cannot be found; check the "
+                               f"file's OFFSET lines, or {MAP_FIX}")
+
+
 def _is_below(motion: BvhMotion, child: int, ancestor: int) -> bool:
     j = int(motion.parents[child])
     while j >= 0:
@@ -156,6 +168,7 @@ class CaptureRetarget:
         std_heads = STANDARD.rest_heads
         capture_pts = {r: rest[self.joint[r]] for r in BODY_FRAME_ROLES}
         standard_pts = {r: std_heads[STANDARD.index(r)] for r in BODY_FRAME_ROLES}
+        _check_rest_body(capture_pts, where)
         # capture (mirrored) axes -> the standard's: the inverse of standard -> capture
         self.to_standard = nearest_axis_rotation(quat.conjugate(body_rotation(capture_pts, standard_pts)))
         rest_std = quat.rotate(self.to_standard, rest)
@@ -214,10 +227,11 @@ class CaptureRetarget:
         return thigh + shin
 
     def _floor_lift(self) -> float:
-        """Height to add so the take's lowest ankle (see :data:`FLOOR_PERCENTILE`) is the rest ankle height."""
+        """Height to add so the take's lowest ankle (see :data:`FLOOR_PERCENTILE`; over its frames,
+        thinned to about 30 a second) is at the rest ankle height."""
         m = self.motion
-        times = np.arange(0.0, m.duration + 1e-9, 1.0 / 30.0) if m.num_frames > 1 else np.zeros(1)
-        joints = STANDARD.joints_from_pose(self.poses_at(times))
+        stride = max(1, int(round(1.0 / (30.0 * m.frame_time))))       # about 30 of its frames per second
+        joints = STANDARD.joints_from_pose(self.poses_at(np.arange(0, m.num_frames, stride) * m.frame_time))
         ankles = [STANDARD.index("左足首"), STANDARD.index("右足首")]
         lowest = joints[:, ankles, 1].min(axis=1)
         rest_ankle = float(STANDARD.rest_heads[ankles[0], 1])
