@@ -148,9 +148,10 @@ def load_dances(manifest_or_dir, *, progress: Progress | None = None) -> list[Ev
         progress(i / n, f"reading {spec.name}")
         d = dance_windows(spec, progress=lambda f, m="", i=i: progress((i + min(max(f, 0.0), 1.0)) / n, m))
         if d.bars.size < 2:
-            raise TrainingDataError(f"{spec.vmd}: fewer than two whole windows of {spec.name!r} fit its grid; "
+            raise TrainingDataError(f"{spec.motion_file}: fewer than two whole windows of {spec.name!r} fit its grid; "
                                     f"check its grid, offset and start/end frames")
-        info = {"vmd": spec.vmd.name, "frames": f"{d.first_frame:g}-{d.last_frame:g}",
+        info = {"vmd" if spec.vmd is not None else "bvh": spec.motion_file.name,
+                "frames": f"{d.first_frame:g}-{d.last_frame:g}",
                 **({"audio": spec.audio.name} if spec.audio is not None else {}), **d.info}
         out.append(EvalDance(name=spec.name, grid=d.grid, bars=d.bars, pose_at=d.pose_at,
                              pose_windows=d.pose_windows, music_windows=d.music_windows, info=info))

@@ -4,6 +4,8 @@
 A manifest is a TOML file::
 
     data_dir = "../../shared/data/mmd"    # relative to the manifest (default: its folder)
+    mocap_dir = "../../shared/data/mocap/cmu_salsa"   # BVH files' folder, relative to the manifest
+                                           # (default: data_dir)
     terms = "..."                          # the data's terms of use, copied into the model
     n_vocab = 20                           # optional: K, Kz and the seed to train with
     n_music = 5                            # (command-line options override them; default:
@@ -18,17 +20,21 @@ A manifest is a TOML file::
     vmd = "galaxias_miku_v2.vmd"
     bpm = 150.0                            # no audio: a constant-tempo grid ...
     downbeat_frame = 12.0                  # ... with a bar starting at this VMD frame
-    # any dance: start_frame / end_frame (VMD frames) to use only part of it;
-    # a dance with neither audio nor bpm gets its grid estimated from the motion.
-    # notes = "..." is free text.
+    [[dance]]
+    bvh = "60_03_scaled.bvh"               # a motion capture instead of a vmd, relative to mocap_dir
+    map = "my_capture.map.toml"            # optional: a joint map (relative to the manifest) for
+                                           # joint names the automatic matching does not know
+    # any dance: start_frame / end_frame (VMD frames, 1/30 s; for a BVH from its first frame)
+    # to use only part of it; a dance with neither audio nor bpm gets its grid estimated from
+    # the motion. notes = "..." is free text.
 
 ``$MACHINEDANCING_SHARED_DATA`` (the folder holding the shared ``mmd/`` etc.)
-overrides a data_dir that goes through ``shared/data``: the part after
-``shared/data`` is then looked up under that variable instead.
+overrides a data_dir (or mocap_dir) that goes through ``shared/data``: the part
+after ``shared/data`` is then looked up under that variable instead.
 
-A directory instead of a manifest: every ``*.vmd`` in it (sorted), paired with
-an audio file of the same stem (.wav .mp3 .ogg .flac) when there is one
-(offset 0, beats detected), else its grid estimated from the motion.
+A directory instead of a manifest: every ``*.vmd`` and ``*.bvh`` in it (sorted),
+paired with an audio file of the same stem (.wav .mp3 .ogg .flac) when there is
+one (offset 0, beats detected), else its grid estimated from the motion.
 
 Every problem raises :class:`~.errors.TrainingDataError` naming the manifest,
 the dance and the field.
@@ -43,15 +49,16 @@ from pathlib import Path
 
 from .errors import TrainingDataError
 
-__all__ = ["AUDIO_SUFFIXES", "DanceSpec", "TrainingManifest", "load_training_set",
+__all__ = ["AUDIO_SUFFIXES", "MOTION_SUFFIXES", "DanceSpec", "TrainingManifest", "load_training_set",
            "read_manifest", "scan_directory"]
 
 AUDIO_SUFFIXES = (".wav", ".mp3", ".ogg", ".flac")
 SHARED_DATA_ENV = "MACHINEDANCING_SHARED_DATA"
 
-_DANCE_KEYS = {"name", "vmd", "audio", "audio_offset_frames", "beats_file", "bpm",
+_DANCE_KEYS = {"name", "vmd", "bvh", "map", "audio", "audio_offset_frames", "beats_file", "bpm",
                "downbeat_frame", "start_frame", "end_frame", "notes"}
-_TOP_KEYS = {"data_dir", "dance", "notes", "terms", "n_vocab", "n_music", "seed"}
+_TOP_KEYS = {"data_dir", "mocap_dir", "dance", "notes", "terms", "n_vocab", "n_music", "seed"}
+MOTION_SUFFIXES = (".vmd", ".bvh")
 
 
 @dataclass(frozen=True)
@@ -60,17 +67,19 @@ class DanceSpec:
 
     Attributes:
         name: a label for messages and the training summary.
-        vmd: the motion file.
+        vmd: the VMD motion file, or None for a motion capture.
         audio: the paired song, or None.
         audio_offset_frames: VMD frame (fractional) at which the song's time 0 plays.
         beats_file: a beats file in song seconds (with audio), or None to detect.
         bpm, downbeat_frame: a constant-tempo grid in the dance's own frames
             (dances without audio); None to estimate it from the motion.
         start_frame, end_frame: the part of the dance to use (VMD frames), or None.
+        bvh: the BVH motion capture (instead of ``vmd``), or None.
+        joint_map: a joint map file for the capture's names, or None.
     """
 
     name: str
-    vmd: Path
+    vmd: Path | None
     audio: Path | None = None
     audio_offset_frames: float = 0.0
     beats_file: Path | None = None
@@ -78,6 +87,13 @@ class DanceSpec:
     downbeat_frame: float | None = None
     start_frame: float | None = None
     end_frame: float | None = None
+    bvh: Path | None = None
+    joint_map: Path | None = None
+
+    @property
+    def motion_file(self) -> Path:
+        """The dance's motion: its VMD or its BVH."""
+        return self.vmd if self.vmd is not None else self.bvh
 
     @property
     def grid_source(self) -> str:
@@ -90,6 +106,7 @@ class DanceSpec:
 @dataclass(frozen=True)
 class TrainingManifest:
     """Attributes: ``source`` (the manifest file or directory), ``data_dir``, ``dances``,
+    ``mocap_dir`` (where ``bvh`` files are found),
     ``terms`` (the training data's terms of use, or None when not stated), and the
     training settings ``n_vocab``, ``n_music``, ``seed`` (None when not stated)."""
 
@@ -100,6 +117,7 @@ class TrainingManifest:
     n_vocab: int | None = None
     n_music: int | None = None
     seed: int | None = None
+    mocap_dir: Path | None = None
 
 
 def _shared_override(data_dir_text: str, base: Path) -> Path:
@@ -163,6 +181,14 @@ def read_manifest(path) -> TrainingManifest:
     if not data_dir.is_dir():
         raise TrainingDataError(f"{path}: data folder not found: {data_dir} "
                                 f"(set data_dir, or ${SHARED_DATA_ENV} to the shared data folder)")
+    mocap_dir = data_dir
+    if "mocap_dir" in doc:
+        if not isinstance(doc["mocap_dir"], str):
+            raise TrainingDataError(f"{path}: mocap_dir must be a folder name (a string)")
+        mocap_dir = _shared_override(doc["mocap_dir"], base)
+        if not mocap_dir.is_dir():
+            raise TrainingDataError(f"{path}: motion capture folder not found: {mocap_dir} "
+                                    f"(set mocap_dir, or ${SHARED_DATA_ENV} to the shared data folder)")
     entries = doc.get("dance", [])
     if not isinstance(entries, list) or not entries:
         raise TrainingDataError(f"{path}: no [[dance]] entries; add at least one dance with a vmd")
@@ -171,9 +197,9 @@ def read_manifest(path) -> TrainingManifest:
     for i, entry in enumerate(entries):
         if not isinstance(entry, dict):
             raise TrainingDataError(f"{path}: dance #{i + 1} is not a table")
-        label = entry.get("name") or entry.get("vmd") or f"#{i + 1}"
+        label = entry.get("name") or entry.get("vmd") or entry.get("bvh") or f"#{i + 1}"
         where = f"{path}: dance {label!s}"
-        dances.append(_parse_dance(entry, where, data_dir, base))
+        dances.append(_parse_dance(entry, where, data_dir, base, mocap_dir))
         if dances[-1].name in names:
             raise TrainingDataError(f"{where}: the name {dances[-1].name!r} is used twice")
         names.add(dances[-1].name)
@@ -189,17 +215,22 @@ def read_manifest(path) -> TrainingManifest:
                                         f"{' >= 0' if key == 'seed' else ' >= 1'}, got {value!r}")
             settings[key] = int(value)
     return TrainingManifest(source=path, data_dir=data_dir, dances=tuple(dances),
-                            terms=" ".join(terms.split()) if terms else None, **settings)
+                            terms=" ".join(terms.split()) if terms else None, mocap_dir=mocap_dir, **settings)
 
 
-def _parse_dance(entry: dict, where: str, data_dir: Path, base: Path) -> DanceSpec:
+def _parse_dance(entry: dict, where: str, data_dir: Path, base: Path, mocap_dir: Path) -> DanceSpec:
     unknown = set(entry) - _DANCE_KEYS
     if unknown:
         raise TrainingDataError(f"{where}: unknown field(s) {sorted(unknown)}; allowed: {sorted(_DANCE_KEYS)}")
-    if "vmd" not in entry:
-        raise TrainingDataError(f"{where}: the vmd field (the motion file) is missing")
-    vmd = _existing_file(data_dir, entry["vmd"], f"{where}, vmd")
-    name = entry.get("name", vmd.stem)
+    if ("vmd" in entry) == ("bvh" in entry):
+        raise TrainingDataError(f"{where}: give the motion as either vmd = \"dance.vmd\" or bvh = \"capture.bvh\""
+                                + (" (not both)" if "vmd" in entry else " (the motion file is missing)"))
+    vmd = _existing_file(data_dir, entry["vmd"], f"{where}, vmd") if "vmd" in entry else None
+    bvh = _existing_file(mocap_dir, entry["bvh"], f"{where}, bvh") if "bvh" in entry else None
+    if "map" in entry and bvh is None:
+        raise TrainingDataError(f"{where}: map (a joint map) is for a bvh dance")
+    joint_map = _existing_file(base, entry["map"], f"{where}, map") if "map" in entry else None
+    name = entry.get("name", (vmd or bvh).stem)
     if not isinstance(name, str) or not name:
         raise TrainingDataError(f"{where}: name must be a non-empty string")
     audio = _existing_file(data_dir, entry["audio"], f"{where}, audio") if "audio" in entry else None
@@ -234,20 +265,21 @@ def _parse_dance(entry: dict, where: str, data_dir: Path, base: Path) -> DanceSp
     if "notes" in entry and not isinstance(entry["notes"], str):
         raise TrainingDataError(f"{where}: notes must be text")
     return DanceSpec(name=name, vmd=vmd, audio=audio, audio_offset_frames=offset, beats_file=beats_file,
-                     bpm=bpm, downbeat_frame=downbeat, start_frame=start, end_frame=end)
+                     bpm=bpm, downbeat_frame=downbeat, start_frame=start, end_frame=end, bvh=bvh,
+                     joint_map=joint_map)
 
 
 def scan_directory(directory) -> TrainingManifest:
-    """Every VMD in a folder, paired with a same-stem audio file when there is one.
+    """Every VMD and BVH in a folder, paired with a same-stem audio file when there is one.
 
     Raises:
-        TrainingDataError: the folder holds no ``.vmd`` file.
+        TrainingDataError: the folder holds no ``.vmd`` or ``.bvh`` file.
     """
     directory = Path(directory)
-    vmds = sorted(p for p in directory.iterdir() if p.is_file() and p.suffix.lower() == ".vmd")
+    vmds = sorted(p for p in directory.iterdir() if p.is_file() and p.suffix.lower() in MOTION_SUFFIXES)
     if not vmds:
-        raise TrainingDataError(f"{directory}: no .vmd motion in this folder; put VMD dances "
-                                f"(and same-named songs) there, or give a manifest")
+        raise TrainingDataError(f"{directory}: no .vmd or .bvh motion in this folder; put VMD dances or BVH "
+                                f"captures (and same-named songs) there, or give a manifest")
     dances = []
     for vmd in vmds:
         audio = None
@@ -258,8 +290,10 @@ def scan_directory(directory) -> TrainingManifest:
                     break
             if audio is not None:
                 break
-        dances.append(DanceSpec(name=vmd.stem, vmd=vmd, audio=audio))
-    return TrainingManifest(source=directory, data_dir=directory, dances=tuple(dances))
+        is_bvh = vmd.suffix.lower() == ".bvh"
+        dances.append(DanceSpec(name=vmd.stem, vmd=None if is_bvh else vmd, bvh=vmd if is_bvh else None,
+                                audio=audio))
+    return TrainingManifest(source=directory, data_dir=directory, dances=tuple(dances), mocap_dir=directory)
 
 
 def load_training_set(manifest_or_dir) -> TrainingManifest:

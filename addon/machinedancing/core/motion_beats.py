@@ -26,6 +26,12 @@ trains we estimate a constant tempo and phase, then the bar phase:
    between the mean pose of the four beats after and the four before), and the
    author keys more bones at bar starts.  Both are weak; see training/GRIDS.md.
 
+A motion capture (or any pose sequence without keyframes) has no pose keys:
+:func:`pose_evidence` takes the body's speed minima as for a VMD (the FK legs
+count too, there being no IK targets) and, in place of the pose keys, the feet's
+own speed minima (the steps), and the tempo range reaches
+:data:`CAPTURE_MAX_BPM` (salsa's steps come at up to about 220 a minute).
+
 :func:`beat_alignment` is the check: how close, in units of a beat, the speed
 minima fall to a grid's beats (1 = on the beats, 0 = no better than chance);
 :func:`audio_offset_scan` aligns a dance with a song's beats over candidate
@@ -46,6 +52,12 @@ POSE_KEY_MIN_BONES = 6
 _SPEED_EXCLUDED = ("センター", "左足", "左ひざ", "左足首", "左つま先", "右足", "右ひざ", "右足首", "右つま先")
 _TRANSLATED = ("センター", "左足ＩＫ", "右足ＩＫ", "左つま先ＩＫ", "右つま先ＩＫ")
 _MAIN_EXTRA = ("グルーブ", "全ての親", "腰")
+#: Joints a pose sequence's speed leaves out: the centre (a point below the hips) and the IK targets (at rest).
+_POSE_SPEED_EXCLUDED = ("センター", "左足ＩＫ", "右足ＩＫ", "左つま先ＩＫ", "右つま先ＩＫ")
+#: Joints whose speed minima are a pose sequence's steps.
+_FEET = ("左足首", "右足首", "左つま先", "右つま先")
+#: Fastest tempo looked for in a motion capture's own beat (for a VMD: 200).
+CAPTURE_MAX_BPM = 240.0
 
 
 def motion_joint_positions(motion, frames, skeleton=None) -> tuple[np.ndarray, tuple[str, ...]]:
@@ -145,6 +157,7 @@ class MotionBeatEvidence:
         minima_frames, minima_weights: (M,) speed minima and weights.
         key_counts: (T,) main bones keyed per frame.
         pose_positions: (T, J', 3) joints (for the bar phase).
+        step_events: (T,) weights of the feet's speed minima (a pose sequence without keys), or None.
     """
 
     frames: np.ndarray
@@ -153,13 +166,16 @@ class MotionBeatEvidence:
     minima_weights: np.ndarray
     key_counts: np.ndarray
     pose_positions: np.ndarray
+    step_events: np.ndarray | None = None
 
     def event_signal(self) -> np.ndarray:
-        """(T,) beat events: speed minima (unit total weight) + pose keys (unit total weight)."""
+        """(T,) beat events: speed minima (unit total weight) + pose keys, or steps (unit total weight)."""
         sig = np.zeros(len(self.frames))
         if self.minima_weights.sum() > 0:
             np.add.at(sig, self.minima_frames, self.minima_weights / self.minima_weights.sum())
         keys = np.where(self.key_counts >= POSE_KEY_MIN_BONES, self.key_counts, 0.0)
+        if self.step_events is not None:
+            keys = self.step_events
         if keys.sum() > 0:
             sig += keys / keys.sum()
         return sig
@@ -191,6 +207,34 @@ def motion_evidence(motion, *, start_frame: float | None = None, end_frame: floa
     counts = pose_key_counts(motion, int(f1) + 1)[f0:]
     return MotionBeatEvidence(frames=frames, speed=speed, minima_frames=mf, minima_weights=mw,
                               key_counts=counts, pose_positions=positions)
+
+
+def pose_evidence(pose: np.ndarray, frames: np.ndarray) -> MotionBeatEvidence:
+    """Beat evidence of a pose sequence without keyframes (a motion capture on the standard skeleton).
+
+    Args:
+        pose: (T, 79) poses at ``frames``.
+        frames: (T,) consecutive VMD frames (integers, first..last; at least 8 s).
+
+    Raises:
+        TrainingDataError: under 8 s of motion.
+    """
+    from .errors import TrainingDataError
+    from .skeleton import STANDARD
+
+    frames = np.asarray(frames, dtype=float)
+    if len(frames) < 8 * 30:
+        raise TrainingDataError(f"frames {frames[0]:g}-{frames[-1]:g} are too short to estimate a beat grid from "
+                                "(under 8 s); give bpm and downbeat_frame in the manifest")
+    joints = STANDARD.joints_from_pose(pose)
+    body = [i for i, n in enumerate(STANDARD.names) if n not in _POSE_SPEED_EXCLUDED]
+    speed = joint_speed(joints[:, body])
+    mf, mw = speed_minima(speed)
+    feet_frames, feet_weights = speed_minima(joint_speed(joints[:, [STANDARD.index(n) for n in _FEET]]))
+    steps = np.zeros(len(frames))
+    np.add.at(steps, feet_frames, feet_weights)
+    return MotionBeatEvidence(frames=frames, speed=speed, minima_frames=mf, minima_weights=mw,
+                              key_counts=np.zeros(len(frames)), pose_positions=joints[:, body], step_events=steps)
 
 
 def comb(signal: np.ndarray, bpm, *, fps: float = FPS) -> np.ndarray:
@@ -357,19 +401,20 @@ def grid_beat_frames(bpm: float, downbeat_frame: float, first: float, last: floa
 
 def estimate_motion_grid(motion=None, *, evidence: MotionBeatEvidence | None = None,
                          bpm: float | None = None, start_frame: float | None = None,
-                         end_frame: float | None = None) -> MotionGrid:
+                         end_frame: float | None = None, max_bpm: float = 200.0) -> MotionGrid:
     """Tempo, beat phase and bar phase of a dance from its motion (see the module doc).
 
     Args:
         motion: a :class:`vmd.VmdMotion` (or give ``evidence``).
         bpm: use this tempo (e.g. known from the song) and estimate only the phases.
         start_frame, end_frame: the part of the dance to analyse.
+        max_bpm: the fastest tempo looked for (from 80; :data:`CAPTURE_MAX_BPM` for captures).
     """
     ev = evidence if evidence is not None else motion_evidence(motion, start_frame=start_frame,
                                                                end_frame=end_frame)
     signal = ev.event_signal()
     if bpm is None:
-        bpm, phase = estimate_tempo_and_phase(signal)
+        bpm, phase = estimate_tempo_and_phase(signal, max_bpm=max_bpm)
     else:
         phase = beat_phase(signal, bpm)
     frame0 = float(ev.frames[0])

@@ -266,13 +266,40 @@ def _last_bone_frame(motion) -> int:
     return int(frames.max()) if frames.shape[0] else 0
 
 
+def _read_dance_motion(spec):
+    """(motion, its last VMD frame): a ``vmd.VmdMotion``, or for a ``bvh`` dance its
+    :class:`.bvh_retarget.CaptureRetarget` (frames count 1/30 s from the capture's first frame)."""
+    if spec.bvh is not None:
+        from .bvh_retarget import load_capture
+
+        capture = load_capture(spec.bvh, spec.joint_map)
+        return capture, capture.motion.duration * VMD_FPS
+    from .vmd import read_vmd
+
+    motion = read_vmd(spec.vmd)
+    return motion, float(_last_bone_frame(motion))
+
+
+def dance_poses(motion, frames) -> np.ndarray:
+    """``(K, 79)`` poses of a dance's motion at VMD ``frames (K,)`` (fractional): a VMD baked
+    (:func:`.bake.bake_poses`), a capture retargeted (:meth:`.bvh_retarget.CaptureRetarget.poses_at`)."""
+    from .bvh_retarget import CaptureRetarget
+
+    frames = np.asarray(frames, dtype=float).reshape(-1)
+    if isinstance(motion, CaptureRetarget):
+        return motion.poses_at(frames / VMD_FPS)
+    from .bake import bake_poses
+
+    return np.asarray(bake_poses(motion, frames), dtype=float)
+
+
 @dataclass
 class DanceWindows:
     """A manifest dance cut into its whole windows: what training and evaluation share.
 
     Attributes:
         name: the dance's name.
-        motion: its :class:`.vmd.VmdMotion`.
+        motion: its :class:`.vmd.VmdMotion`, or a capture's :class:`.bvh_retarget.CaptureRetarget`.
         grid: its beat grid on the time axis of :meth:`pose_at`: seconds from the song's
             time 0 for a dance with a song, else the dance's own seconds (VMD frame / 30).
         offset_frames: the VMD frame at which ``grid`` time 0 plays (``audio_offset_frames``
@@ -298,13 +325,12 @@ class DanceWindows:
     def pose_at(self, times) -> np.ndarray:
         """``times (K,)`` seconds on ``grid``'s axis -> ``(K, 79)`` float64 poses, baked exactly at
         VMD frames ``offset_frames + 30 · times`` (the real dance at any time, e.g. output frames)."""
-        from .bake import bake_poses
         from .skeleton import POSE_DIM
 
         times = np.asarray(times, dtype=float).reshape(-1)
         if times.size == 0:
             return np.zeros((0, POSE_DIM))
-        return np.asarray(bake_poses(self.motion, self.offset_frames + VMD_FPS * times), dtype=float)
+        return dance_poses(self.motion, self.offset_frames + VMD_FPS * times)
 
     def training_dance(self) -> TrainingDance:
         return TrainingDance(name=self.name, bars=self.bars, pose_windows=self.pose_windows,
@@ -327,6 +353,8 @@ def dance_windows(spec, *, progress: Progress | None = None) -> DanceWindows:
 
     The beat grid comes from the beats file, the detected beats of the song
     (shifted by ``audio_offset_frames``), BPM + downbeat frame, or the motion.
+    A ``bvh`` dance is retargeted onto the standard skeleton (its frames count
+    1/30 s from the capture's first frame, as a VMD's).
     Only whole windows are used: inside the dance's frames (``start_frame`` ..
     ``end_frame``, default its keys) and, with audio, inside the song.
 
@@ -335,19 +363,17 @@ def dance_windows(spec, *, progress: Progress | None = None) -> DanceWindows:
         spanning more than :data:`MAX_TRAINING_FRAMES`, or no whole window.
     """
     from . import audio, beats, windows
-    from .bake import bake_poses
-    from .vmd import read_vmd
 
     progress = progress or _no_progress
-    motion = read_vmd(spec.vmd)
+    motion, last_frame = _read_dance_motion(spec)
     first = spec.start_frame if spec.start_frame is not None else 0.0
-    last = spec.end_frame if spec.end_frame is not None else float(_last_bone_frame(motion))
+    last = spec.end_frame if spec.end_frame is not None else last_frame
     if last - first < 30:
-        raise TrainingDataError(f"{spec.vmd}: the dance {spec.name!r} has no motion to learn from "
+        raise TrainingDataError(f"{spec.motion_file}: the dance {spec.name!r} has no motion to learn from "
                                 f"(bone keys span frames {first:g}-{last:g}); give a dance at least a few bars long")
     if last - first > MAX_TRAINING_FRAMES:
         # e.g. a stray key far after the dance: the motion analysis allocates per frame
-        raise TrainingDataError(f"{spec.vmd}: the dance {spec.name!r} spans frames {first:g}-{last:g} "
+        raise TrainingDataError(f"{spec.motion_file}: the dance {spec.name!r} spans frames {first:g}-{last:g} "
                                 f"({(last - first) / VMD_FPS / 3600:.1f} h), more than the {MAX_TRAINING_FRAMES} "
                                 "frames (1 h) a training dance may have; list it in a manifest with "
                                 "start_frame / end_frame around the dance")
@@ -384,12 +410,12 @@ def dance_windows(spec, *, progress: Progress | None = None) -> DanceWindows:
         bars = windows.full_window_bars(motion_grid, first / VMD_FPS, last / VMD_FPS)
         info.update(grid="estimated from motion", tempo_bpm=round(motion_grid.tempo_bpm(), 2))
     if bars.size == 0:
-        raise TrainingDataError(f"{spec.vmd}: no whole 1.5-bar window of the dance {spec.name!r} fits "
+        raise TrainingDataError(f"{spec.motion_file}: no whole 1.5-bar window of the dance {spec.name!r} fits "
                                 f"(check its grid, offset and start/end frames)")
     progress(0.3, f"{spec.name}: baking {bars.size} windows")
     frames = windows.window_vmd_frames(motion_grid, bars, fps=VMD_FPS)            # (N, S)
     # any number of windows (a one-hour dance at a fast tempo has more samples than one bake_motion)
-    pose_windows = np.asarray(bake_poses(motion, frames.reshape(-1)), dtype=float).reshape(frames.shape + (-1,))
+    pose_windows = dance_poses(motion, frames.reshape(-1)).reshape(frames.shape + (-1,))
     if spec.audio is not None:
         music = windows.feature_windows(feats, song_grid, bars)
     info.update(bars=int(bars.size), first_bar=int(bars[0]), last_bar=int(bars[-1]))
@@ -400,9 +426,16 @@ def dance_windows(spec, *, progress: Progress | None = None) -> DanceWindows:
 
 
 def _grid_from_motion(motion, first: float, last: float, spec):
-    """The beat grid of a dance without audio, estimated from its motion (``motion_beats``)."""
+    """The beat grid of a dance without audio, estimated from its motion (``motion_beats``; for a
+    capture from its retargeted poses at every VMD frame, :func:`.motion_beats.pose_evidence`)."""
     from . import motion_beats
+    from .bvh_retarget import CaptureRetarget
 
+    if isinstance(motion, CaptureRetarget):
+        frames = np.arange(np.ceil(first), np.floor(last) + 1.0)
+        evidence = motion_beats.pose_evidence(dance_poses(motion, frames), frames)
+        grid = motion_beats.estimate_motion_grid(evidence=evidence, max_bpm=motion_beats.CAPTURE_MAX_BPM)
+        return grid.beat_grid(last, fps=VMD_FPS)
     return motion_beats.motion_beat_grid(motion, start_frame=first, end_frame=last, fps=VMD_FPS)
 
 
