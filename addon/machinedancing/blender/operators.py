@@ -3,6 +3,7 @@
 
 ``machinedancing.create_armature``  the standard MMD armature with its mannequin
 ``machinedancing.import_vmd``       filepath: onto the active armature, or a new standard one
+``machinedancing.import_bvh``       filepath (+ joint_map): a motion capture, the same way
 ``machinedancing.export_vmd``       filepath: the armature's action as VMD (FK, IK off)
 ``machinedancing.detect_beats``     beat markers from the music
 ``machinedancing.generate_dance``   a new action on the armature from music + markers + model
@@ -258,6 +259,37 @@ class MACHINEDANCING_OT_import_vmd(bpy.types.Operator, ImportHelper):
         return {"FINISHED"}
 
 
+class MACHINEDANCING_OT_import_bvh(bpy.types.Operator, ImportHelper):
+    """Import a BVH motion capture onto the active armature (or a new standard armature), as a new action"""
+
+    bl_idname = "machinedancing.import_bvh"
+    bl_label = "Import Motion Capture (BVH)"
+    bl_options = _UNDO
+
+    filename_ext = ".bvh"
+    filter_glob: StringProperty(default="*.bvh", options={"HIDDEN"})
+    joint_map: StringProperty(name="Joint map", subtype="FILE_PATH", default="",
+                              description="Optional TOML joint map (standard role = joint name) for joint "
+                                          "names the automatic matching does not know")
+
+    def execute(self, context):
+        try:
+            from .bvh_io import import_bvh
+
+            target = active_armature_or_none(context)
+            leave_edit_mode(context, target)
+            joint_map = bpy.path.abspath(self.joint_map) if self.joint_map else None
+            with progress_reporter(context) as progress:
+                result = import_bvh(self.filepath, target, context=context, joint_map=joint_map,
+                                    progress=progress)
+        except Exception as exc:
+            return _fail(self, exc)
+        a, b = result.frame_range
+        self.report({"INFO"}, f"imported {Path(self.filepath).name} onto {result.armature.name}: "
+                              f"action {result.action.name!r}, frames {a}-{b} at {result.fps:g} fps")
+        return {"FINISHED"}
+
+
 class MACHINEDANCING_OT_export_vmd(bpy.types.Operator, ExportHelper):
     """Export the armature's action as a VMD motion (FK keys, IK off)"""
 
@@ -459,13 +491,15 @@ class MACHINEDANCING_OT_auto_map_bones(bpy.types.Operator):
 
 def menu_import(self, context):
     self.layout.operator(MACHINEDANCING_OT_import_vmd.bl_idname, text="MMD Dance (.vmd) [MachineDancing]")
+    self.layout.operator(MACHINEDANCING_OT_import_bvh.bl_idname, text="Motion capture (.bvh) [MachineDancing]")
 
 
 def menu_export(self, context):
     self.layout.operator(MACHINEDANCING_OT_export_vmd.bl_idname, text="MMD Dance (.vmd) [MachineDancing]")
 
 
-classes = (MACHINEDANCING_OT_create_armature, MACHINEDANCING_OT_import_vmd, MACHINEDANCING_OT_export_vmd,
+classes = (MACHINEDANCING_OT_create_armature, MACHINEDANCING_OT_import_vmd, MACHINEDANCING_OT_import_bvh,
+           MACHINEDANCING_OT_export_vmd,
            MACHINEDANCING_OT_detect_beats, MACHINEDANCING_OT_generate_dance, MACHINEDANCING_OT_train_model,
            MACHINEDANCING_OT_auto_map_bones)
 

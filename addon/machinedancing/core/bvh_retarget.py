@@ -52,7 +52,8 @@ __all__ = ["MAP_FIX", "FLOOR_PERCENTILE", "CaptureRetarget", "map_capture_joints
            "bvh_poses", "sample_times"]
 
 #: What to do when the joints cannot be mapped.
-MAP_FIX = "give a joint map file (--map MAP.toml; see the README's 'Motion capture' section)"
+MAP_FIX = ("give a joint map file (--map MAP.toml on the command line, Joint map in Blender's import options; "
+           "see the README's 'Motion capture' section)")
 #: Percentile of the per-frame lower ankle height taken as the capture's floor contact.
 FLOOR_PERCENTILE = 1.0
 #: Samples posed at once (memory: about 2 KB per sample and joint).
