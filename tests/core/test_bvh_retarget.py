@@ -245,3 +245,40 @@ def test_unmappable_joints_and_bad_maps_name_the_fix(tmp_path):
     m = parse_bvh(text, "built.bvh")
     with pytest.raises(BoneMappingError, match=r"'lCollar' \(左ひじ\) is not below 'lShldr' \(左腕\)"):
         CaptureRetarget(m, map_capture_joints(m, path))
+
+
+def test_the_lower_foot_stays_near_the_captures_and_the_hips_on_its_path_whatever_the_leg_proportions():
+    """A capture with a short thigh and a long shin (unlike the standard leg): the hips follow the
+    capture's (scaled) path with one height offset, except where the lower standard ankle would be
+    more than FOOT_TOLERANCE off the capture's lower ankle (scaled, its floor contact on the rest ankle
+    height): there the body moves by the excess.  The limbs still point along the capture's."""
+    from machinedancing.core.bvh_retarget import FOOT_TOLERANCE
+    from machinedancing.core.retarget import standard_leg_length
+
+    known = smooth_pose(T, seed=13, amplitude=0.9)
+    skel = build_skeleton("poser", "A", seed=13)
+    index = {r: i for i, r in enumerate(skel.roles)}
+    for side in "左右":
+        skel.offsets[index[side + "ひざ"]] *= 0.75                       # thigh
+        skel.offsets[index[side + "足首"]] *= 1.3                        # shin
+    text, motion = capture_bvh(skel, known)
+    capture, pose = _convert(text)
+    leg = np.linalg.norm(skel.offsets[index["左ひざ"]]) + np.linalg.norm(skel.offsets[index["左足首"]])
+    assert capture.scale == pytest.approx(standard_leg_length() / leg)
+    heads, _ = STANDARD.forward_kinematics(*STANDARD.pose_to_local(pose))
+    ours = heads[:, [STANDARD.index("左足首"), STANDARD.index("右足首")], 1].min(axis=1)
+    p = motion["world_pos"]
+    theirs = p[:, [index["左足首"], index["右足首"]], 1].min(axis=1)
+    rest_ankle = STANDARD.rest_heads[STANDARD.index("左足首"), 1]
+    foot_error = ours - (rest_ankle + capture.scale * (theirs - np.percentile(theirs, 1.0)))
+    assert np.abs(foot_error).max() <= FOOT_TOLERANCE + 1e-6
+    held = np.abs(foot_error) > FOOT_TOLERANCE - 1e-6                   # the body moved to keep the foot
+    assert 0 < held.sum() < T // 2
+    hips_ours = 0.5 * (heads[:, STANDARD.index("左足"), 1] + heads[:, STANDARD.index("右足"), 1])
+    hips_theirs = 0.5 * (p[:, index["左足"], 1] + p[:, index["右足"], 1]) * capture.scale
+    offset = hips_ours - hips_theirs
+    assert np.ptp(offset[~held]) < 1e-6                                 # elsewhere: the capture's path
+    np.testing.assert_allclose(offset[~held], capture.hips_height, atol=1e-6)
+    a, b = _world_directions(pose), _capture_directions(skel, motion)
+    for role in LIMB_CHILD:
+        assert np.degrees(np.arccos(np.clip(np.sum(a[role] * b[role], axis=1), -1, 1))).max() < 1e-4, role

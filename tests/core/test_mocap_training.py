@@ -82,7 +82,8 @@ def test_manifest_bvh_mistakes_name_the_field(data, body, words):
     with pytest.raises(TrainingDataError, match=words.replace("(", r"\(").replace(")", r"\)")):
         manifest.read_manifest(_manifest(root, 'data_dir = "mmd"\nmocap_dir = "mocap"\n' + body))
     with pytest.raises(TrainingDataError, match="motion capture folder not found"):
-        manifest.read_manifest(_manifest(root, 'data_dir = "mmd"\nmocap_dir = "nowhere"\n[[dance]]\nvmd = "song.vmd"\n'))
+        manifest.read_manifest(_manifest(root, 'data_dir = "mmd"\nmocap_dir = "nowhere"\n'
+                                               '[[dance]]\nvmd = "song.vmd"\n'))
 
 
 def test_a_folder_of_dances_includes_its_captures(data):
@@ -111,7 +112,8 @@ def test_bvh_windows_are_the_retargeted_poses_on_the_grid(data):
     for k in range(len(POSE_ROTATION_BONES)):
         cols = pose_rotation_slice(k)
         expected = quat.nlerp(pose[i0, cols], pose[i0 + 1, cols], w)
-        assert np.degrees(quat.angle_between(got[:, cols], expected)).max() < 1e-3, POSE_ROTATION_BONES[k]  # Euler text near gimbal lock
+        # 1e-3°: the builder's Euler angles lose digits near gimbal lock
+        assert np.degrees(quat.angle_between(got[:, cols], expected)).max() < 1e-3, POSE_ROTATION_BONES[k]
 
 
 def _hits_on_beats(bpm: float, seconds: float, seed: int = 0) -> np.ndarray:

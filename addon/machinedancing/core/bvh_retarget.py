@@ -29,10 +29,16 @@
    whatever the two skeletons' proportions (the spine joints' directions give way
    by a few degrees; limbs and head keep theirs exactly).
 5. **Centre**: the point between the hip joints follows the capture's, scaled by
-   the ratio of leg lengths (standard thigh + shin over the capture's); the whole
-   take is lifted so that its lowest ankle height (the 1st percentile of each
-   frame's lower ankle, so a glitch frame does not decide) is the standard rest
-   ankle height: the feet meet the floor where the capture's do.
+   the ratio of leg lengths (standard thigh + shin over the capture's), its height
+   offset once for the take so that the lower ankle (knee when the capture maps
+   no ankles) is, at the median frame, where the capture's is: the capture's floor
+   contact height (the 1st percentile of its lower ankle over the take, so a glitch
+   frame does not decide) becomes the standard rest ankle height.  Where the two
+   legs' different thigh / shin proportions would still put the lower foot more
+   than :data:`FOOT_TOLERANCE` above or below the capture's (a deep crouch), the
+   body is raised or lowered by the excess: the feet meet the floor where the
+   capture's do, the hips keep the capture's path elsewhere (translations only:
+   no direction changes).
 
 Arrays: T samples, J joints of the capture; quaternions x, y, z, w.
 """
@@ -48,7 +54,7 @@ from .retarget import (BODY_FRAME_ROLES, body_rotation, pose_from_world_rotation
                        standard_leg_length, standard_rest_directions)
 from .skeleton import POSE_ROTATION_BONES, STANDARD, pose_rotation_slice
 
-__all__ = ["MAP_FIX", "FLOOR_PERCENTILE", "CaptureRetarget", "map_capture_joints", "load_capture",
+__all__ = ["MAP_FIX", "FLOOR_PERCENTILE", "FOOT_TOLERANCE", "CaptureRetarget", "map_capture_joints", "load_capture",
            "bvh_poses", "sample_times"]
 
 #: What to do when the joints cannot be mapped.
@@ -56,6 +62,9 @@ MAP_FIX = ("give a joint map file (--map MAP.toml on the command line, Joint map
            "see the README's 'Motion capture' section)")
 #: Percentile of the per-frame lower ankle height taken as the capture's floor contact.
 FLOOR_PERCENTILE = 1.0
+#: Largest height (MMD units) by which the standard lower foot may leave the capture's before the
+#: body is moved to keep it there.
+FOOT_TOLERANCE = 0.1
 #: Samples posed at once (memory: about 2 KB per sample and joint).
 _CHUNK = 8192
 
@@ -157,7 +166,9 @@ class CaptureRetarget:
         motion: the capture.
         bone_map: role -> joint name.
         scale: MMD units per capture unit (standard leg length / the capture's).
-        lift: MMD units added to the centre's height so the feet meet the floor.
+        foot_roles: the two leg joints whose lower one is kept on the capture's (ankles, else knees).
+        floor: the capture's floor contact height of that joint (standard axes, capture units).
+        hips_height: MMD units added to the scaled hips' height (see the module docstring).
     """
 
     def __init__(self, motion: BvhMotion, bone_map: BoneMap | None = None):
@@ -196,8 +207,9 @@ class CaptureRetarget:
             if child_role is not None and not np.allclose(self.align[role], quat.identity()):
                 self.direction[role] = (c, target)
         self.scale = standard_leg_length() / self._capture_leg_length(rest_std, where)
-        self.lift = 0.0
-        self.lift = self._floor_lift()
+        self.foot_roles = ("左足首", "右足首") if {"左足首", "右足首"} <= set(self.joint) else ("左ひざ", "右ひざ")
+        self.floor, self.hips_height = self._floor_height(), 0.0
+        self.hips_height = self._hips_height()
 
     # ---- rest geometry
     def _leaf_offsets(self) -> np.ndarray:
@@ -227,16 +239,27 @@ class CaptureRetarget:
                                    f"in one place); {MAP_FIX}")
         return thigh + shin
 
-    def _floor_lift(self) -> float:
-        """Height to add so the take's lowest ankle (see :data:`FLOOR_PERCENTILE`; over its frames,
-        thinned to about 30 a second) is at the rest ankle height."""
+    def _thinned_times(self) -> np.ndarray:
+        """(K,) times of the capture's frames, thinned to about 30 a second."""
         m = self.motion
-        stride = max(1, int(round(1.0 / (30.0 * m.frame_time))))       # about 30 of its frames per second
-        joints = STANDARD.joints_from_pose(self.poses_at(np.arange(0, m.num_frames, stride) * m.frame_time))
-        ankles = [STANDARD.index("左足首"), STANDARD.index("右足首")]
-        lowest = joints[:, ankles, 1].min(axis=1)
-        rest_ankle = float(STANDARD.rest_heads[ankles[0], 1])
-        return rest_ankle - float(np.percentile(lowest, FLOOR_PERCENTILE))
+        stride = max(1, int(round(1.0 / (30.0 * m.frame_time))))
+        return np.arange(0, m.num_frames, stride) * m.frame_time
+
+    def _floor_height(self) -> float:
+        """The capture's floor contact: the :data:`FLOOR_PERCENTILE` percentile of its lower foot
+        joint's height over its frames, standard axes."""
+        m = self.motion
+        rows = m.values[np.rint(self._thinned_times() / m.frame_time).astype(np.int64)]
+        positions, _ = m.forward_kinematics(*m.local_transforms(rows))
+        heights = quat.rotate(self.to_standard, _mirror_positions(positions))[..., 1]
+        lowest = heights[:, [self.joint[r] for r in self.foot_roles]].min(axis=1)
+        return float(np.percentile(lowest, FLOOR_PERCENTILE))
+
+    def _hips_height(self) -> float:
+        """The height offset putting our lower foot where the capture's is at the median frame."""
+        errors = np.concatenate([self._solve(chunk)[2] for chunk in np.array_split(
+            self._thinned_times(), max(1, self.motion.num_frames // _CHUNK + 1))])
+        return -float(np.median(errors))
 
     # ---- posing
     def poses_at(self, times) -> np.ndarray:
@@ -257,6 +280,19 @@ class CaptureRetarget:
         return pose
 
     def _poses(self, times: np.ndarray) -> np.ndarray:
+        world, midhip, foot_error = self._solve(times)
+        # move the body only by what the lower foot is off the capture's beyond the tolerance
+        midhip[:, 1] -= np.sign(foot_error) * np.maximum(np.abs(foot_error) - FOOT_TOLERANCE, 0.0)
+        h = STANDARD.rest_heads
+        lower = h[STANDARD.index("下半身")]
+        legs = 0.5 * (h[STANDARD.index("左足")] + h[STANDARD.index("右足")])
+        midhip_at_rest_centre = lower + quat.rotate(world["下半身"], legs - lower)
+        return pose_from_world_rotations(world, midhip - midhip_at_rest_centre)
+
+    def _solve(self, times: np.ndarray) -> tuple[dict, np.ndarray, np.ndarray]:
+        """World rotations of the roles (role -> (T, 4)), the hips' midpoint (T, 3) in MMD units
+        (scaled, with :attr:`hips_height`), and how far (T,) our lower foot then is above the
+        capture's (scaled onto the rest foot height)."""
         m = self.motion
         local_rot, local_pos = m.sample(times)
         wpos, wrot = m.forward_kinematics(local_rot, local_pos)
@@ -275,12 +311,30 @@ class CaptureRetarget:
         _follow_body_frame(world, positions[:, hips[1]] - positions[:, hips[0]],
                            positions[:, self.joint.get("首", self.joint["頭"])] - midhip)
         midhip = midhip * self.scale
-        midhip[:, 1] += self.lift
-        h = STANDARD.rest_heads
-        lower = h[STANDARD.index("下半身")]
-        legs = 0.5 * (h[STANDARD.index("左足")] + h[STANDARD.index("右足")])
-        midhip_at_rest_centre = lower + quat.rotate(world["下半身"], legs - lower)
-        return pose_from_world_rotations(world, midhip - midhip_at_rest_centre)
+        midhip[:, 1] += self.hips_height
+        capture_low = positions[:, [self.joint[r] for r in self.foot_roles], 1].min(axis=1)
+        rest_foot = float(STANDARD.rest_heads[STANDARD.index(self.foot_roles[0]), 1])
+        wanted = rest_foot + self.scale * (capture_low - self.floor)
+        return world, midhip, midhip[:, 1] + _lower_foot_below_midhip(world, self.foot_roles) - wanted
+
+
+def _lower_foot_below_midhip(world: dict, foot_roles: tuple[str, str]) -> np.ndarray:
+    """(T,) height of the lower of the standard skeleton's two ``foot_roles`` joints (ankles or
+    knees) relative to the point between its hips, from the world rotations (MMD units, < 0)."""
+    h = STANDARD.rest_heads
+
+    def head(n):
+        return h[STANDARD.index(n)]
+
+    legs = 0.5 * (head("左足") + head("右足"))
+    heights = []
+    for side in "左右":
+        p = quat.rotate(world["下半身"], head(side + "足") - legs)
+        p = p + quat.rotate(world[side + "足"], head(side + "ひざ") - head(side + "足"))
+        if foot_roles[0].endswith("足首"):
+            p = p + quat.rotate(world[side + "ひざ"], head(side + "足首") - head(side + "ひざ"))
+        heights.append(p[:, 1])
+    return np.minimum(heights[0], heights[1])
 
 
 def _follow_body_frame(world: dict, hip_line: np.ndarray, lean: np.ndarray) -> None:
