@@ -14,7 +14,9 @@ BPM), the beat phase the comb's of their summed events, the bar phase the one wi
 the most novelty evidence summed over both dancers.  Reported per
 take: its own estimate (what a manifest without ``bpm`` gets), the pair's, the
 comb's peak over the strongest other tempo (further than 3 % away; >= 1.5 = clear),
-and the beat alignment of the dancer's speed minima with the pair grid.
+the beat alignment of the dancer's speed minima with the pair grid, the comb at half
+the tempo over the comb at the tempo, and how much the limbs' rotations differ after
+3, 4, 6 and 8 beats (a dip at 4 = the motion repeats every 4-beat bar).
 """
 from __future__ import annotations
 
@@ -40,10 +42,24 @@ def shared_salsa() -> Path:
     return (Path(env) if env else ROOT.parent / "shared" / "data") / "mocap" / "cmu_salsa"
 
 
-def evidence(path: Path) -> mb.MotionBeatEvidence:
+def evidence(path: Path) -> tuple[mb.MotionBeatEvidence, np.ndarray]:
+    """The take's beat evidence and its poses (T, 79) at every VMD frame."""
     capture = load_capture(path)
     frames = np.arange(0.0, np.floor(capture.motion.duration * FPS) + 1.0)
-    return mb.pose_evidence(capture.poses_at(frames / FPS), frames)
+    pose = capture.poses_at(frames / FPS)
+    return mb.pose_evidence(pose, frames), pose
+
+
+def repetition_deg(pose: np.ndarray, bpm: float, beats: int) -> float:
+    """Mean angle (degrees) between each limb's local rotation now and ``beats`` beats later
+    (上半身 and 下半身 left out: they carry the dancer's turning): low = the motion repeats."""
+    from machinedancing.core import quat
+    from machinedancing.core.skeleton import POSE_ROTATION_BONES, pose_rotation_slice
+
+    lag = int(round(beats * 60.0 * FPS / bpm))
+    limbs = [k for k, n in enumerate(POSE_ROTATION_BONES) if n not in ("上半身", "下半身")]
+    q = np.stack([pose[:, pose_rotation_slice(k)] for k in limbs], axis=1)
+    return float(np.degrees(quat.angle_between(q[lag:], q[:-lag])).mean())
 
 
 def comb_strength(signals, bpm) -> np.ndarray:
@@ -102,16 +118,22 @@ def main() -> int:
     takes = sorted({p.name[3:5] for p in folder.glob("6?_??_scaled.bvh")})
     rows = {}
     for take in takes:
-        evs = {who: evidence(folder / f"{who}_{take}_scaled.bvh") for who in ("60", "61")}
+        both = {who: evidence(folder / f"{who}_{take}_scaled.bvh") for who in ("60", "61")}
+        evs = {who: ev for who, (ev, _) in both.items()}
         pair = pair_grid(evs["60"], evs["61"])
+        signals = tuple(ev.event_signal() for ev in evs.values())
+        half = float(comb_strength(signals, [pair["bpm"] / 2])[0] / comb_strength(signals, [pair["bpm"]])[0])
         for who, ev in evs.items():
+            pose = both[who][1]
             own = mb.estimate_motion_grid(evidence=ev, max_bpm=mb.CAPTURE_MAX_BPM)
             own_ratio, _ = peak_ratio((ev.event_signal(),), own.bpm)
             beats, _ = mb.grid_beat_frames(pair["bpm"], pair["downbeat_frame"], ev.frames[0], ev.frames[-1])
             rows[f"{who}_{take}"] = {
                 "seconds": round(float(ev.frames[-1] / FPS), 1), "own_bpm": round(own.bpm, 2),
                 "own_peak_ratio": round(own_ratio, 2), **pair,
-                "alignment": round(mb.beat_alignment(ev.frames[0] + ev.minima_frames, ev.minima_weights, beats), 3)}
+                "alignment": round(mb.beat_alignment(ev.frames[0] + ev.minima_frames, ev.minima_weights, beats), 3),
+                "half_tempo_strength": round(half, 2),
+                **{f"repeat_{n}_beats_deg": round(repetition_deg(pose, pair["bpm"], n), 1) for n in (3, 4, 6, 8)}}
             print(f"{who}_{take}: {rows[f'{who}_{take}']}", flush=True)
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
