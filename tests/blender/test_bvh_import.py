@@ -15,22 +15,18 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent / "core"))          # bvh_builders
 sys.path.insert(0, str(HERE.parent.parent))            # benchmarks.bvh_reference
 
-from bvh_builders import build_skeleton, capture_bvh, small_bvh, smooth_pose  # noqa: E402
+from bvh_builders import small_bvh, write_capture  # noqa: E402
 from machinedancing.blender import operators  # noqa: E402
 from machinedancing.blender.armature import create_standard_armature, mmd_to_blender_positions  # noqa: E402
 from machinedancing.core.bvh_retarget import load_capture  # noqa: E402
 from machinedancing.core.skeleton import STANDARD  # noqa: E402
-from rigs import mixamo_tpose, world_directions, world_heads  # noqa: E402
-
-BODY = [n for n in STANDARD.names if "ＩＫ" not in n and n != "センター"]
+from rigs import mixamo_tpose, world_directions  # noqa: E402
+from test_vmd_io import BODY, _worst_joint_error  # noqa: E402  (VMD frame f = scene frame f + 1, as here)
 
 
 @pytest.fixture
 def capture_file(tmp_path):
-    text, _ = capture_bvh(build_skeleton("poser", "T", seed=4), smooth_pose(60, seed=4), frame_time=1 / 60)
-    path = tmp_path / "salsa take.bvh"
-    path.write_text(text, encoding="utf-8")
-    return path
+    return write_capture(tmp_path / "salsa take.bvh", seed=4, frames=60)
 
 
 def test_import_onto_a_new_standard_armature_plays_the_converted_capture(scene, capture_file):
@@ -42,11 +38,7 @@ def test_import_onto_a_new_standard_armature_plays_the_converted_capture(scene, 
     assert scene.frame_end >= n
     expected = mmd_to_blender_positions(STANDARD.joints_from_pose(load_capture(capture_file).poses_at(
         np.arange(n) / 30.0))[:, [STANDARD.index(b) for b in BODY]])
-    worst = 0.0
-    for f in range(0, n, 3):
-        scene.frame_set(f + 1)                                           # the capture's first frame is frame 1
-        worst = max(worst, float(np.abs(world_heads(obj, BODY) - expected[f]).max()))
-    assert worst < 1e-3                                                  # metres
+    assert _worst_joint_error(obj, expected, range(0, n, 3)) < 1e-3       # metres; capture frame 0 = frame 1
 
 
 def test_import_onto_a_tpose_rig_keeps_its_previous_action(scene, capture_file):

@@ -268,6 +268,14 @@ def capture_bvh(skel: CaptureSkeleton, pose: np.ndarray, unit: float = 0.08, fra
     return text, motion
 
 
+def write_capture(path, *, rest: str = "T", seed: int = 0, frames: int = 60, frame_time: float = 1 / 60):
+    """Write a Poser-named capture of a smooth random standard dance to ``path``; returns ``path``."""
+    text, _ = capture_bvh(build_skeleton("poser", rest, seed=seed), smooth_pose(frames, seed=seed),
+                          frame_time=frame_time)
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
 def small_bvh(frames: int = 3) -> str:
     """A tiny valid BVH: a root with 6 channels, one joint, an End Site, ``frames`` frames."""
     values = np.arange(frames * 9, dtype=float).reshape(frames, 9) * 0.5

@@ -4,7 +4,7 @@ read back as the converter's poses; options and their bad values."""
 import numpy as np
 import pytest
 
-from bvh_builders import build_skeleton, capture_bvh, smooth_pose
+from bvh_builders import write_capture
 from machinedancing.core import bake, cli, quat, vmd
 from machinedancing.core.bvh_retarget import load_capture
 from machinedancing.core.skeleton import POSE_BONES, POSE_ROTATION_BONES, STANDARD, pose_rotation_slice
@@ -12,10 +12,7 @@ from machinedancing.core.skeleton import POSE_BONES, POSE_ROTATION_BONES, STANDA
 
 @pytest.fixture
 def capture_file(tmp_path):
-    text, _ = capture_bvh(build_skeleton("poser", "T", seed=2), smooth_pose(75, seed=2), frame_time=1 / 60)
-    path = tmp_path / "take.bvh"
-    path.write_text(text, encoding="utf-8")
-    return path
+    return write_capture(tmp_path / "take.bvh", seed=2, frames=75)
 
 
 def _max_rotation_error_deg(a: np.ndarray, b: np.ndarray) -> float:

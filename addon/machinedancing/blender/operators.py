@@ -209,6 +209,19 @@ def _fail(op, exc: Exception) -> set:
     return {"CANCELLED"}
 
 
+def run_import(op, context, importer, **options):
+    """Run ``importer(op.filepath, armature, context=, progress=, **options)`` onto the active armature
+    (None: the importer makes a standard one); a failure is reported on ``op`` and gives None."""
+    try:
+        target = active_armature_or_none(context)
+        leave_edit_mode(context, target)
+        with progress_reporter(context) as progress:
+            return importer(op.filepath, target, context=context, progress=progress, **options)
+    except Exception as exc:
+        _fail(op, exc)
+        return None
+
+
 # --------------------------------------------------------------------------- operators
 
 class MACHINEDANCING_OT_create_armature(bpy.types.Operator):
@@ -244,15 +257,11 @@ class MACHINEDANCING_OT_import_vmd(bpy.types.Operator, ImportHelper):
     filter_glob: StringProperty(default="*.vmd", options={"HIDDEN"})
 
     def execute(self, context):
-        try:
-            from .vmd_io import import_vmd
+        from .vmd_io import import_vmd
 
-            target = active_armature_or_none(context)
-            leave_edit_mode(context, target)
-            with progress_reporter(context) as progress:
-                result = import_vmd(self.filepath, target, context=context, progress=progress)
-        except Exception as exc:
-            return _fail(self, exc)
+        result = run_import(self, context, import_vmd)
+        if result is None:
+            return {"CANCELLED"}
         a, b = result.frame_range
         self.report({"INFO"}, f"imported {Path(self.filepath).name} onto {result.armature.name}: "
                               f"action {result.action.name!r}, frames {a}-{b}, {result.sparse_keys} keys")
@@ -273,17 +282,12 @@ class MACHINEDANCING_OT_import_bvh(bpy.types.Operator, ImportHelper):
                                           "names the automatic matching does not know")
 
     def execute(self, context):
-        try:
-            from .bvh_io import import_bvh
+        from .bvh_io import import_bvh
 
-            target = active_armature_or_none(context)
-            leave_edit_mode(context, target)
-            joint_map = bpy.path.abspath(self.joint_map) if self.joint_map else None
-            with progress_reporter(context) as progress:
-                result = import_bvh(self.filepath, target, context=context, joint_map=joint_map,
-                                    progress=progress)
-        except Exception as exc:
-            return _fail(self, exc)
+        result = run_import(self, context, import_bvh,
+                            joint_map=bpy.path.abspath(self.joint_map) if self.joint_map else None)
+        if result is None:
+            return {"CANCELLED"}
         a, b = result.frame_range
         self.report({"INFO"}, f"imported {Path(self.filepath).name} onto {result.armature.name}: "
                               f"action {result.action.name!r}, frames {a}-{b} at {result.fps:g} fps")
