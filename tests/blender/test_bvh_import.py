@@ -96,17 +96,16 @@ def _write(path, text):
     return path
 
 
-def test_the_file_import_menu_offers_motion_capture():
-    class Layout:
-        def __init__(self):
-            self.items = []
+def test_the_file_import_menu_offers_motion_capture(scene):
+    from types import SimpleNamespace
 
-        def operator(self, idname, text=""):
-            self.items.append((idname, text))
+    from layout_recorder import RecordingLayout
 
-    menu = type("Menu", (), {"layout": Layout()})()
-    operators.menu_import(menu, bpy.context)
-    assert ("machinedancing.import_bvh", "Motion capture (.bvh) [MachineDancing]") in menu.layout.items
+    assert operators.menu_import_capture in bpy.types.TOPBAR_MT_file_import._dyn_ui_initialize()
+    layout = RecordingLayout()
+    operators.menu_import_capture(SimpleNamespace(layout=layout), bpy.context)
+    assert [(c["idname"], c.get("text")) for c in layout.calls("operator")] == [
+        ("machinedancing.import_bvh", "Motion capture (.bvh) [MachineDancing]")]
 
 
 # --------------------------------------------------------------------------- the shared takes

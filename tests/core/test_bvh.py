@@ -6,7 +6,8 @@ from scipy.spatial.transform import Rotation
 
 from bvh_builders import bvh_text, small_bvh
 from machinedancing.core import cli
-from machinedancing.core.bvh import is_bvh_file, parse_bvh, read_bvh
+from machinedancing.core.bvh import parse_bvh, read_bvh
+from machinedancing.core.cli_mocap import is_bvh_file
 from machinedancing.core.errors import BvhFormatError
 
 

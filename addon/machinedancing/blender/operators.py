@@ -495,6 +495,9 @@ class MACHINEDANCING_OT_auto_map_bones(bpy.types.Operator):
 
 def menu_import(self, context):
     self.layout.operator(MACHINEDANCING_OT_import_vmd.bl_idname, text="MMD Dance (.vmd) [MachineDancing]")
+
+
+def menu_import_capture(self, context):
     self.layout.operator(MACHINEDANCING_OT_import_bvh.bl_idname, text="Motion capture (.bvh) [MachineDancing]")
 
 
@@ -510,9 +513,11 @@ classes = (MACHINEDANCING_OT_create_armature, MACHINEDANCING_OT_import_vmd, MACH
 
 def register_menus() -> None:
     bpy.types.TOPBAR_MT_file_import.append(menu_import)
+    bpy.types.TOPBAR_MT_file_import.append(menu_import_capture)
     bpy.types.TOPBAR_MT_file_export.append(menu_export)
 
 
 def unregister_menus() -> None:
     bpy.types.TOPBAR_MT_file_import.remove(menu_import)
+    bpy.types.TOPBAR_MT_file_import.remove(menu_import_capture)
     bpy.types.TOPBAR_MT_file_export.remove(menu_export)

@@ -36,7 +36,7 @@ import numpy as np
 from . import quat
 from .errors import BvhFormatError
 
-__all__ = ["CHANNEL_NAMES", "BvhMotion", "read_bvh", "parse_bvh", "is_bvh_file"]
+__all__ = ["CHANNEL_NAMES", "BvhMotion", "read_bvh", "parse_bvh"]
 
 #: The channel names a CHANNELS line may use (compared without case).
 CHANNEL_NAMES = ("Xposition", "Yposition", "Zposition", "Xrotation", "Yrotation", "Zrotation")
@@ -456,15 +456,3 @@ def parse_bvh(data, path=None) -> BvhMotion:
         end_sites=end_sites, frame_time=frame_time, values=values.reshape(n_frames, n_channels),
         path=Path(path) if path is not None else None)
 
-
-def is_bvh_file(path) -> bool:
-    """True for a ``.bvh`` name or a file whose text starts with ``HIERARCHY`` (any other suffix)."""
-    path = Path(path)
-    if path.suffix.lower() == ".bvh":
-        return True
-    try:
-        with open(path, "rb") as fh:
-            head = fh.read(64)
-    except OSError:
-        return False
-    return head.lstrip(b"\xef\xbb\xbf \t\r\n").upper().startswith(b"HIERARCHY")

@@ -32,6 +32,24 @@ def add_commands(subparsers) -> None:
     convert.set_defaults(run=run_convert)
 
 
+def is_bvh_file(path) -> bool:
+    """True for a ``.bvh`` name or a file whose text starts with ``HIERARCHY`` (any other suffix).
+
+    Light on purpose (no numpy): ``bake`` asks it before refusing a bad VMD in milliseconds.
+    """
+    from pathlib import Path
+
+    path = Path(path)
+    if path.suffix.lower() == ".bvh":
+        return True
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(64)
+    except OSError:
+        return False
+    return head.lstrip(b"\xef\xbb\xbf \t\r\n").upper().startswith(b"HIERARCHY")
+
+
 def check_fps(fps: float) -> None:
     from .errors import UserInputError
 

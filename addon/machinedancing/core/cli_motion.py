@@ -180,7 +180,7 @@ def _add_bake_command(subparsers) -> None:
 def run_bake(args) -> int:
     import math
 
-    from .bvh import is_bvh_file
+    from .cli_mocap import is_bvh_file
     from .errors import UserInputError
     from .fileio import check_output_path
 
