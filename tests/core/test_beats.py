@@ -4,7 +4,7 @@
 import numpy as np
 import pytest
 
-from machinedancing.core import audio, beats, synth
+from machinedancing.core import audio, beat_evidence, beats, synth
 from machinedancing.core.beats import BeatGrid
 from machinedancing.core.errors import AudioError, BeatGridError, UserInputError
 
@@ -188,19 +188,18 @@ def test_too_short_audio_for_two_bars_raises():
         beats.detect_beats(y[:int(3.1 * sr)], sr)  # 1.5 bars
 
 
-def test_agrees_with_librosa_beat_track_on_synthetic_song():
+def test_at_least_as_close_to_the_true_beats_as_librosa_on_a_synthetic_song():
     audio.ensure_numba_cache()
     librosa = pytest.importorskip("librosa")
-    y, sr, _ = synth.synthesize_song(bpm=140.0, bars=16, sections=[1, 3, 0, 4], seed=7)
+    y, sr, truth = synth.synthesize_song(bpm=140.0, bars=16, sections=[1, 3, 0, 4], seed=7)
     ours = beats.track_beats(y, sr)
     onset = librosa.onset.onset_strength(y=y, sr=sr)
     _, frames = librosa.beat.beat_track(onset_envelope=onset, sr=sr)
     theirs = librosa.frames_to_time(frames, sr=sr)
-    errors = nearest_errors(theirs, ours.beat_times)
-    # librosa places onsets one frame (23 ms) later; otherwise the same beats
-    hop = 512 / sr
-    assert np.median(errors) == pytest.approx(hop, abs=0.012)
-    assert np.abs(errors - np.median(errors)).max() < 0.015
+    ours_err = np.abs(nearest_errors(ours.beat_times, truth.times))
+    theirs_err = np.abs(nearest_errors(theirs, truth.times))
+    assert len(ours.beat_times) >= len(truth.times) - 2
+    assert ours_err.max() < 0.025 and np.median(ours_err) <= np.median(theirs_err) + 0.002
 
 
 def test_onset_envelope_matches_librosa_up_to_one_frame():
@@ -208,10 +207,10 @@ def test_onset_envelope_matches_librosa_up_to_one_frame():
     librosa = pytest.importorskip("librosa")
     y, sr, _ = synth.synthesize_song(bpm=110.0, bars=4, sections=[2], seed=1)
     mel_db = audio.power_to_db(audio.mel_power_spectrogram(y, sr))
-    ours = beats.onset_envelope_from_mel(mel_db, align_librosa=True)
+    ours = beat_evidence.onset_envelope_from_mel(mel_db, align_librosa=True)
     theirs = librosa.onset.onset_strength(y=y, sr=sr)
     np.testing.assert_allclose(ours, theirs, atol=1e-3 * theirs.max())
-    early = beats.onset_envelope_from_mel(mel_db)
+    early = beat_evidence.onset_envelope_from_mel(mel_db)
     np.testing.assert_allclose(early[:-1], ours[1:], atol=1e-9)
 
 

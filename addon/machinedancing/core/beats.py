@@ -21,27 +21,10 @@ Beats between two bar starts get evenly spaced positions (4 beats → quarters,
 3 beats → thirds); beats before the first bar start continue the first bar's
 spacing backwards (negative positions), beats after the last one the last bar's.
 
-Beat tracking (:func:`detect_beats`) is our own numpy implementation of the
-dynamic-programming tracker of Ellis (2007), as in ``librosa.beat.beat_track``:
-onset strength = mean over 128 mel bands of the positive dB difference to the
-previous frame (librosa's ``onset_strength``, but placed one frame earlier: librosa's
-is 23 ms late on sharp attacks); global tempo =
-argmax of the mean autocorrelation tempogram (8.9 s windows) weighted by a
-log-normal prior centred on 120 BPM (one octave s.d.), refined to a fractional
-period; beats = DP over the smoothed onset envelope with the transition cost
-``-100 (log(interval / period))²``, then each beat is refined to a sub-frame time
-by a parabola through the local score.  It agrees with librosa's beats (tests)
-but avoids importing ``librosa.beat``, which compiles numba gufuncs for ~3-4 s
-in every new process whatever the cache holds.
-
-Bar phase (4/4): among the four ways of grouping the beats into bars, pick the
-one whose bar-start beats best explain three cues, each z-scored over all beats:
-(a) low-frequency onset strength (bass drum and bass notes fall on beats 1
-and 3 more than 2 and 4), (b) spectral change between consecutive beats
-(chord changes on bar starts), and (c) spectral change between the four beats
-before and the four beats after (section / pattern changes happen at bar lines;
-for a pattern repeating every bar this is phase-independent except at real
-bar lines).  Score(φ) = mean over beats b ≡ φ (mod 4) of (a + b + 2c).
+Beat and bar tracking (:func:`track_beats`, :func:`detect_beats`) is
+``beat_tracking.track`` over the cues of ``beat_evidence``: numpy only, no
+numba start-up (importing ``librosa.beat`` costs 3-4 s in every new process).
+Corrections a user asks for (``beat_edits``) work on a BeatGrid.
 """
 from __future__ import annotations
 
@@ -319,11 +302,12 @@ class BeatTracking:
     """What :func:`track_beats` found.
 
     Attributes:
-        grid: the beat grid (bar phase chosen).
-        tempo_bpm: the global tempo estimate.
+        grid: the beat grid (beats and 4/4 bar starts).
+        tempo_bpm: the steady tempo of the beats (the dancing level: see ``beat_tracking``).
         beat_times: (B,) seconds.
-        phase_scores: (4,) score of each bar phase; ``bar_phase`` = index of the chosen beat mod 4.
-        bar_phase: which beat (mod 4) starts the bars.
+        halved: the beats are every other beat of a faster level the tracker heard.
+        phase_scores: (4,) mean bar-start evidence at the beats ≡ φ (mod 4) counted from the first beat.
+        bar_phase: which beat (mod 4, from the first) starts the bars.
         onset_envelope: (F,) onset strength at the analysis frames.
         frame_rate: analysis frames per second.
     """
@@ -331,226 +315,53 @@ class BeatTracking:
     grid: BeatGrid
     tempo_bpm: float
     beat_times: np.ndarray
+    halved: bool
     phase_scores: np.ndarray
     bar_phase: int
     onset_envelope: np.ndarray
     frame_rate: float
 
 
-def onset_envelope_from_mel(mel_db: np.ndarray, *, n_fft: int = 2048, hop_length: int = 512,
-                            bands: slice = slice(None), align_librosa: bool = False) -> np.ndarray:
-    """Onset strength (F,) from a mel dB spectrogram (F, n_mels).
-
-    Mean over ``bands`` of max(0, dB[f] - dB[f-1]) placed at frame f - 1 + n_fft // (2 hop)
-    (``align_librosa=False``, the default) or at f + n_fft // (2 hop) like ``librosa.onset.
-    onset_strength``: on sharp attacks (synthesised kicks) librosa's placement is one frame
-    (23 ms) late and ours is unbiased (measured: +25 ms vs +2 ms mean beat error).
-    """
-    diff = np.maximum(0.0, mel_db[1:, bands] - mel_db[:-1, bands]).mean(axis=1)
-    pad = n_fft // (2 * hop_length) + (1 if align_librosa else 0)
-    return np.concatenate([np.zeros(pad, dtype=diff.dtype), diff])[:len(mel_db)].astype(float)
-
-
-def estimate_tempo(onset_env: np.ndarray, frame_rate: float, *, start_bpm: float = 120.0,
-                   std_octaves: float = 1.0, win_length: int = 384, min_bpm: float = 30.0,
-                   max_bpm: float = 320.0) -> float:
-    """Global tempo (BPM) from the mean windowed autocorrelation of the onset envelope.
-
-    Windows of ``win_length`` frames every 4 frames (Hann), each autocorrelation
-    normalised by its lag-0 value; the mean is weighted by a log-normal prior and
-    its peak refined by a parabola to a fractional lag.
-    """
-    x = np.asarray(onset_env, dtype=float)
-    half = win_length // 2
-    padded = np.pad(x, half, mode="linear_ramp", end_values=0)
-    frames = np.lib.stride_tricks.sliding_window_view(padded, win_length)[:len(x):4]
-    frames = frames * np.hanning(win_length + 2)[1:-1]
-    n_fft = 2 * win_length
-    spec = np.fft.rfft(frames, n=n_fft, axis=1)
-    ac = np.fft.irfft(spec.real ** 2 + spec.imag ** 2, n=n_fft, axis=1)[:, :win_length]
-    norm = ac[:, :1]
-    ac = np.where(norm > 1e-12, ac / np.maximum(norm, 1e-12), 0.0)
-    mean_ac = ac.mean(axis=0)
-    lags = np.arange(win_length, dtype=float)
-    with np.errstate(divide="ignore"):
-        bpms = 60.0 * frame_rate / lags
-    valid = (lags >= 1) & (bpms >= min_bpm) & (bpms <= max_bpm)
-    logprior = -0.5 * ((np.log2(np.where(valid, bpms, 1.0)) - np.log2(start_bpm)) / std_octaves) ** 2
-    score = np.where(valid, np.log1p(1e6 * np.maximum(mean_ac, 0.0)) + logprior, -np.inf)
-    k = int(np.argmax(score))
-    lag = float(k)
-    if 1 <= k < win_length - 1 and np.isfinite(score[k - 1]) and np.isfinite(score[k + 1]):
-        a, b, c = mean_ac[k - 1], mean_ac[k], mean_ac[k + 1]
-        denom = a - 2 * b + c
-        if denom < 0:
-            lag = k + float(np.clip(0.5 * (a - c) / denom, -0.5, 0.5))
-    return 60.0 * frame_rate / lag
-
-
-def _local_score(onset_env: np.ndarray, period: float) -> np.ndarray:
-    """Onset envelope (normalised by its s.d.) smoothed by a Gaussian of s.d. period / 32."""
-    x = onset_env / (onset_env.std(ddof=1) + 1e-12)
-    half = int(round(period))
-    window = np.exp(-0.5 * (np.arange(-half, half + 1) * 32.0 / period) ** 2)
-    return np.convolve(x, window, mode="same")
-
-
-def _dp_beats(local: np.ndarray, period: float, tightness: float = 100.0) -> np.ndarray:
-    """Beat frames (sorted int) by Ellis' dynamic programme over a local score (F,)."""
-    n = len(local)
-    lo_off = int(round(period / 2))
-    hi_off = int(2 * period) + 1
-    offsets = np.arange(lo_off, hi_off + 1)
-    penalty = tightness * (np.log(offsets) - np.log(period)) ** 2
-    cum = np.empty(n)
-    back = np.full(n, -1, dtype=np.int64)
-    thresh = 0.01 * local.max()
-    first = True
-    # cand[j] for predecessor i - offsets[j]; offsets run lo_off..hi_off, so the slice
-    # cum[i - hi_off : i - lo_off + 1] read backwards lines up with them.
-    penalty_rev = penalty[::-1].copy()
-    for i in range(n):
-        start = i - hi_off
-        stop = i - lo_off + 1
-        if stop <= 0:
-            cum[i] = local[i]
-            best = -1
-        else:
-            lo = max(start, 0)
-            cand = cum[lo:stop] - penalty_rev[lo - start:]
-            j = int(cand.argmax())
-            cum[i] = local[i] + cand[j]
-            best = lo + j
-        if first and local[i] < thresh:
-            back[i] = -1
-        else:
-            back[i] = best
-            first = False
-    # last beat: the last local maximum of the cumulative score above half the median maximum
-    is_max = np.zeros(n, dtype=bool)
-    is_max[1:-1] = (cum[1:-1] > cum[:-2]) & (cum[1:-1] >= cum[2:])
-    if n > 1:
-        is_max[-1] = cum[-1] > cum[-2]
-    tail = n - 1
-    if is_max.any():
-        thresh_tail = 0.5 * np.median(cum[is_max])
-        cands = np.flatnonzero(is_max & (cum >= thresh_tail))
-        if len(cands):
-            tail = int(cands[-1])
-    beats = []
-    i = tail
-    while i >= 0:
-        beats.append(i)
-        i = int(back[i])
-    beats = np.array(beats[::-1], dtype=np.int64)
-    # trim weak leading / trailing beats (half the RMS of the smoothed beat envelope)
-    if len(beats) > 2:
-        w = np.hanning(5)
-        smooth = np.convolve(local[beats], w)[len(w) // 2:len(beats) + len(w) // 2]
-        threshold = 0.5 * np.sqrt(np.mean(smooth ** 2))
-        keep = np.ones(len(beats), dtype=bool)
-        k = 0
-        while k < len(beats) and local[beats[k]] <= threshold:
-            keep[k] = False
-            k += 1
-        k = len(beats) - 1
-        while k >= 0 and local[beats[k]] <= threshold:
-            keep[k] = False
-            k -= 1
-        beats = beats[keep]
-    return beats
-
-
-def _refine_subframe(local: np.ndarray, beats: np.ndarray) -> np.ndarray:
-    """Sub-frame beat positions (float frames): vertex of the parabola through the local score."""
-    pos = beats.astype(float)
-    inner = (beats > 0) & (beats < len(local) - 1)
-    b = beats[inner]
-    y0, y1, y2 = local[b - 1], local[b], local[b + 1]
-    denom = y0 - 2 * y1 + y2
-    with np.errstate(divide="ignore", invalid="ignore"):
-        delta = np.where(denom < 0, 0.5 * (y0 - y2) / denom, 0.0)
-    pos[inner] += np.clip(delta, -0.5, 0.5)
-    return pos
-
-
-def _beat_segments_mean(mel_db: np.ndarray, beat_frames: np.ndarray) -> np.ndarray:
-    """(B, n_mels) mean dB spectrum from each beat to the next (last beat: one period)."""
-    n = len(mel_db)
-    edges = np.clip(np.round(beat_frames).astype(int), 0, n - 1)
-    period = int(np.median(np.diff(edges))) if len(edges) > 1 else 1
-    ends = np.append(edges[1:], min(n, edges[-1] + period))
-    csum = np.vstack([np.zeros((1, mel_db.shape[1])), np.cumsum(mel_db, axis=0)])
-    lengths = np.maximum(ends - edges, 1)[:, None]
-    return (csum[np.maximum(ends, edges + 1)] - csum[edges]) / lengths
-
-
-def bar_phase_scores(mel_db: np.ndarray, beat_frames: np.ndarray, *, low_band_onset: np.ndarray
-                     ) -> np.ndarray:
-    """(4,) evidence that beats ≡ φ (mod 4) start bars (see the module doc)."""
-    def z(v):
-        v = np.asarray(v, dtype=float)
-        s = v.std()
-        return (v - v.mean()) / s if s > 1e-12 else np.zeros_like(v)
-
-    nb = len(beat_frames)
-    idx = np.clip(np.round(beat_frames).astype(int), 0, len(low_band_onset) - 1)
-    # low-frequency onset: strongest within ±2 frames of the beat
-    nearby = np.stack([low_band_onset[np.clip(idx + d, 0, len(low_band_onset) - 1)] for d in range(-2, 3)])
-    low = nearby.max(axis=0)
-    seg = _beat_segments_mean(mel_db, beat_frames)
-    change1 = np.zeros(nb)
-    change1[1:] = np.linalg.norm(seg[1:] - seg[:-1], axis=1)
-    csum = np.vstack([np.zeros((1, seg.shape[1])), np.cumsum(seg, axis=0)])
-    change4 = np.zeros(nb)
-    for b in range(4, nb - 3):
-        before = (csum[b] - csum[b - 4]) / 4
-        after = (csum[b + 4] - csum[b]) / 4
-        change4[b] = np.linalg.norm(after - before)
-    evidence = z(low) + z(change1) + 2.0 * z(change4)
-    return np.array([evidence[phase::4].mean() if len(evidence[phase::4]) else -np.inf
-                     for phase in range(BEATS_PER_BAR)])
-
-
 def track_beats(y: np.ndarray, sr: int = 22050, *, mel_power: np.ndarray | None = None,
                 bpm: float | None = None) -> BeatTracking:
-    """Beat tracking with 4/4 bar phase; see :func:`detect_beats`.
+    """Beats and 4/4 bar starts of a song (``beat_tracking.track``); see :func:`detect_beats`.
 
     Args:
         y: (n,) mono samples.
         mel_power: (F, 128) mel power spectrogram (``audio.mel_power_spectrogram``) if computed.
-        bpm: use this tempo instead of estimating it.
+        bpm: track at this tempo (± 3 %) instead of finding it; never halved.
+
+    Raises:
+        AudioError: no onsets, no steady beat, or fewer than two bars of beats.
     """
     from . import audio
+    from .beat_evidence import SongFeatures
+    from .beat_tracking import track
     from .errors import AudioError
 
     if mel_power is None:
         mel_power = audio.mel_power_spectrogram(y, sr)
     frame_rate = sr / audio.HOP_LENGTH
     duration = len(y) / sr
-    mel_db = audio.power_to_db(mel_power).astype(float)
-    onset = onset_envelope_from_mel(mel_db)
-    if len(onset) < 8 or onset.std() < 1e-9:
-        raise AudioError(f"no beat can be found in {duration:.1f} s of audio (no onsets); give the beats "
-                         "with --bpm X --downbeat T or a beats file")
-    tempo = float(bpm) if bpm is not None else estimate_tempo(onset, frame_rate)
-    period = frame_rate * 60.0 / tempo
-    local = _local_score(onset, period)
-    frames = _dp_beats(local, period)
-    if len(frames) < 2 * BEATS_PER_BAR + 1:
-        raise AudioError(f"only {len(frames)} beats found in {duration:.1f} s of audio; two bars are needed "
-                         "(give a longer song, or the beats with --bpm X --downbeat T or a beats file)")
-    beat_frames = _refine_subframe(local, frames)
-    beat_times = beat_frames / frame_rate
-    low_bands = slice(0, 6)  # mel bands below ~170 Hz
-    low_onset = onset_envelope_from_mel(mel_db, bands=low_bands)
-    scores = bar_phase_scores(mel_db, beat_frames, low_band_onset=low_onset)
-    phase = int(np.argmax(scores))
-    flags = np.zeros(len(beat_times), dtype=bool)
-    flags[phase::BEATS_PER_BAR] = True
-    grid = BeatGrid.from_beats(beat_times, flags, source="detected beats")
-    return BeatTracking(grid=grid, tempo_bpm=tempo, beat_times=beat_times, phase_scores=scores,
-                        bar_phase=phase, onset_envelope=onset, frame_rate=frame_rate)
+    features = SongFeatures.from_mel_db(audio.power_to_db(mel_power), frame_rate)
+    hint = "give the beats with --bpm X --downbeat T or a beats file"
+    if len(features) < 8 or features.onset.std() < 1e-9:
+        raise AudioError(f"no beat can be found in {duration:.1f} s of audio (no onsets); {hint}")
+    found = track(features, bpm=bpm)
+    n_bars = 0 if found is None else int(np.sum(found.bar_positions == 0))
+    if found is None or n_bars < 3:
+        n = 0 if found is None else len(found.times)
+        raise AudioError(f"only {n} beats in {n_bars} bar(s) found in {duration:.1f} s of audio; two bars "
+                         f"are needed (give a longer song, or {hint})")
+    flags = found.bar_positions == 0
+    grid = BeatGrid.from_beats(found.times, flags, source="detected beats")
+    index = np.arange(len(found.times))
+    frames = np.clip(np.round(found.times * frame_rate).astype(int), 0, len(features) - 1)
+    phase_scores = np.array([found.bar_score[frames[index % BEATS_PER_BAR == phase]].mean()
+                             for phase in range(BEATS_PER_BAR)])
+    return BeatTracking(grid=grid, tempo_bpm=found.tempo_bpm, beat_times=found.times, halved=found.halved,
+                        phase_scores=phase_scores, bar_phase=int(np.flatnonzero(flags)[0] % BEATS_PER_BAR),
+                        onset_envelope=features.onset, frame_rate=frame_rate)
 
 
 def detect_beats(y: np.ndarray, sr: int = 22050, *, mel_power: np.ndarray | None = None) -> BeatGrid:
@@ -561,7 +372,7 @@ def detect_beats(y: np.ndarray, sr: int = 22050, *, mel_power: np.ndarray | None
         mel_power: (F, 128) mel power spectrogram if already computed (shared with the features).
 
     Returns:
-        BeatGrid of the detected beats, bars starting at the chosen phase.
+        BeatGrid of the detected beats and bar starts.
 
     Raises:
         AudioError: no steady beat, or fewer than two bars of beats.

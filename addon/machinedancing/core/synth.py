@@ -16,6 +16,12 @@ id     name            what it is
 4      square_organ    mid square-wave organ chord held through the bar
 =====  ==============  ====================================================
 
+Options for testing beat trackers: ``bpm`` may be one tempo per bar (a tempo
+change), ``offbeat_accents`` adds a loud bright chord stab on every off-beat
+(the "and" between two beats: a syncopated, reggae-like accent that is louder
+than the kick), and ``kick_on_beats=False`` leaves the kick out (only the timbres
+and the accents mark the time).
+
 Everything is deterministic given ``seed``.
 """
 from __future__ import annotations
@@ -145,12 +151,22 @@ def _render_bar(timbre: int, out: np.ndarray, start: int, beat_samples: int, sr:
         _add(out, start, 0.12 * sig * np.minimum(1.0, t / 0.02) * np.minimum(1.0, (n - np.arange(n)) / (0.02 * sr)))
 
 
-def synthesize_song(*, bpm: float, bars: int, sections, sr: int = 22050, seed: int = 0,
-                    lead_in: float = 0.5, tail: float = 1.0) -> tuple[np.ndarray, int, BeatGrid]:
+def _stab(sr: int, rng, n: int) -> np.ndarray:
+    """A short bright chord (three band-limited sawtooths around 1 kHz) with a noise click."""
+    t = np.arange(n) / sr
+    base = 660.0 * 2 ** (rng.integers(0, 5) / 12)
+    sig = sum(_bandlimited(base * r, n, sr) for r in (1.0, 1.26, 1.5)) / 3.0
+    sig = sig + 0.5 * _hp_noise(rng, n)
+    return sig * _env(n, sr, 0.001, 0.05) * (t < 0.15)
+
+
+def synthesize_song(*, bpm, bars: int, sections, sr: int = 22050, seed: int = 0,
+                    lead_in: float = 0.5, tail: float = 1.0, offbeat_accents: float = 0.0,
+                    kick_on_beats: bool = True) -> tuple[np.ndarray, int, BeatGrid]:
     """Render a beat-driven 4/4 song with known bars and timbres.
 
     Args:
-        bpm: tempo in beats per minute.
+        bpm: tempo in beats per minute, or a sequence of one tempo per bar.
         bars: number of bars.
         sections: timbre ids (indices into :data:`TIMBRES`): one per bar, one per equal
             section (its length must divide ``bars``), or (timbre id, n_bars) pairs.
@@ -158,34 +174,42 @@ def synthesize_song(*, bpm: float, bars: int, sections, sr: int = 22050, seed: i
         seed: random seed of the notes and noise (same seed, same song).
         lead_in: seconds of silence before the first bar.
         tail: seconds after the last bar (the kick of the closing bar line rings there).
+        offbeat_accents: gain of a chord stab on every off-beat (0: none; 1.0: louder than the kick).
+        kick_on_beats: whether the kick drum plays (on every beat, accented on bar starts).
 
     Returns:
         y (n,) float32 peaking at 0.9, sr, and the true BeatGrid (bar 0 starts at ``lead_in``;
         beats up to the bar line closing the last bar).
     """
-    if not (bpm > 0 and bars >= 1):
-        raise ValueError("bpm must be positive and bars at least 1")
+    tempi = np.broadcast_to(np.asarray(bpm, dtype=float), (bars,)) if np.ndim(bpm) == 0 else np.asarray(bpm, float)
+    if bars < 1 or len(tempi) != bars or not np.all(tempi > 0):
+        raise ValueError("bpm must be positive (one tempo, or one per bar) and bars at least 1")
     ids = _expand_sections(bars, sections)
     rng = np.random.default_rng(seed)
-    beat = 60.0 / bpm
-    beat_samples = int(round(beat * sr))
-    beat = beat_samples / sr  # the grid matches the rendered samples exactly
+    beat_samples = np.round(60.0 / tempi * sr).astype(int)          # (bars,): the grid matches the samples
     first = int(round(lead_in * sr))
-    total = first + bars * BEATS_PER_BAR * beat_samples + int(tail * sr)
+    bar_starts = first + np.concatenate([[0], np.cumsum(BEATS_PER_BAR * beat_samples)])
+    total = int(bar_starts[-1]) + int(tail * sr)
     out = np.zeros(total)
     kick = _kick(sr)
     crash_n = int(0.25 * sr)
+    stab_n = int(0.2 * sr)
     for bar in range(bars + 1):
-        bar_start = first + bar * BEATS_PER_BAR * beat_samples
-        for b in range(BEATS_PER_BAR if bar < bars else 1):
-            gain = 1.0 if b == 0 else 0.5
-            _add(out, bar_start + b * beat_samples, gain * kick)
+        bar_start = int(bar_starts[bar])
+        step = int(beat_samples[min(bar, bars - 1)])
+        if kick_on_beats:
+            for b in range(BEATS_PER_BAR if bar < bars else 1):
+                _add(out, bar_start + b * step, (1.0 if b == 0 else 0.5) * kick)
         _add(out, bar_start, 0.15 * _hp_noise(rng, crash_n) * _env(crash_n, sr, 0.001, 0.08))
         if bar < bars:
-            _render_bar(int(ids[bar]), out, bar_start, beat_samples, sr, rng)
+            _render_bar(int(ids[bar]), out, bar_start, step, sr, rng)
+            if offbeat_accents > 0:
+                for b in range(BEATS_PER_BAR):
+                    _add(out, bar_start + b * step + step // 2, offbeat_accents * _stab(sr, rng, stab_n))
     out *= 0.9 / max(1e-9, np.max(np.abs(out)))
-    k = np.arange(bars * BEATS_PER_BAR + 1)
-    grid = BeatGrid(first / sr + k * beat, k / BEATS_PER_BAR, source="synthesised song")
+    times = np.concatenate([bar_starts[bar] + np.arange(BEATS_PER_BAR) * beat_samples[bar] for bar in range(bars)]
+                           + [[bar_starts[-1]]]) / sr
+    grid = BeatGrid(times, np.arange(len(times)) / BEATS_PER_BAR, source="synthesised song")
     return out.astype(np.float32), sr, grid
 
 
