@@ -29,7 +29,8 @@ ROOT = HERE.parents[1]
 PACKAGE = ROOT / "addon" / "machinedancing"
 
 PANELS = ("VIEW3D_PT_machinedancing", "VIEW3D_PT_machinedancing_bones", "VIEW3D_PT_machinedancing_files")
-OPERATORS = ("create_armature", "import_vmd", "export_vmd", "detect_beats", "generate_dance", "train_model")
+OPERATORS = ("create_armature", "import_vmd", "export_vmd", "detect_beats", "halve_tempo", "double_tempo", "shift_bars",
+             "generate_dance", "train_model")
 
 INSTALL_SCRIPT = r'''
 import json, os, sys

@@ -116,3 +116,97 @@ def test_detect_beats_from_a_packed_sound_strip_leaves_no_temporary_file(scene, 
     assert len(bars) >= 7
     assert np.min(np.abs(bars[:, None] - (21 + true.bar_starts() * 30.0)[None, :]), axis=1).max() <= 2.0
     assert list(system_temp.iterdir()) == []
+
+
+# --------------------------------------------------------------------------- corrections
+
+def _marks(scene):
+    return [(m.frame, m.name) for m in markers.beat_markers(scene)]
+
+
+def _four_bars(scene, start=1):
+    """Beat markers of 4 bars at 120 BPM (a beat every 15 frames) from frame ``start`` + 15."""
+    scene.machinedancing.music_source, scene.machinedancing.audio_start_frame = "FILE", start
+    markers.grid_to_markers(scene, _grid(bars=4), time_zero_frame=start, fps=30.0)
+
+
+def test_halve_tempo_keeps_beats_1_and_3_and_joins_bars(scene):
+    _four_bars(scene)
+    before = _marks(scene)
+    assert bpy.ops.machinedancing.halve_tempo() == {"FINISHED"}
+    after = _marks(scene)
+    assert [f for f, _ in after] == [f for f, _ in before][::2]             # every other beat, same frames
+    assert [n for _, n in after] == ["Bar 1", "1.2", "1.3", "1.4", "Bar 2", "2.2", "2.3", "2.4", "Bar 3"]
+    grid = markers.markers_to_grid(scene, time_zero_frame=1, fps=30.0)
+    assert grid.tempo_bpm() == pytest.approx(60.0) and grid.num_bars == 2
+
+
+def test_double_tempo_adds_a_beat_between_every_two(scene):
+    _four_bars(scene)
+    before = _marks(scene)
+    assert bpy.ops.machinedancing.double_tempo() == {"FINISHED"}
+    after = _marks(scene)
+    frames = [f for f, _ in after]
+    assert frames[::2] == [f for f, _ in before] and len(after) == 2 * len(before) - 1
+    assert all(b - a in (7, 8) for a, b in zip(frames[:-1], frames[1:]))   # 7.5 frames, rounded
+    assert [n for _, n in after][:5] == ["Bar 1", "1.2", "1.3", "1.4", "Bar 2"]
+    assert markers.markers_to_grid(scene, time_zero_frame=1, fps=30.0).num_bars == 8
+    assert bpy.ops.machinedancing.halve_tempo() == {"FINISHED"}               # and back
+    assert _marks(scene) == before
+
+
+def test_shift_bars_renames_the_markers_and_back(scene):
+    _four_bars(scene)
+    before = _marks(scene)
+    assert bpy.ops.machinedancing.shift_bars(beats=1) == {"FINISHED"}
+    after = _marks(scene)
+    assert [f for f, _ in after] == [f for f, _ in before]
+    bars = [f for f, n in after if n.startswith("Bar")]
+    assert bars == [f + 15 for f, n in before if n.startswith("Bar")][:-1]   # the last one ran off the end
+    assert bpy.ops.machinedancing.shift_bars(beats=-1) == {"FINISHED"}
+    assert _marks(scene) == before
+
+
+def test_shift_bars_from_the_current_frame_lengthens_one_bar(scene):
+    _four_bars(scene)
+    before_bars = [f for f, n in _marks(scene) if n.startswith("Bar")]       # 16, 76, 136, 196, 256
+    scene.frame_current = 130
+    assert bpy.ops.machinedancing.shift_bars(beats=1, from_current_frame=True) == {"FINISHED"}
+    bars = [f for f, n in _marks(scene) if n.startswith("Bar")]
+    assert bars[:2] == before_bars[:2] and bars[2:] == [f + 15 for f in before_bars[2:-1]]
+    grid = markers.markers_to_grid(scene, time_zero_frame=1, fps=30.0)
+    assert np.diff(grid.bar_starts()).round(3).tolist()[:3] == [2.0, 2.5, 2.0]    # bar 2 has five beats
+
+
+def test_corrections_rename_user_markers_and_drop_duplicates(scene):
+    _four_bars(scene)
+    for m in scene.timeline_markers:
+        if m.name == "1.3":
+            m.name = "clap"                                           # a user's name: still a beat
+    scene.timeline_markers.new("Bar 9", frame=16)                     # a duplicate on the first beat
+    assert bpy.ops.machinedancing.shift_bars(beats=-1) == {"FINISHED"}
+    names = [n for _, n in _marks(scene)]
+    assert "clap" not in names and len(names) == 17 and len(set(f for f, _ in _marks(scene))) == 17
+
+
+def test_corrections_undo_restores_the_markers(scene):
+    assert {"REGISTER", "UNDO"} <= set(bpy.types.MACHINEDANCING_OT_halve_tempo.bl_options)
+    _four_bars(scene)
+    before = _marks(bpy.context.scene)
+    for op, kwargs in ((bpy.ops.machinedancing.halve_tempo, {}), (bpy.ops.machinedancing.double_tempo, {}),
+                       (bpy.ops.machinedancing.shift_bars, {"beats": 1})):
+        bpy.ops.ed.undo_push(message="before")
+        assert op(**kwargs) == {"FINISHED"}
+        bpy.ops.ed.undo_push(message="correction")
+        assert _marks(bpy.context.scene) != before
+        bpy.ops.ed.undo()
+        assert _marks(bpy.context.scene) == before
+
+
+def test_corrections_without_markers_say_what_to_do_and_change_nothing(scene, snapshot):
+    before = snapshot()
+    for op in (bpy.ops.machinedancing.halve_tempo, bpy.ops.machinedancing.double_tempo,
+               bpy.ops.machinedancing.shift_bars):
+        with pytest.raises(RuntimeError, match="Detect beats"):
+            op()
+        assert snapshot() == before

@@ -61,6 +61,9 @@ def test_draw_with_armature_strip_markers_and_files(scene, tmp_path):
     main = _draw("VIEW3D_PT_machinedancing")
     assert [c["search"] for c in main.calls("prop_search")] in (["strips_all"], ["sequences_all"])
     assert any("9 markers, 3 bar starts, frames 10-130" in t for t in main.texts())
+    corrections = [c for c in main.calls("operator") if c["idname"] in (
+        "machinedancing.halve_tempo", "machinedancing.double_tempo", "machinedancing.shift_bars")]
+    assert [c["text"] for c in corrections] == ["½ tempo", "2× tempo", "Bar earlier", "Bar later"]
     assert any("Using active: MMD Standard" in t for t in main.texts())
 
 

@@ -1,5 +1,6 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""The ``beats`` command, run as a user would (subprocess): output, and one-line errors with exit 2."""
+"""The ``beats`` and ``evaluate-beats`` commands, run as a user would (subprocess): output, corrections
+of detected grids and of beats files, and one-line errors with exit 2."""
 import os
 import subprocess
 import sys
@@ -14,9 +15,9 @@ soundfile = pytest.importorskip("soundfile")
 ADDON = Path(__file__).resolve().parents[2] / "addon"
 
 
-def run(*args, cwd):
+def run(*args, cwd, command="beats"):
     env = dict(os.environ, PYTHONPATH=str(ADDON))
-    return subprocess.run([sys.executable, "-m", "machinedancing", "beats", *map(str, args)],
+    return subprocess.run([sys.executable, "-m", "machinedancing", command, *map(str, args)],
                           capture_output=True, text=True, cwd=cwd, env=env, timeout=300)
 
 
@@ -63,6 +64,13 @@ def test_bpm_and_downbeat_to_stdout(song, tmp_path):
     (lambda d: d / "x.wav", ["--bpm", "-3", "--downbeat", "1.0"], "not a usable tempo"),
     (lambda d: d / "x.wav", ["--bpm", "999"], ("not a usable tempo", "20–400")),    # generate refuses it too
     (lambda d: d / "x.wav", ["--bpm", "401", "--downbeat", "1.0"], ("not a usable tempo", "20–400")),
+    (lambda d: (d / "b.beats.txt").write_text("0.5 bar\n1\n1.5\n2\n2.5 bar\n3\n3.5\n4\n4.5 bar\n")
+     and d / "b.beats.txt", ["--bpm", "120"], "apply to a song, not to a beats file"),
+    (lambda d: (d / "c.beats.txt").write_text("0.5 bar\n1\n1.5\n2\n2.5 bar\n3\n3.5\n4\n4.5 bar\n")
+     and d / "c.beats.txt", ["--from", "2"], "--from needs --shift-bars"),
+    (lambda d: (d / "d.beats.txt").write_text("0.5 bar\n1\n1.5\n2\n2.5 bar\n3\n3.5\n4\n4.5 bar\n")
+     and d / "d.beats.txt", ["--halve"], "cannot halve"),
+    (lambda d: d / "none.beats.txt", ["--double"], "no such beats file"),
 ])
 def test_bad_input_is_one_line_and_exit_2(tmp_path, make, args, needle):
     path = make(tmp_path)
@@ -73,3 +81,60 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, make, args, needle):
     needles = (needle,) if isinstance(needle, str) else needle
     assert len(lines) == 1 and all(n in lines[0] for n in needles) and "Traceback" not in proc.stderr
     assert not out.exists()
+
+
+def test_halve_a_detected_grid(song, tmp_path):
+    path, truth = song
+    plain, halved = tmp_path / "plain.txt", tmp_path / "halved.txt"
+    assert run(path, "-o", plain, cwd=tmp_path).returncode == 0
+    proc = run(path, "--halve", "-o", halved, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert "tempo halved" in proc.stdout and "tempo halved" in halved.read_text().splitlines()[0]
+    a, b = beats.read_beats_file(plain), beats.read_beats_file(halved)
+    assert b.tempo_bpm() == pytest.approx(a.tempo_bpm() / 2, rel=1e-3)
+    np.testing.assert_allclose(b.times, a.times[np.abs(2 * a.positions - np.round(2 * a.positions)) < 1e-6])
+
+
+def test_correct_a_beats_file_in_place(tmp_path):
+    path = tmp_path / "song.beats.txt"
+    grid = beats.BeatGrid.from_bpm(100.0, 0.6, 12.0)
+    beats.write_beats_file(path, grid)
+    proc = run(path, "--double", "--shift-bars", "1", "-o", path, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert "read from" in proc.stdout and "tempo doubled, bar starts 1 beat(s) later" in proc.stdout
+    edited = beats.read_beats_file(path)
+    assert edited.tempo_bpm() == pytest.approx(200.0, rel=1e-3)
+    np.testing.assert_allclose(edited.times[::2], grid.times, atol=1e-4)
+    assert edited.bar_starts()[0] == pytest.approx(0.6 + 0.3, abs=1e-4)        # a (new, 0.3 s) beat later
+    proc = run(path, "--shift-bars", "-1", "--from", "5", cwd=tmp_path)          # to stdout, file unchanged
+    assert proc.returncode == 0 and "from 5 s" in proc.stderr
+    partly = beats.parse_beats_text(proc.stdout)
+    before5 = edited.bar_starts()[edited.bar_starts() < 5 - 0.3]
+    np.testing.assert_allclose(partly.bar_starts()[:len(before5)], before5, atol=1e-4)
+    assert beats.read_beats_file(path).num_beats == edited.num_beats
+
+
+def test_evaluate_beats_prints_the_table(song, tmp_path):
+    path, truth = song
+    folder = tmp_path / "refs"
+    folder.mkdir()
+    (folder / "synth.wav").write_bytes(path.read_bytes())
+    beats.write_beats_file(folder / "synth.beats.txt", truth)
+    (folder / "lonely.wav").write_bytes(path.read_bytes())          # no reference: not evaluated
+    proc = run(folder, "--no-peer", "-q", cwd=tmp_path, command="evaluate-beats")
+    assert proc.returncode == 0, proc.stderr
+    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("| song |")]
+    assert len(lines) == 1 and "librosa" not in proc.stdout
+    header = [c.strip() for c in lines[0].strip("|").split("|")]
+    row = next(ln for ln in proc.stdout.splitlines() if ln.startswith("| synth |"))
+    cells = dict(zip(header, [c.strip() for c in row.strip("|").split("|")]))
+    # an 8-bar song: no beat before 5 s is scored, the rest all on the reference
+    assert cells["reference BPM"] == "126.0" and cells["ours: BPM (level)"].endswith("(chart)")
+    assert float(cells["beat F"]) >= 0.95 and float(cells["downbeat F"]) >= 0.9 and cells["off run"] == "0"
+    assert "lonely" not in proc.stdout
+
+
+def test_evaluate_beats_on_a_folder_without_references(tmp_path):
+    proc = run(tmp_path, cwd=tmp_path, command="evaluate-beats")
+    assert proc.returncode == 2
+    assert "no song" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1

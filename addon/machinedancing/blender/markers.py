@@ -12,6 +12,11 @@ beat times are rounded to the frame (1/30 s at 30 fps).
 Song time ↔ frame: ``t = (frame - time_zero_frame) / fps`` where
 ``time_zero_frame`` is the sound strip's start frame (or the panel's "song
 starts at" for a file).
+
+Corrections (:func:`edit_markers`: halve or double the tempo, move the bar starts
+by a beat, ``core.beat_edits``) work on the markers in place: a marker on a beat
+that stays is kept and renamed, markers of dropped beats are removed, new beats
+get new markers, and every name follows the new bars.
 """
 from __future__ import annotations
 
@@ -86,24 +91,15 @@ def marker_frame_range(scene) -> tuple[int, int] | None:
     return markers[0].frame, markers[-1].frame
 
 
-def grid_to_markers(scene, grid, time_zero_frame: float, fps: float | None = None) -> int:
-    """Replace the beat markers written before by one marker per beat of ``grid``.
+def marker_names(grid, time_zero_frame: float, fps: float) -> list[tuple[int, str]]:
+    """(frame, name) of each beat of ``grid``, one per frame: ``Bar N`` on bar starts, else ``N.k``.
 
-    Markers whose names are not ours (``Bar N`` / ``N.k``) are left alone.  Bars are
-    numbered from 1 at the first bar start at or after song time 0.
-
-    Returns:
-        The number of markers written.
+    Bars are numbered from 1 at the first bar start at or after song time 0.
     """
-    fps = fps or scene_fps(scene)
-    for m in list(scene.timeline_markers):
-        if is_beat_marker_name(m.name):
-            scene.timeline_markers.remove(m)
     positions = np.asarray(grid.positions, dtype=float)
     times = np.asarray(grid.times, dtype=float)
     first_bar = int(np.ceil(float(grid.time_to_position(0.0)) - 1e-6))
-    used = set()
-    written = 0
+    out, used = [], set()
     for t, p in zip(times, positions):
         frame = int(round(time_zero_frame + t * fps))
         if frame in used:
@@ -112,7 +108,47 @@ def grid_to_markers(scene, grid, time_zero_frame: float, fps: float | None = Non
         bar = int(np.floor(p + 1e-6))
         beat = int(round((p - bar) * 4)) + 1
         number = bar - first_bar + 1
-        name = f"Bar {number}" if abs(p - round(p)) < 1e-6 else f"{number}.{beat}"
+        out.append((frame, f"Bar {number}" if abs(p - round(p)) < 1e-6 else f"{number}.{beat}"))
+    return out
+
+
+def grid_to_markers(scene, grid, time_zero_frame: float, fps: float | None = None) -> int:
+    """Replace the beat markers written before by one marker per beat of ``grid``.
+
+    Markers whose names are not ours (``Bar N`` / ``N.k``) are left alone.
+
+    Returns:
+        The number of markers written.
+    """
+    fps = fps or scene_fps(scene)
+    for m in list(scene.timeline_markers):
+        if is_beat_marker_name(m.name):
+            scene.timeline_markers.remove(m)
+    names = marker_names(grid, time_zero_frame, fps)
+    for frame, name in names:
         scene.timeline_markers.new(name, frame=frame)
-        written += 1
-    return written
+    return len(names)
+
+
+def edit_markers(scene, edit, time_zero_frame: float, fps: float | None = None):
+    """Apply ``edit(BeatGrid) -> BeatGrid`` to the beat markers in place (see the module doc).
+
+    Raises:
+        BeatGridError: fewer than two bars of markers, or an edit that cannot be made; the
+            markers are then left as they were.
+
+    Returns:
+        The new BeatGrid.
+    """
+    fps = fps or scene_fps(scene)
+    grid = edit(markers_to_grid(scene, time_zero_frame, fps))
+    wanted = dict(marker_names(grid, time_zero_frame, fps))
+    for m in beat_markers(scene):                  # every marker is a beat: keep one per wanted frame
+        name = wanted.pop(m.frame, None)
+        if name is None:
+            scene.timeline_markers.remove(m)
+        else:
+            m.name = name
+    for frame, name in wanted.items():
+        scene.timeline_markers.new(name, frame=frame)
+    return grid

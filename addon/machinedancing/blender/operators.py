@@ -5,6 +5,9 @@
 ``machinedancing.import_vmd``       filepath: onto the active armature, or a new standard one
 ``machinedancing.export_vmd``       filepath: the armature's action as VMD (FK, IK off)
 ``machinedancing.detect_beats``     beat markers from the music
+``machinedancing.halve_tempo``      beat markers: every other beat, two bars become one
+``machinedancing.double_tempo``     beat markers: a beat between every two, every bar becomes two
+``machinedancing.shift_bars``       beats (±1), from_current_frame: bar starts a beat later / earlier
 ``machinedancing.generate_dance``   a new action on the armature from music + markers + model
 ``machinedancing.train_model``      directory (a folder of dances + songs) or manifest (.toml): train a model;
                                    filepath: the model file (in the file dialog, a selected .toml is the manifest)
@@ -25,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 import bpy
-from bpy.props import BoolProperty, StringProperty
+from bpy.props import BoolProperty, IntProperty, StringProperty
 from bpy_extras.io_utils import ExportHelper, ImportHelper
 
 from ..core.errors import AudioError, BeatGridError, ModelFileError, UserInputError
@@ -92,6 +95,26 @@ def active_armature_or_none(context):
     return _armature_of(context.active_object)
 
 
+def chosen_sound_strips(scene) -> list:
+    """The sound strips the panel's music comes from: the one it names, else all of them."""
+    settings = scene.machinedancing
+    strips = sound_strips(scene)
+    if settings.sound_strip:
+        return [s for s in strips if s.name == settings.sound_strip]
+    return strips
+
+
+def song_start_frame(context) -> float:
+    """The frame at which song time 0 plays, as the panel's music says (the scene's first frame when
+    no music is chosen yet): what beat marker names count bars from."""
+    scene = context.scene
+    settings = scene.machinedancing
+    if settings.music_source == "STRIP":
+        strips = chosen_sound_strips(scene)
+        return float(min(s.frame_start for s in strips)) if strips else float(scene.frame_start)
+    return float(settings.audio_start_frame)
+
+
 @contextlib.contextmanager
 def music_source(context):
     """Yield (audio file, frame at which its time 0 plays, song name) from the panel's music settings.
@@ -105,12 +128,10 @@ def music_source(context):
     scene = context.scene
     settings = scene.machinedancing
     if settings.music_source == "STRIP":
-        strips = sound_strips(scene)
-        if settings.sound_strip:
-            strips = [s for s in strips if s.name == settings.sound_strip]
-            if not strips:
-                raise AudioError(f"no sound strip named {settings.sound_strip!r} in the Video Sequencer; "
-                                 "pick another strip or choose an audio file in the MachineDancing panel")
+        strips = chosen_sound_strips(scene)
+        if settings.sound_strip and not strips:
+            raise AudioError(f"no sound strip named {settings.sound_strip!r} in the Video Sequencer; "
+                             "pick another strip or choose an audio file in the MachineDancing panel")
         if not strips:
             raise AudioError("no audio: add a sound strip to the Video Sequencer, or choose an audio file "
                              "in the MachineDancing panel")
@@ -305,8 +326,70 @@ class MACHINEDANCING_OT_detect_beats(bpy.types.Operator):
         except Exception as exc:
             return _fail(self, exc)
         n = markers.grid_to_markers(scene, grid, zero_frame)
-        self.report({"INFO"}, f"{n} beat markers, {grid.num_bars} bars at {grid.tempo_bpm():.1f} BPM")
+        self.report({"INFO"}, f"{n} beat markers, {grid.num_bars} bars at {grid.tempo_bpm():.1f} BPM; if the "
+                              "tempo or the bar starts are wrong, correct them with the buttons below Detect Beats")
         return {"FINISHED"}
+
+
+class _BeatMarkerCorrection:
+    """Shared by the correction operators: edit the beat markers in place (``markers.edit_markers``)."""
+
+    bl_options = _UNDO
+
+    def edit(self, grid, context, zero_frame):
+        raise NotImplementedError
+
+    def execute(self, context):
+        try:
+            zero = song_start_frame(context)
+            grid = markers.edit_markers(context.scene, lambda g: self.edit(g, context, zero), zero)
+        except Exception as exc:
+            return _fail(self, exc)
+        self.report({"INFO"}, f"{grid.num_beats} beat markers, {grid.num_bars} bars at {grid.tempo_bpm():.1f} BPM")
+        return {"FINISHED"}
+
+
+class MACHINEDANCING_OT_halve_tempo(_BeatMarkerCorrection, bpy.types.Operator):
+    """Half the tempo of the beat markers: keep beats 1 and 3 of every bar, two bars become one"""
+
+    bl_idname = "machinedancing.halve_tempo"
+    bl_label = "Half Tempo"
+
+    def edit(self, grid, context, zero_frame):
+        from ..core.beat_edits import halve_tempo
+
+        return halve_tempo(grid)
+
+
+class MACHINEDANCING_OT_double_tempo(_BeatMarkerCorrection, bpy.types.Operator):
+    """Double the tempo of the beat markers: a beat between every two, every bar becomes two"""
+
+    bl_idname = "machinedancing.double_tempo"
+    bl_label = "Double Tempo"
+
+    def edit(self, grid, context, zero_frame):
+        from ..core.beat_edits import double_tempo
+
+        return double_tempo(grid)
+
+
+class MACHINEDANCING_OT_shift_bars(_BeatMarkerCorrection, bpy.types.Operator):
+    """Move the bar starts of the beat markers by a beat (the markers' names follow)"""
+
+    bl_idname = "machinedancing.shift_bars"
+    bl_label = "Shift Bar Starts"
+
+    beats: IntProperty(name="Beats", default=1, min=-3, max=3,
+                       description="How many beats later (positive) or earlier (negative) the bars start")
+    from_current_frame: BoolProperty(name="From the current frame", default=False,
+                                     description="Only the bar starts from the current frame on")
+
+    def edit(self, grid, context, zero_frame):
+        from ..core.beat_edits import shift_bars
+
+        scene = context.scene
+        start = (scene.frame_current - zero_frame) / markers.scene_fps(scene) if self.from_current_frame else None
+        return shift_bars(grid, self.beats, from_time=start)
 
 
 class MACHINEDANCING_OT_generate_dance(bpy.types.Operator):
@@ -466,7 +549,8 @@ def menu_export(self, context):
 
 
 classes = (MACHINEDANCING_OT_create_armature, MACHINEDANCING_OT_import_vmd, MACHINEDANCING_OT_export_vmd,
-           MACHINEDANCING_OT_detect_beats, MACHINEDANCING_OT_generate_dance, MACHINEDANCING_OT_train_model,
+           MACHINEDANCING_OT_detect_beats, MACHINEDANCING_OT_halve_tempo, MACHINEDANCING_OT_double_tempo,
+           MACHINEDANCING_OT_shift_bars, MACHINEDANCING_OT_generate_dance, MACHINEDANCING_OT_train_model,
            MACHINEDANCING_OT_auto_map_bones)
 
 

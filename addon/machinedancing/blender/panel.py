@@ -72,6 +72,14 @@ class VIEW3D_PT_machinedancing(_Sidebar, bpy.types.Panel):
         bars = sum(1 for m in scene.timeline_markers if m.name.lower().startswith("bar"))
         box.label(text=f"{n} markers, {bars} bar starts" + (f", frames {rng[0]}-{rng[1]}" if rng else ""))
         box.operator("machinedancing.detect_beats", icon="REC")
+        row = box.row(align=True)
+        row.enabled = n > 0
+        row.operator("machinedancing.halve_tempo", text="½ tempo")
+        row.operator("machinedancing.double_tempo", text="2× tempo")
+        row = box.row(align=True)
+        row.enabled = n > 0
+        row.operator("machinedancing.shift_bars", text="Bar earlier", icon="TRIA_LEFT").beats = -1
+        row.operator("machinedancing.shift_bars", text="Bar later", icon="TRIA_RIGHT").beats = 1
 
         box = layout.box()
         box.label(text="Model", icon="OUTLINER_DATA_GP_LAYER" if bpy.app.version >= (4, 3) else "MODIFIER")

@@ -12,8 +12,8 @@ never change.
 * :func:`double_tempo`: adds a beat half-way between every two beats; every old
   bar becomes two.
 * :func:`shift_bars`: bar starts move ``beats`` beats later (positive) or
-  earlier (negative), from ``from_time`` on (all of them by default); the bar
-  where the shift begins gets longer or shorter.
+  earlier (negative), those from ``from_time`` on (all of them by default); the
+  bar where the shift begins gets longer or shorter.
 """
 from __future__ import annotations
 
@@ -56,33 +56,32 @@ def double_tempo(grid: BeatGrid) -> BeatGrid:
 
 
 def shift_bars(grid: BeatGrid, beats: int, *, from_time: float | None = None) -> BeatGrid:
-    """Bar starts ``beats`` beats later (> 0) or earlier (< 0), for the beats from ``from_time`` s on.
+    """Bar starts ``beats`` beats later (> 0) or earlier (< 0): those at or after ``from_time`` s
+    (all by default).
 
-    A bar start shifted past an end is replaced by the one a bar (four beats) away, so
-    the grid keeps its bars.
+    A bar start moved past an end is dropped; where four or more beats then lie beyond the
+    first or last bar start, bars of four continue there (4/4 goes on).
 
     Raises:
-        BeatGridError: ``beats`` is 0, or fewer than two bars would remain.
+        BeatGridError: ``beats`` is 0, no beat at or after ``from_time``, or fewer than two bars.
     """
     beats = int(beats)
     if beats == 0:
         raise BeatGridError("shift the bar starts by a number of beats other than 0 (e.g. 1 or -1)")
-    flags = grid.is_bar_start()
-    n = len(flags)
+    n = grid.num_beats
     first = 0 if from_time is None else int(np.searchsorted(grid.times, from_time - _TOL))
     if first >= n:
         raise BeatGridError(f"no beat at or after {from_time:g} s to shift the bars from")
-    source = np.arange(first, n) - beats                 # the beat whose flag each beat takes
-    # beyond the ends, take the flag of a beat a whole number of bars away (4/4)
-    wrapped = source.copy()
-    low, high = wrapped < 0, wrapped >= n
-    wrapped[low] += BEATS_PER_BAR * ((-wrapped[low] - 1) // BEATS_PER_BAR + 1)
-    wrapped[high] -= BEATS_PER_BAR * ((wrapped[high] - n) // BEATS_PER_BAR + 1)
-    shifted = flags.copy()
-    shifted[first:] = flags[np.clip(wrapped, 0, n - 1)]
-    if not shifted.any():
+    starts = np.flatnonzero(grid.is_bar_start())
+    moved = starts[starts >= first] + beats
+    new = sorted(set(starts[starts < first].tolist()) | set(moved[(moved >= 0) & (moved < n)].tolist()))
+    if not new:
         raise BeatGridError("after the shift no beat starts a bar")
+    while new[0] - BEATS_PER_BAR >= 0:
+        new.insert(0, new[0] - BEATS_PER_BAR)
+    while new[-1] + BEATS_PER_BAR <= n - 1:
+        new.append(new[-1] + BEATS_PER_BAR)
     try:
-        return BeatGrid.from_beats(grid.times, shifted, source=grid.source)
+        return BeatGrid.from_beats(grid.times, np.array(new), source=grid.source)
     except BeatGridError as exc:
         raise BeatGridError(f"cannot shift the bar starts: {exc}") from None

@@ -23,7 +23,7 @@ bass on beat 1) plus the *timbre change* into the frame: the distance between
 the mean timbre of the beat period from the frame on and of one period ending
 half a period before it (the gap lets a chord pushed an eighth early still
 count for the bar line it belongs to), each standardised, added and limited
-to ±2 (a bar cue chooses which beat is 1; one striking change must not pull the
+to ±3 (a bar cue chooses which beat is 1; one striking change must not pull the
 beats themselves).
 """
 from __future__ import annotations
@@ -45,7 +45,7 @@ class EvidenceWeights:
     low_beat: float = 1.0
     bar_low: float = 1.0
     bar_timbre: float = 1.0
-    bar_limit: float = 2.0
+    bar_limit: float = 3.0
 
 
 def onset_envelope_from_mel(mel_db: np.ndarray, *, n_fft: int = 2048, hop_length: int = 512,

@@ -64,6 +64,7 @@ class TrackerSettings:
     tempo_step: float = 0.02
     jitter: int = 1                       # frames an interval may differ from its period
     skip_cost: float = 6.0                # a half-beat skip
+    short_bar_cost: float = 5.0           # a bar of two or three beats
     grid_weight: float = 3.0              # w: leaving a steady grid, per beat
     grid_width: float = 2.0               # frames off the grid at which w is paid in full
     run_tolerance: float = 0.03           # a steady run's local tempo stays within this
@@ -102,7 +103,8 @@ class BeatPath:
 
 
 def viterbi_beats(evidence: np.ndarray, tempi: TempoStates, *, interval_weight: float = 300.0,
-                  tempo_change_cost: float = 1.0, jitter: int = 1, skip_cost: float | None = None) -> BeatPath:
+                  tempo_change_cost: float = 1.0, jitter: int = 1, skip_cost: float | None = None,
+                  short_bar_cost: float | None = None) -> BeatPath:
     """Best beat sequence with bar positions and tempo states (see the module doc).
 
     Args:
@@ -154,6 +156,8 @@ def viterbi_beats(evidence: np.ndarray, tempi: TempoStates, *, interval_weight: 
         here = np.maximum(prev[0], prev[1]) if n_j > 1 else prev[0].copy()
         for j in range(2, n_j):
             np.maximum(here, prev[j], out=here)
+        if short_bar_cost is not None:                                # bar start after beat 2 or 3
+            np.maximum(here[:, 0], np.maximum(here[:, 2], here[:, 3]) - np.float32(short_bar_cost), out=here[:, 0])
         np.maximum(here, 0.0, out=here)                               # or start a path here
         here += evidence[t0:t1, :, None]
         score[t0:t1] = here
@@ -177,12 +181,20 @@ def viterbi_beats(evidence: np.ndarray, tempi: TempoStates, *, interval_weight: 
         valid = src >= 0
         if not valid.any():
             break
-        cand = np.where(valid, arriving[(np.maximum(src, 0) * n_pos + b) * n_k + k] - penalty[k], neg)
-        j = int(cand.argmax())
-        if cand[j] < 0.0:
+        rows = (np.maximum(src, 0) * n_pos)[:, None]
+        # (column of arriving, bar position of the previous beat, extra cost)
+        options = [(b, (b - 1) % n_pos, 0.0)]
+        if short_bar_cost is not None and b == 0:
+            options += [(2, 1, short_bar_cost), (3, 2, short_bar_cost)]
+        columns = np.array([o[0] for o in options])
+        cand = arriving[(rows + columns[None, :]) * n_k + k] - penalty[k][:, None] \
+            - np.array([o[2] for o in options], np.float32)[None, :]
+        cand[~valid] = neg
+        j, o = np.unravel_index(int(cand.argmax()), cand.shape)
+        if cand[j, o] < 0.0:
             break                                                    # the path starts here
         t_prev = int(src[j])
-        b = (b - 1) % n_pos
+        b = options[o][1]
         ks = np.arange(max(0, k - 1), min(n_k, k + 2))
         k = int(ks[np.argmax(score[t_prev, b, ks] - gamma * np.abs(ks - k))])
         t = t_prev
@@ -360,7 +372,7 @@ def track(features: SongFeatures, settings: TrackerSettings = TrackerSettings(),
     lo, hi = SEARCH_BPM if bpm is None else (bpm / (1 + GIVEN_BPM_SPAN), bpm * (1 + GIVEN_BPM_SPAN))
     tempi = TempoStates.spanning(lo, hi, rate, settings.tempo_step)
     decode = dict(interval_weight=settings.interval_weight, tempo_change_cost=settings.tempo_change_cost,
-                  jitter=settings.jitter, skip_cost=settings.skip_cost)
+                  jitter=settings.jitter, skip_cost=settings.skip_cost, short_bar_cost=settings.short_bar_cost)
     path = viterbi_beats(evidence, tempi, **decode)
     if len(path.frames) < 2:
         return None

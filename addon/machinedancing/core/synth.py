@@ -19,8 +19,9 @@ id     name            what it is
 Options for testing beat trackers: ``bpm`` may be one tempo per bar (a tempo
 change), ``offbeat_accents`` adds a loud bright chord stab on every off-beat
 (the "and" between two beats: a syncopated, reggae-like accent that is louder
-than the kick), and ``kick_on_beats=False`` leaves the kick out (only the timbres
-and the accents mark the time).
+than the kick), ``kick_on_beats=False`` leaves the kick out (only the timbres
+and the accents mark the time), and ``beats_per_bar`` may give a bar two or
+three beats (a 2/4 or 3/4 bar: the first beats of a normal bar).
 
 Everything is deterministic given ``seed``.
 """
@@ -162,7 +163,7 @@ def _stab(sr: int, rng, n: int) -> np.ndarray:
 
 def synthesize_song(*, bpm, bars: int, sections, sr: int = 22050, seed: int = 0,
                     lead_in: float = 0.5, tail: float = 1.0, offbeat_accents: float = 0.0,
-                    kick_on_beats: bool = True) -> tuple[np.ndarray, int, BeatGrid]:
+                    kick_on_beats: bool = True, beats_per_bar=BEATS_PER_BAR) -> tuple[np.ndarray, int, BeatGrid]:
     """Render a beat-driven 4/4 song with known bars and timbres.
 
     Args:
@@ -176,6 +177,7 @@ def synthesize_song(*, bpm, bars: int, sections, sr: int = 22050, seed: int = 0,
         tail: seconds after the last bar (the kick of the closing bar line rings there).
         offbeat_accents: gain of a chord stab on every off-beat (0: none; 1.0: louder than the kick).
         kick_on_beats: whether the kick drum plays (on every beat, accented on bar starts).
+        beats_per_bar: 4, or one number of beats (2, 3 or 4) per bar.
 
     Returns:
         y (n,) float32 peaking at 0.9, sr, and the true BeatGrid (bar 0 starts at ``lead_in``;
@@ -184,11 +186,15 @@ def synthesize_song(*, bpm, bars: int, sections, sr: int = 22050, seed: int = 0,
     tempi = np.broadcast_to(np.asarray(bpm, dtype=float), (bars,)) if np.ndim(bpm) == 0 else np.asarray(bpm, float)
     if bars < 1 or len(tempi) != bars or not np.all(tempi > 0):
         raise ValueError("bpm must be positive (one tempo, or one per bar) and bars at least 1")
+    counts = np.broadcast_to(np.asarray(beats_per_bar, dtype=int), (bars,)) if np.ndim(beats_per_bar) == 0 \
+        else np.asarray(beats_per_bar, dtype=int)
+    if len(counts) != bars or counts.min() < 2 or counts.max() > BEATS_PER_BAR:
+        raise ValueError(f"beats_per_bar must be 2..{BEATS_PER_BAR}, one number or one per bar")
     ids = _expand_sections(bars, sections)
     rng = np.random.default_rng(seed)
     beat_samples = np.round(60.0 / tempi * sr).astype(int)          # (bars,): the grid matches the samples
     first = int(round(lead_in * sr))
-    bar_starts = first + np.concatenate([[0], np.cumsum(BEATS_PER_BAR * beat_samples)])
+    bar_starts = first + np.concatenate([[0], np.cumsum(counts * beat_samples)])
     total = int(bar_starts[-1]) + int(tail * sr)
     out = np.zeros(total)
     kick = _kick(sr)
@@ -197,19 +203,26 @@ def synthesize_song(*, bpm, bars: int, sections, sr: int = 22050, seed: int = 0,
     for bar in range(bars + 1):
         bar_start = int(bar_starts[bar])
         step = int(beat_samples[min(bar, bars - 1)])
+        n_beats = int(counts[bar]) if bar < bars else 1
         if kick_on_beats:
-            for b in range(BEATS_PER_BAR if bar < bars else 1):
+            for b in range(n_beats):
                 _add(out, bar_start + b * step, (1.0 if b == 0 else 0.5) * kick)
         _add(out, bar_start, 0.15 * _hp_noise(rng, crash_n) * _env(crash_n, sr, 0.001, 0.08))
         if bar < bars:
-            _render_bar(int(ids[bar]), out, bar_start, step, sr, rng)
+            if n_beats == BEATS_PER_BAR:
+                _render_bar(int(ids[bar]), out, bar_start, step, sr, rng)
+            else:                                   # a short bar: the first beats of a whole one
+                whole = np.zeros(BEATS_PER_BAR * step + sr)
+                _render_bar(int(ids[bar]), whole, 0, step, sr, rng)
+                _add(out, bar_start, whole[:n_beats * step])
             if offbeat_accents > 0:
-                for b in range(BEATS_PER_BAR):
+                for b in range(n_beats):
                     _add(out, bar_start + b * step + step // 2, offbeat_accents * _stab(sr, rng, stab_n))
     out *= 0.9 / max(1e-9, np.max(np.abs(out)))
-    times = np.concatenate([bar_starts[bar] + np.arange(BEATS_PER_BAR) * beat_samples[bar] for bar in range(bars)]
+    times = np.concatenate([bar_starts[bar] + np.arange(counts[bar]) * beat_samples[bar] for bar in range(bars)]
                            + [[bar_starts[-1]]]) / sr
-    grid = BeatGrid(times, np.arange(len(times)) / BEATS_PER_BAR, source="synthesised song")
+    positions = np.concatenate([bar + np.arange(counts[bar]) / counts[bar] for bar in range(bars)] + [[bars]])
+    grid = BeatGrid(times, positions, source="synthesised song")
     return out.astype(np.float32), sr, grid
 
 
