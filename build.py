@@ -8,7 +8,7 @@
     python build.py train     train the bundled model from ../shared/data/mmd (+ its MODEL_CARD.md)
     python build.py bench     run the benchmarks, print the figures, write out/bench.json
     python build.py report    the evaluation report -> out/report/report.md
-    python build.py dist      the extension zip (librosa & co. as wheels) -> dist/
+    python build.py dist      the extension zips (scipy, soundfile, soxr as wheels) -> dist/
 
 Only Python 3.11 is needed to start: every command first makes sure the
 virtual environments exist, installing what is pinned in requirements/.

@@ -1,14 +1,15 @@
 #!/usr/bin/env python3
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""``python build.py dist``: the Blender extension zip(s), librosa & co. bundled as wheels.
+"""``python build.py dist``: the Blender extension zip(s), scipy, soundfile and soxr bundled as wheels.
 
     python tools/dist.py [--platforms linux-x64,windows-x64,macos-arm64] [--this-platform-only]
                          [--output-dir dist] [--smoke-test]
 
 1. Copies ``addon/machinedancing`` into ``build/dist/stage/machinedancing``
    (no caches), the bundled model included.
-2. Downloads, per Blender platform, the wheels of librosa and everything it
-   needs (scipy, numba, llvmlite, soundfile, soxr, scikit-learn, ...) for
+2. Downloads, per Blender platform, the wheels of what the add-on runs on
+   (:data:`TOP_LEVEL_REQUIREMENTS`: scipy for the GP and the FFTs, soundfile to
+   read songs, soxr to resample them, and what they need: cffi, pycparser) for
    CPython 3.11 with ``pip download --only-binary=:all: --platform ...``, at
    the versions pinned in ``requirements/dev.txt`` (the ones the tests run on),
    resolved against ``numpy==1.24.3`` -- the oldest numpy a supported Blender
@@ -23,13 +24,16 @@
    of every installed Blender version (5.0 and 4.2) and fails loudly if any
    does not pass.
 5. ``--smoke-test``: installs this machine's wheels (offline, from the cache)
-   into a fresh virtual environment with numpy 1.24.3, and runs librosa's
-   beat tracker and MFCCs there -- proof that the bundle works with the
-   oldest numpy.
+   into a fresh virtual environment with numpy 1.24.3 and nothing else, and
+   runs the staged add-on's core there on a synthesised song (load, MFCC
+   features, beats and bars) -- proof that the bundle works with the oldest
+   numpy and needs nothing more.
 
-A platform whose wheels do not exist at the pinned versions is reported and
-left out (today: macOS on Intel -- numba/llvmlite publish no x86-64 macOS
-wheels at the pinned versions); this machine's platform failing is an error.
+librosa is not bundled: the add-on's audio front end, features and beat
+tracker are its own numpy/scipy code; librosa stays a development dependency
+(``requirements/dev.txt``: the oracle the MFCC tests compare with, the peer of
+``evaluate-beats``).  A platform whose wheels do not exist at the pinned
+versions is reported and left out; this machine's platform failing is an error.
 Exit codes: 0 success, 1 a step failed (the message says which).
 """
 from __future__ import annotations
@@ -55,7 +59,7 @@ BUILD_DIR = ROOT / "build" / "dist"
 DEFAULT_OUTPUT = ROOT / "dist"
 
 #: What the extension needs at run time beyond Blender's own Python (numpy comes from Blender).
-TOP_LEVEL_REQUIREMENTS = ("librosa", "scipy", "soundfile")
+TOP_LEVEL_REQUIREMENTS = ("scipy", "soundfile", "soxr")
 #: Never bundled: Blender ships numpy (1.24.3 in 4.2 LTS, 1.26.4 in 5.0), and extensions share one site-packages.
 NEVER_BUNDLED = ("numpy",)
 #: The oldest numpy of a supported Blender; every bundled pin must accept it.
@@ -281,23 +285,34 @@ def this_platform() -> str:
 # --------------------------------------------------------------------------- smoke test
 
 SMOKE_SCRIPT = r"""
-import numpy, librosa, scipy, numba
-import numpy as np
+import sys
+import numpy, scipy, soundfile, soxr
 assert numpy.__version__ == "{numpy}", numpy.__version__
-sr = 22050
-y = librosa.clicks(times=np.arange(0.25, 12.0, 0.5), sr=sr, length=int(sr * 12.5))
-tempo, beats = librosa.beat.beat_track(y=y, sr=sr)
-mfcc = librosa.feature.mfcc(y=y, sr=sr, n_mfcc=16)
-tempo = float(np.atleast_1d(tempo)[0])
-assert len(beats) >= 16 and abs(tempo - 120.0) < 3.0, (tempo, len(beats))
-assert mfcc.shape[0] == 16 and np.isfinite(mfcc).all()
-print("numpy", numpy.__version__, "librosa", librosa.__version__, "scipy", scipy.__version__,
-      "numba", numba.__version__, "| 120 BPM clicks -> tempo %.1f, %d beats; MFCC %s" % (tempo, len(beats), mfcc.shape))
+for banned in ("librosa", "numba", "sklearn"):
+    try:
+        __import__(banned)
+    except ImportError:
+        continue
+    raise SystemExit(f"{{banned}} is installed in the smoke environment: the bundle must not need it")
+from machinedancing.core import audio, beats, synth
+y, sr, truth = synth.synthesize_song(bpm=124.0, bars=12, sections=[0, 1, 2, 3], seed=3)
+soundfile.write("song.flac", y, sr)
+y44 = soxr.resample(y, sr, 44100)
+soundfile.write("song44.wav", y44, 44100)
+y, sr = audio.load_audio("song44.wav")                   # soundfile + soxr back to 22050 Hz
+features = audio.compute_features(y, sr)
+grid = beats.detect_beats(y, sr)
+assert features.values.shape[1] == 32 and numpy.isfinite(features.values).all()
+assert abs(grid.tempo_bpm() - 124.0) < 1.5 and grid.num_bars >= 10, grid
+print("numpy", numpy.__version__, "scipy", scipy.__version__, "soundfile", soundfile.__version__,
+      "soxr", soxr.__version__, "| 124 BPM song -> %.1f BPM, %d bars; MFCC %s" % (grid.tempo_bpm(), grid.num_bars,
+                                                                              features.values.shape))
 """
 
 
-def smoke_test(wheels: list[Path], cache: Path) -> str:
-    """Install ``wheels`` + numpy 1.24.3 into a fresh venv (offline for the wheels) and run librosa there."""
+def smoke_test(wheels: list[Path], cache: Path, stage_root: Path) -> str:
+    """Install ``wheels`` + numpy 1.24.3 into a fresh venv (offline for the wheels) and run the staged
+    add-on's core (``stage_root/machinedancing``) there."""
     numpy_dir = cache / "numpy-smoke"
     numpy_dir.mkdir(parents=True, exist_ok=True)
     proc = subprocess.run([sys.executable, "-m", "pip", "download", "--disable-pip-version-check", "--quiet",
@@ -315,12 +330,12 @@ def smoke_test(wheels: list[Path], cache: Path) -> str:
         if proc.returncode != 0:
             raise DistError("smoke test: the bundled wheels do not install together with numpy "
                             f"{OLDEST_BLENDER_NUMPY}: {(proc.stdout + proc.stderr).strip()[-500:]}")
-        env = dict(os.environ, NUMBA_CACHE_DIR=str(Path(tmp) / "numba"))
+        env = dict(os.environ, PYTHONPATH=str(stage_root))
         proc = subprocess.run([str(py), "-c", SMOKE_SCRIPT.format(numpy=OLDEST_BLENDER_NUMPY)],
                               capture_output=True, text=True, env=env, cwd=tmp)
         if proc.returncode != 0:
-            raise DistError(f"smoke test: librosa fails with numpy {OLDEST_BLENDER_NUMPY}: "
-                            f"{proc.stderr.strip()[-800:]}")
+            raise DistError(f"smoke test: the add-on's core fails with the bundled wheels and numpy "
+                            f"{OLDEST_BLENDER_NUMPY}: {(proc.stdout + proc.stderr).strip()[-800:]}")
         return proc.stdout.strip()
 
 
@@ -348,7 +363,7 @@ def build(platforms: list[str], output_dir: Path, smoke: bool, package_dir: Path
         dropped = [p.name for p in wheels if wheel_project(p.name) not in closure]
         wheels = [p for p in wheels if wheel_project(p.name) in closure]
         if dropped:
-            log(f"{plat}: not in librosa's dependency closure, left out: {', '.join(dropped)}")
+            log(f"{plat}: not in the dependency closure, left out: {', '.join(dropped)}")
         size = sum(p.stat().st_size for p in wheels) / 1e6
         log(f"{plat}: {len(wheels)} wheels, {size:.0f} MB")
         per_platform[plat] = wheels
@@ -393,7 +408,8 @@ def build(platforms: list[str], output_dir: Path, smoke: bool, package_dir: Path
     if smoke:
         if here not in per_platform:
             raise DistError(f"--smoke-test: this machine's platform {here} was not built")
-        log(f"smoke test on {here} with numpy {OLDEST_BLENDER_NUMPY}: " + smoke_test(per_platform[here], cache))
+        log(f"smoke test on {here} with numpy {OLDEST_BLENDER_NUMPY}: "
+            + smoke_test(per_platform[here], cache, stage.parent))
 
     for z in zips:
         log(f"wrote {z.relative_to(ROOT) if z.is_relative_to(ROOT) else z} ({z.stat().st_size / 1e6:.0f} MB)")
@@ -409,7 +425,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--output-dir", type=Path, default=DEFAULT_OUTPUT, help="where the zips go (default: dist/)")
     parser.add_argument("--smoke-test", action="store_true",
                         help=f"also install this platform's wheels with numpy {OLDEST_BLENDER_NUMPY} in a fresh "
-                             "venv and run librosa there")
+                             "venv and run the add-on's audio analysis there")
     parser.add_argument("--package-dir", type=Path, default=PACKAGE_DIR,
                         help="the extension's source folder (default: addon/machinedancing)")
     args = parser.parse_args(argv)

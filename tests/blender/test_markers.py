@@ -210,3 +210,29 @@ def test_corrections_without_markers_say_what_to_do_and_change_nothing(scene, sn
         with pytest.raises(RuntimeError, match="Detect beats"):
             op()
         assert snapshot() == before
+
+
+def test_detect_beats_reads_a_song_libsndfile_cannot_without_librosa(scene, tmp_path, monkeypatch):
+    """An AAC song in Matroska: decoded by Blender's own audio library, librosa not needed."""
+    import sys
+
+    aud = pytest.importorskip("aud")
+    from machinedancing.core.synth import synthesize_song
+
+    y, sr, true = synthesize_song(bpm=120.0, bars=8, sections=[0, 1], seed=0)
+    path = tmp_path / "song.mka"
+    try:
+        aud.Sound.buffer(y.reshape(-1, 1).astype(np.float32), float(sr)).write(
+            str(path), sr, aud.CHANNELS_MONO, aud.FORMAT_S16, aud.CONTAINER_MATROSKA, aud.CODEC_AAC, 160000, 0)
+    except Exception as exc:                      # a build of Blender's audio library without encoders
+        pytest.skip(f"aud cannot write AAC here ({exc})")
+    monkeypatch.setitem(sys.modules, "librosa", None)
+    st = scene.machinedancing
+    st.music_source, st.audio_file, st.audio_start_frame = "FILE", str(path), 1
+    assert bpy.ops.machinedancing.detect_beats() == {"FINISHED"}
+    grid = markers.markers_to_grid(scene, time_zero_frame=1, fps=30.0)
+    # every beat found, a constant AAC encoder delay (priming samples, < 0.1 s) after the true one
+    d = grid.times[:, None] - true.times[None, :]
+    errors = d[np.arange(len(grid.times)), np.abs(d).argmin(axis=1)]
+    delay = np.median(errors)
+    assert 0.0 <= delay < 0.1 and np.abs(errors - delay).max() <= 1.5 / 30.0 and len(grid.times) >= 30

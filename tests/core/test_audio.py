@@ -74,6 +74,16 @@ def test_non_audio_file_without_an_audio_suffix_fails_quietly(tmp_path, capfd):
     assert err == "" and out == ""
 
 
+def test_without_librosa_an_unknown_container_is_one_clear_error(tmp_path, monkeypatch):
+    """The add-on ships no librosa: outside Blender an unusual container is refused with what to do."""
+    monkeypatch.setitem(sys.modules, "librosa", None)           # import librosa -> ImportError
+    monkeypatch.setitem(sys.modules, "aud", None)               # and no Blender
+    blob = tmp_path / "song.m4a"
+    blob.write_bytes(np.random.default_rng(2).bytes(5000))
+    with pytest.raises(AudioError, match="convert it to wav, flac, ogg or mp3"):
+        audio.load_audio(blob)
+
+
 def test_truncated_wav_is_an_error_or_short_not_a_crash(tmp_path, song):
     y, sr, _ = song
     path = tmp_path / "cut.wav"

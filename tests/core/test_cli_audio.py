@@ -138,3 +138,21 @@ def test_evaluate_beats_on_a_folder_without_references(tmp_path):
     proc = run(tmp_path, cwd=tmp_path, command="evaluate-beats")
     assert proc.returncode == 2
     assert "no song" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_beats_and_generate_need_no_librosa(song, tmp_path):
+    """The extension zips ship no librosa (nor numba): the CLI's audio path runs with them blocked."""
+    path, truth = song
+    block = ("import runpy, sys; sys.modules.update(librosa=None, numba=None, sklearn=None); "
+             "sys.argv = ['machinedancing'] + sys.argv[1:]; runpy.run_module('machinedancing', run_name='__main__')")
+    env = dict(os.environ, PYTHONPATH=str(ADDON))
+    out = tmp_path / "b.txt"
+    proc = subprocess.run([sys.executable, "-c", block, "beats", str(path), "-o", str(out)],
+                          capture_output=True, text=True, cwd=tmp_path, env=env, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert np.abs(beats.read_beats_file(out).bar_starts()[:, None] - truth.bar_starts()[None, :]).min(axis=1).max() < 0.03
+    vmd = tmp_path / "d.vmd"
+    proc = subprocess.run([sys.executable, "-c", block, "generate", str(path), "-o", str(vmd)],
+                          capture_output=True, text=True, cwd=tmp_path, env=env, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert vmd.stat().st_size > 1000

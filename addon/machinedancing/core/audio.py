@@ -2,8 +2,13 @@
 """Audio: loading songs as mono 22050 Hz, and the paper's 32-d MFCC + ΔMFCC frames.
 
 Loading uses soundfile (libsndfile reads wav, flac, ogg and mp3) and soxr for
-resampling, which is ~10x faster than ``librosa.load`` here; ``librosa.load``
-(audioread) is only a fallback for other containers.
+resampling, which is ~10x faster than ``librosa.load`` here.  Other containers
+(m4a, aac, wma, mka, ...) are decoded, when they can be, by Blender's own audio
+library ``aud`` (its FFmpeg; there inside Blender, and beside the ``bpy``
+module once bpy is imported), else by ``librosa.load`` (audioread) when librosa
+is installed: neither is needed for wav, flac, ogg or mp3.  The add-on does
+not ship librosa; it is a development dependency (the oracle our MFCC is tested
+against, the peer of ``evaluate-beats``).
 
 The spectral front end is our own numpy/scipy code that reproduces
 ``librosa.feature.mfcc`` with librosa's defaults (n_fft 2048, hop 512, centred
@@ -102,6 +107,17 @@ def _read_with_soundfile(path: Path):
     return data, int(sr)
 
 
+def _read_with_aud(path: Path):
+    """Decode with Blender's audio library (``aud``, FFmpeg inside); ImportError outside Blender."""
+    import aud
+
+    with _silenced_stderr_fd():                  # FFmpeg's notes on a file it cannot decode
+        sound = aud.Sound(str(path))
+        rate, _channels = sound.specs
+        data = np.asarray(sound.data(), dtype=np.float32)
+    return data.reshape(len(data), -1), int(round(rate))
+
+
 def _read_with_librosa(path: Path):
     import warnings
 
@@ -121,7 +137,7 @@ def load_audio(path, sr: int = SAMPLE_RATE, *, require_sound: bool = True) -> tu
     """Read an audio file as mono float32 at ``sr`` Hz.
 
     Args:
-        path: a wav / flac / ogg / mp3 file (others through librosa/audioread if installed).
+        path: a wav / flac / ogg / mp3 file (others through Blender's ``aud`` or librosa, when there).
         sr: target sample rate.
         require_sound: raise :class:`AudioError` if the song is silent.
 
@@ -147,11 +163,16 @@ def load_audio(path, sr: int = SAMPLE_RATE, *, require_sound: bool = True) -> tu
         if path.suffix.lower() in AUDIO_SUFFIXES:
             raise AudioError(f"{path}: cannot be read as audio ({reason}); "
                              "re-export it as wav, flac, ogg or mp3") from None
-        try:
-            data, file_sr = _read_with_librosa(path)
-        except Exception:
+        data = None
+        for reader in (_read_with_aud, _read_with_librosa):
+            try:
+                data, file_sr = reader(path)
+                break
+            except Exception:        # not installed here, or it cannot decode the file either
+                continue
+        if data is None:
             raise AudioError(f"{path}: is not an audio file this add-on can read ({reason}); "
-                             "convert it to wav, flac, ogg or mp3") from None
+                             "convert it to wav, flac, ogg or mp3")
     if data.size == 0 or data.shape[0] < 2:
         raise AudioError(f"{path}: contains no audio samples; give a song with sound")
     if not np.isfinite(data).all():
