@@ -77,6 +77,25 @@ def bench_shared_song():
     }
 
 
+def bench_real_3min_song():
+    """A real 3-minute song: armygeddon.ogg (198 s, Muldjord, CC BY-SA 3.0) from ../shared/data/music."""
+    data = shared_data_dir()
+    path = data / "music" / "armygeddon.ogg" if data is not None else None
+    if path is None or not path.is_file():
+        print("    ../shared/data/music is absent: skipped")
+        return {}
+    from machinedancing.core import audio, beats
+
+    _analyse(path)
+    y, sr = audio.load_audio(path)
+    mel = audio.mel_power_spectrogram(y, sr)
+    seconds = len(y) / sr
+    return {
+        f"armygeddon {seconds:.0f} s: beats + bars (s, warm)": best_of(lambda: beats.detect_beats(y, sr, mel_power=mel)),
+        f"armygeddon {seconds:.0f} s: load+features+beats (s, warm)": best_of(lambda: _analyse(path)),
+    }
+
+
 def bench_synthetic_3min():
     with tempfile.TemporaryDirectory() as folder:
         t0 = time.perf_counter()

@@ -9,7 +9,8 @@
    (no caches), the bundled model included.
 2. Downloads, per Blender platform, the wheels of what the add-on runs on
    (:data:`TOP_LEVEL_REQUIREMENTS`: scipy for the GP and the FFTs, soundfile to
-   read songs, soxr to resample them, and what they need: cffi, pycparser) for
+   read songs, soxr to resample them, threadpoolctl to keep BLAS on one thread
+   for the small GP matrices, and what they need: cffi, pycparser) for
    CPython 3.11 with ``pip download --only-binary=:all: --platform ...``, at
    the versions pinned in ``requirements/dev.txt`` (the ones the tests run on),
    resolved against ``numpy==1.24.3`` -- the oldest numpy a supported Blender
@@ -59,7 +60,7 @@ BUILD_DIR = ROOT / "build" / "dist"
 DEFAULT_OUTPUT = ROOT / "dist"
 
 #: What the extension needs at run time beyond Blender's own Python (numpy comes from Blender).
-TOP_LEVEL_REQUIREMENTS = ("scipy", "soundfile", "soxr")
+TOP_LEVEL_REQUIREMENTS = ("scipy", "soundfile", "soxr", "threadpoolctl")
 #: Never bundled: Blender ships numpy (1.24.3 in 4.2 LTS, 1.26.4 in 5.0), and extensions share one site-packages.
 NEVER_BUNDLED = ("numpy",)
 #: The oldest numpy of a supported Blender; every bundled pin must accept it.
@@ -286,7 +287,7 @@ def this_platform() -> str:
 
 SMOKE_SCRIPT = r"""
 import sys
-import numpy, scipy, soundfile, soxr
+import numpy, scipy, soundfile, soxr, threadpoolctl
 assert numpy.__version__ == "{numpy}", numpy.__version__
 for banned in ("librosa", "numba", "sklearn"):
     try:
