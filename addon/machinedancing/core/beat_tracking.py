@@ -6,13 +6,15 @@ frame, ``bar (F,)`` for a bar start.
 
 **Decoding** (:func:`viterbi_beats`): a semi-Markov dynamic programme whose
 state after each beat is (frame, bar position b ∈ 0..3, tempo state k).  Tempo
-states are log-spaced 2 % apart over 60-240 BPM; from one beat to the next the
-tempo moves by at most one state at a cost γ per step (so a tempo is held unless
-the music keeps asking for another: 2/3 or 2 × the beat is 20-35 steps away),
+states are log-spaced 3 % apart over 60-240 BPM (2 % in the second pass, near
+the first pass's tempi); from one beat to the next the tempo moves by at most
+one state at a cost γ per 2 % (so a tempo is held unless the music keeps asking
+for another: 2/3 or 2 × the beat is 14-35 steps away),
 the interval δ is the state's period rounded ± 1 frame at a cost
 α ((δ - τ_k) / τ_k)², or 1.5 periods at a fixed cost (a half-beat skip: an
 odd-length bar or a section displaced by an eighth, which real songs have),
-and the bar position advances by one.  A path scores the beat evidence of its
+and the bar position advances by one (or, at a cost, a bar ends after its
+second or third beat: a 2/4 or 3/4 bar).  A path scores the beat evidence of its
 beats plus the bar evidence of its bar starts; it may start and end anywhere,
 so beatless intros and outros get no beats.  Beats and bars are chosen
 together: the phase that puts bar starts on the kick and the chord changes also
@@ -60,8 +62,9 @@ class TrackerSettings:
 
     evidence: EvidenceWeights = EvidenceWeights()
     interval_weight: float = 300.0        # α
-    tempo_change_cost: float = 1.0        # γ per 2 % tempo step
-    tempo_step: float = 0.02
+    tempo_change_cost: float = 1.0        # γ per 2 % of tempo change
+    tempo_step: float = 0.03              # between the first pass's tempo states
+    fine_tempo_step: float = 0.02         # between the second pass's
     jitter: int = 1                       # frames an interval may differ from its period
     skip_cost: float = 6.0                # a half-beat skip
     short_bar_cost: float = 5.0           # a bar of two or three beats
@@ -371,14 +374,21 @@ def track(features: SongFeatures, settings: TrackerSettings = TrackerSettings(),
     evidence[:, 0] += bar
     lo, hi = SEARCH_BPM if bpm is None else (bpm / (1 + GIVEN_BPM_SPAN), bpm * (1 + GIVEN_BPM_SPAN))
     tempi = TempoStates.spanning(lo, hi, rate, settings.tempo_step)
-    decode = dict(interval_weight=settings.interval_weight, tempo_change_cost=settings.tempo_change_cost,
-                  jitter=settings.jitter, skip_cost=settings.skip_cost, short_bar_cost=settings.short_bar_cost)
-    path = viterbi_beats(evidence, tempi, **decode)
+    decode = dict(interval_weight=settings.interval_weight, jitter=settings.jitter, skip_cost=settings.skip_cost,
+                  short_bar_cost=settings.short_bar_cost)
+    path = viterbi_beats(evidence, tempi, tempo_change_cost=settings.tempo_change_cost * settings.tempo_step / 0.02,
+                         **decode)
     if len(path.frames) < 2:
         return None
     times = refine_subframe(beat, path.frames) / rate
     prior = grid_prior(beat, times, half_beat_skips(path.frames), rate, settings)
-    path = viterbi_beats(evidence + prior[:, None], tempi.subset(path.tempo_states, 3), **decode)
+    used = tempi.bpm[path.tempo_states]
+    near = TempoStates.spanning(used.min() / (1 + 3 * settings.tempo_step), used.max() * (1 + 3 * settings.tempo_step),
+                                rate, settings.fine_tempo_step)
+    near = near.subset(np.unique(np.round(np.log(used / near.bpm[0]) / np.log1p(settings.fine_tempo_step)).astype(int)),
+                       int(np.ceil(3 * settings.tempo_step / settings.fine_tempo_step)))
+    path = viterbi_beats(evidence + prior[:, None], near,
+                         tempo_change_cost=settings.tempo_change_cost * settings.fine_tempo_step / 0.02, **decode)
     if len(path.frames) < 2:
         return None
     halved = False
