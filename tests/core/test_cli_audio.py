@@ -51,6 +51,17 @@ def test_bpm_and_downbeat_to_stdout(song, tmp_path):
     assert "126.00 BPM" in proc.stderr
 
 
+def test_bpm_alone_tracks_at_that_tempo(song, tmp_path):
+    path, truth = song
+    proc = run(path, "--bpm", "126", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert "tracked at 126 BPM" in proc.stderr
+    grid = beats.parse_beats_text(proc.stdout)
+    assert grid.tempo_bpm() == pytest.approx(126.0, rel=0.01)
+    d = np.abs(grid.bar_starts()[:, None] - truth.bar_starts()[None, :]).min(axis=1)
+    assert d.max() < 0.03
+
+
 @pytest.mark.parametrize("make,args,needle", [
     (lambda d: d / "missing.wav", [], "no such audio file"),
     (lambda d: (d / "text.mp3").write_text("hello " * 100) and d / "text.mp3", [], "cannot be read as audio"),
