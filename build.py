@@ -125,7 +125,18 @@ def cmd_demo(argv: list[str]) -> None:
 
 
 def cmd_report(argv: list[str]) -> None:
-    run_env(["-m", "machinedancing", "evaluate", "training/manifest.toml", "-o", "out/report", *argv])
+    """The evaluation report; with ../shared/data/music beside the project, also the whole-song
+    checks and their contact sheets (rendered first, so the report links them)."""
+    music = ROOT.parent / "shared" / "data" / "music"
+    if os.environ.get("MACHINEDANCING_SHARED_DATA"):
+        music = Path(os.environ["MACHINEDANCING_SHARED_DATA"]) / "music"
+    songs = []
+    if music.is_dir():
+        run_env(["blender_scripts/report_sheets.py", str(music), "-o", "out/report/sheets"])
+        songs = ["--songs", str(music)]
+    else:
+        log(f"{music} is absent: the report has no whole-song checks")
+    run_env(["-m", "machinedancing", "evaluate", "training/manifest.toml", "-o", "out/report", *songs, *argv])
 
 
 def cmd_dist(argv: list[str]) -> None:

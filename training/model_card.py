@@ -2,23 +2,26 @@
 """Write addon/machinedancing/models/MODEL_CARD.md for the bundled model (run by ``build.py train``).
 
     python training/model_card.py [--model addon/machinedancing/models/default.npz]
-                                  [--manifest training/manifest.toml] [--folds 5] [-o MODEL_CARD.md]
+                                  [--manifest training/manifest.toml] [--folds 3] [--music-dir DIR]
+                                  [-o MODEL_CARD.md]
 
 Figures (all recomputed here, from ../shared/data through the manifest):
 
-- held-out predictive log-likelihood: ``pipeline.held_out_evaluation`` with the
-  bundled model's K and Kz (each dance cut into ``folds`` contiguous blocks;
-  train without a block and its neighbouring windows, score the block), and the
-  same for K = 1 (one GP for everything) as a baseline;
-- beat level: beat alignment (FACT and Bailando forms, ``metrics.beat_alignment``)
-  of the dance generated for WAVEFILE's song, of the real WAVEFILE dance on the
-  same beats, of the generated dance against beats shifted by half a beat
-  (chance), and of a dance generated for a synthesised 128 BPM song (not in the
-  training data) against its true beats.
+- the vocabularies: refitted from the manifest with the model's settings (the same
+  data, K and seed give the same model; the check is printed), each vocabulary's
+  size, θ and the energy its posterior-mean window keeps of its members'
+  (``energy.energy_kept``, on the standardised windows the GP saw);
+- the starting K of hard EM compared by held-out predictive density and energy kept
+  (``pipeline.held_out_evaluation`` over ``folds`` contiguous blocks of every dance);
+- whole songs (``song_checks``): the dance the model generates on the songs of
+  ``--music-dir`` (default ../shared/data/music, when present), the manifest's song
+  and two synthesised songs: speed against the training dances', beat alignment
+  against half-beat-shifted beats, copies.
 """
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
 from pathlib import Path
@@ -28,72 +31,101 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "addon"))
 
-
-def _alignment(pose, fps, beat_times):
-    from machinedancing.core import metrics
-    from machinedancing.core.skeleton import STANDARD
-
-    joints = STANDARD.joints_from_pose(np.asarray(pose, dtype=float))[:, metrics.body_joint_indices()]
-    a = metrics.beat_alignment(joints, fps, beat_times)
-    return a.fact, a.bailando
+#: Starting K of hard EM compared on held-out data (with the manifest's own).
+K_CANDIDATES = (50, 100, 150)
+#: A vocabulary whose members hardly move (mean window energy below this, standardised
+#: units per step) is "still": its energy kept is 0 / 0 and is not judged.
+STILL_ENERGY = 0.05
 
 
-def beat_figures(model, manifest_path: Path, work: Path) -> dict:
-    """Beat alignment of generated and real dances (see the module docstring)."""
-    import soundfile
+def vocabulary_rows(model, dances) -> list[dict]:
+    """Per vocabulary of a freshly fitted ``model``: size, θ, energy kept, generated."""
+    from machinedancing.core import energy, model as model_mod
 
-    from machinedancing.core import bake, manifest, pipeline, synth, vmd
-
-    spec = next(d for d in manifest.read_manifest(manifest_path).dances if d.audio is not None)
-    dance = pipeline.generate_dance(spec.audio, beats=spec.beats_file, model=model)
-    beats = dance.grid.times
-    gen = _alignment(dance.pose, dance.fps, beats)
-    half_beat = 0.5 * 60.0 / dance.grid.tempo_bpm()
-    shifted = _alignment(dance.pose, dance.fps, beats + half_beat)
-    frames = spec.audio_offset_frames + np.arange(dance.pose.shape[0])
-    real_motion = vmd.read_vmd(spec.vmd)
-    last = float(real_motion.bones["frame"].max())
-    frames = frames[frames <= last]
-    real = bake.bake_motion(real_motion, frames=frames).pose
-    real_al = _alignment(real, 30.0, beats)
-    rng = np.random.default_rng(0)
-    y, sr, grid = synth.synthesize_song(bpm=128.0, bars=40, sections=rng.integers(0, 5, 40).tolist(), seed=3)
-    work.mkdir(parents=True, exist_ok=True)
-    soundfile.write(str(work / "synth128.wav"), y, sr)
-    synth_dance = pipeline.generate_dance(work / "synth128.wav", model=model)
-    synth_al = _alignment(synth_dance.pose, 30.0, grid.times)
-    quiet = work / "quiet.wav"
-    y_song, sr_song = __import__("machinedancing.core.audio", fromlist=["load_audio"]).load_audio(spec.audio)
-    soundfile.write(str(quiet), 0.3 * y_song, sr_song)
-    quiet_dance = pipeline.generate_dance(quiet, beats=spec.beats_file, model=model)
-    return {"song": spec.audio.name, "dance": spec.vmd.name, "generated": gen, "real": real_al,
-            "shifted": shifted, "synthetic": synth_al, "bars": int(dance.bars.size),
-            "distinct_vocab": int(len(set(dance.vocab.tolist()))), "mean_run": _mean_run(dance.vocab),
-            "synthetic_distinct": int(len(set(synth_dance.vocab.tolist()))),
-            "synthetic_mean_run": _mean_run(synth_dance.vocab),
-            "quiet_same": bool(np.array_equal(quiet_dance.vocab, dance.vocab)),
-            "tempo": dance.grid.tempo_bpm()}
+    poses = np.concatenate([d.pose_windows for d in dances]).astype(float)
+    z = model.pose_standardizer.transform(model_mod.align_pose_windows(poses, model.quat_reference))
+    labels = np.concatenate(model.training_labels.vocab)
+    original = model_mod.first_copies(z, model_mod.DUPLICATE_MSE)
+    unique = original == np.arange(original.size)
+    posts = model.vocab.posteriors(model.grid_t)
+    rows = []
+    for k in range(model.n_vocab):
+        members = z[unique & (labels == k)]
+        members_energy = float(np.mean(energy.window_energy(members)))
+        noise, lam, amp = np.exp(model.vocab.theta[k])
+        kept = energy.energy_kept(posts[k].mean_window_posterior(), members)
+        rows.append({"k": k, "windows": int(members.shape[0]), "labelled": int(np.sum(labels == k)),
+                     "noise": float(noise), "lengthscale": float(1.0 / math.sqrt(lam)), "amplitude": float(amp),
+                     "members_energy": members_energy, "kept": kept, "still": members_energy < STILL_ENERGY,
+                     "generated": bool(model.vocab.generated[k])})
+    return rows
 
 
-def _mean_run(v) -> float:
-    v = np.asarray(v)
-    return float(np.diff(np.flatnonzero(np.r_[True, v[1:] != v[:-1], True])).mean())
+def energy_summary(rows) -> dict:
+    def weighted(sel):
+        w = np.array([r["windows"] for r in sel], dtype=float)
+        return float(np.sum(w * np.array([r["kept"] for r in sel])) / w.sum()) if sel else float("nan")
+    judged = [r for r in rows if not r["still"]]
+    multi = [r for r in judged if r["windows"] >= 2]
+    gen = [r for r in judged if r["generated"]]
+    return {"all": weighted(judged), "multi": weighted(multi), "generated": weighted(gen),
+            "min_multi": min((r["kept"] for r in multi), default=float("nan")),
+            "below_half": sum(r["kept"] < 0.5 for r in multi), "multi_count": len(multi),
+            "singletons": sum(r["windows"] == 1 for r in rows), "still": sum(r["still"] for r in rows),
+            "generated_count": sum(r["generated"] for r in rows)}
 
 
-def card_text(model, cv: dict, cv1: dict, beats: dict, folds: int, seconds: float, table: dict) -> str:
+def k_comparison(dances, k_values, n_music, seed, folds, say) -> dict:
+    """{K0: held-out figures + energy summary of the model fitted on everything at K0}."""
+    from machinedancing.core import model as model_mod, pipeline
+    from machinedancing.core.windows import GRID_T
+
+    out = {}
+    for i, k in enumerate(k_values):
+        def sub(f, m="", i=i, k=k):
+            say((i + f) / len(k_values), f"K0 = {k}: {m}")
+        held = pipeline.held_out_evaluation(dances, folds=folds, n_vocab=k, n_music=n_music, seed=seed,
+                                            progress=lambda f, m="": sub(0.8 * f, m))
+        fitted = model_mod.fit_model(dances, GRID_T, n_vocab=k, n_music=n_music, seed=seed)
+        sub(1.0, "energy")
+        out[k] = dict(held, K=fitted.n_vocab, **energy_summary(vocabulary_rows(fitted, dances)))
+    return out
+
+
+def whole_songs(model, manifest_path: Path, music_dir: Path | None, work: Path) -> dict:
+    """``song_checks`` of the model on the songs of ``music_dir`` (if any), the manifest's and two
+    synthesised songs."""
+    from machinedancing.core import evaluation
+    from machinedancing.core.cli_evaluate import whole_song_checks
+
+    dances = evaluation.load_dances(manifest_path)
+    dirs = [music_dir] if music_dir is not None and music_dir.is_dir() else []
+    return whole_song_checks(dances, manifest_path, dirs, work, model.path, lambda f, m="": None)
+
+
+def card_text(model, rows, summary, comparison, songs, folds, seconds) -> str:
     m = model.metadata
     tr = m["training"]
-    rows = "\n".join(
-        f"| {d['name']} | {d['windows']} | {d['music_windows']} | {d.get('grid', '')} | "
-        f"{d.get('tempo_bpm', '')} |" for d in tr["dances"])
-    f = lambda x: f"{x:.3f}"
+    dances = "\n".join(f"| {d['name']} | {d['windows']} | {d['music_windows']} | {d.get('grid', '')} | "
+                       f"{d.get('tempo_bpm', '')} |" for d in tr["dances"])
+    f3 = lambda x: f"{x:.3f}"
     ktable = "\n".join(
-        f"| {k} | {f(r['mixture_per_element'])} | {f(r.get('viterbi_per_element', float('nan')))} | "
-        + (f"{100 * r['viterbi_rank']:.0f} % |" if "viterbi_rank" in r else "— |") for k, r in sorted(table.items()))
-    chosen_by = (f"given ({tr['n_vocab_requested']}, the manifest's n_vocab: cross-validation, table below)"
-                 if tr.get("n_vocab_requested") else "BIC")
-    chosen_z = (f"given ({tr['n_music_requested']}, the manifest's n_music)" if tr.get("n_music_requested")
-                else "BIC")
+        f"| {k}{' (bundled)' if k == tr.get('n_vocab_requested') else ''} | {c['K']} | {c['generated_count']} | "
+        f"{c['singletons']} | {f3(c['multi'])} | {f3(c['generated'])} | {f3(c['min_multi'])} | "
+        f"{f3(c['mixture_per_element'])} | {f3(c.get('viterbi_per_element', float('nan')))} | "
+        f"{100 * c.get('viterbi_rank', float('nan')):.0f} % |" for k, c in sorted(comparison.items()))
+    vtable = "\n".join(
+        f"| {r['k']} | {r['windows']} | {r['labelled']} | {'yes' if r['generated'] else 'no'} | "
+        f"{r['noise']:.4f} | {r['lengthscale']:.3f} | {r['amplitude']:.3f} | {r['members_energy']:.2f} | "
+        + ("still |" if r["still"] else f"{r['kept']:.2f} |") for r in rows)
+    song_lines = ""
+    if songs:
+        from machinedancing.core.song_checks import markdown_section
+        song_lines = "\n".join(markdown_section(songs["rows"], songs["speeds"],
+                                                credit="The four songs of ../shared/data/music are by Muldjord "
+                                                       "(CC BY-SA 3.0), not part of this repository."))
+    gen = m.get("generation", {})
+    voc = m.get("vocabularies", {})
     return f"""# MachineDancing bundled model (`default.npz`)
 
 **Non-commercial use only.** This model was trained on MikuMikuDance dances and a song
@@ -103,86 +135,68 @@ inherit that condition (details under *Data and terms*).
 ## What it is
 
 The Fukayama & Goto "MachineDancing" model (GP dance vocabularies, a mixture-GP music
-emission, an HMM over vocabularies; see `docs/ARCHITECTURE.md`), file format version
-{m['format_version']}, created {m['created_utc']}.
+emission, an HMM over vocabularies; `docs/ARCHITECTURE.md` says what was changed and
+why), file format version {m['format_version']}, created {m['created_utc']}.
 
-- dance vocabularies **K = {model.n_vocab}** (windows per vocabulary: {', '.join(str(int(c)) for c in model.vocab.count)})
-- music clusters **Kz = {model.n_music}** (windows per cluster: {', '.join(str(int(c)) for c in model.music.count)})
-- K: {chosen_by}; Kz: {chosen_z}; seed {tr['seed']}
+- dance vocabularies **K = {model.n_vocab}**: hard EM from K = {tr.get('n_vocab_requested')} (the manifest's
+  `n_vocab`, chosen below), then every vocabulary whose mean window kept less than
+  {voc.get('min_energy_kept', 0.5):g} of its members' energy split by motion ({tr.get('energy_splits')} splits); generation uses
+  **{summary['generated_count']}** of them (vocabularies of two or more windows whose mean is not a copy of a member)
+- music clusters **Kz = {model.n_music}**; seed {tr['seed']}
+- GP per vocabulary: k = 1 + a² exp(−λ/2 Δt²) + σ² δ, σ² ∈ [{voc.get('noise_var_bounds', ['?', '?'])[0]}, {voc.get('noise_var_bounds', ['?', '?'])[1]}];
+  members registered in time (up to 1/16 bar); {tr.get('duplicate_windows')} windows that copy another window
+  (pasted choreography) seen once
+- generation: Viterbi with a vocabulary used in the last {gen.get('no_repeat_bars')} bars costing
+  {gen.get('repeat_cost')} nats; the dance's mean speed kept within ±20 % of the training windows'
+  ({tr.get('mean_speed_units_per_second')} u/s) at the song's tempo
 - windows: 1.5 bars on normalised time, {m['window']['grid_size']} grid samples; poses: センター position + 19
-  local rotations of the standard MMD (Ver2) skeleton; music: MFCC(16) + ΔMFCC(16) at
-  {m['features']['sample_rate']} Hz, hop {m['features']['hop_length']}
-- standardisation: quaternion signs aligned (per-bone reference hemisphere, each window
-  continuous); per-dimension mean and std for poses (floors {m['standardisation']['std_floor_position']}
-  units / {m['standardisation']['std_floor_quaternion']}); music: {m.get('music_normalisation', 'song-mean')}
-  (per-dimension means of the song itself, one training std per block, MFCC and ΔMFCC)
-- HMM smoothing (pseudo-counts): initial {m['smoothing']['initial']}, transitions {m['smoothing']['transition']},
-  P(z|v) {m['smoothing']['music_given_vocab']}
-- size: {(ROOT / 'addon/machinedancing/models/default.npz').stat().st_size / 1024:.0f} KiB (sufficient statistics only: per vocabulary θ, count and
-  mean window in float32)
+  local rotations of the standard MMD (Ver2) skeleton; music: MFCC(16) + ΔMFCC(16)
+- size: {(ROOT / 'addon/machinedancing/models/default.npz').stat().st_size / 1024:.0f} KiB
 
 ## Training
 
 `python build.py train` (= `python -m machinedancing train training/manifest.toml -o
 addon/machinedancing/models/default.npz`, then this card). Training took
 **{tr.get('total_seconds', tr['training_seconds'])} s** on the 2-core build machine
-({tr.get('preparation_seconds', '?')} s reading and baking the dances, detecting beats; the rest clustering).
+({tr.get('preparation_seconds', '?')} s reading and baking the dances; the rest clustering).
 
 | dance | windows | with music | beat grid | tempo (BPM) |
 |---|---|---|---|---|
-{rows}
+{dances}
 
-Only WAVEFILE has its song, so P(z | v) is learnt from its {tr['music_windows']} bars; the other dances add
-vocabularies and transitions.
+Only WAVEFILE has its song, so P(z | v) is learnt from its {tr['music_windows']} bars.
 
-## Held-out figures
+## Energy kept
+
+A vocabulary's generated window is its GP posterior mean; its *energy kept* is the energy
+(mean squared step between grid samples, summed over the standardised dimensions) of that
+window over its members' mean energy. Over the {summary['multi_count']} vocabularies of two or more
+windows that move (`{summary['still']}` vocabularies of windows that hardly move are left out: 0 / 0):
+
+- weighted by size: **{summary['multi']:.2f}**; over the vocabularies generation uses: **{summary['generated']:.2f}**;
+  over every vocabulary including the {summary['singletons']} of one window (which keep ~1 and are never
+  generated): {summary['all']:.2f}
+- lowest: **{summary['min_multi']:.2f}** ({summary['below_half']} below 0.5)
+
+The old bundled model (K = 20, unit amplitude, σ² up to 10) kept 0.066 weighted. Two windows
+whose moves are unrelated keep about half when averaged; in these dances a window's
+best-matching other window keeps 0.62 on median, so a vocabulary of several different windows
+cannot keep much more. The table of every vocabulary is at the end of this card.
+
+## Choice of the starting K
 
 {folds}-fold cross-validation over contiguous blocks of every dance (the windows next to a
-held-out block are left out of training too), with this model's K and Kz; log densities per
-grid sample and dimension of standardised poses, averaged over {cv['held_out_windows']} held-out windows
-({cv['held_out_music_windows']} with music). Higher is better.
+held-out block are left out of training); log densities per grid sample and dimension of
+standardised poses. Energy figures from the model fitted on all windows at that K.
 
-| predictive log-likelihood per element | K = {model.n_vocab} | K = 1 |
-|---|---|---|
-| vocabularies as a mixture, log Σ_v P(v) p(D \\| v) | {f(cv['mixture_per_element'])} | {f(cv1['mixture_per_element'])} |
-| independent N(0, 1) per dimension (no GP) | {f(cv['independent_gaussian_per_element'])} | {f(cv1['independent_gaussian_per_element'])} |
-| WAVEFILE: vocabulary chosen by Viterbi from the music | {f(cv.get('viterbi_per_element', float('nan')))} | — |
-| WAVEFILE: vocabulary drawn from P(v) without the music | {f(cv.get('music_blind_per_element', float('nan')))} | — |
-| WAVEFILE: best vocabulary in hindsight (oracle) | {f(cv.get('oracle_per_element', float('nan')))} | — |
-
-Viterbi's choice beats **{100 * cv.get('viterbi_rank', float('nan')):.0f} %** of the other vocabularies on the real
-held-out window (50 % = chance).
-
-Choice of K (same folds, Kz = {model.n_music}):
-
-| K | mixture | Viterbi from the music | Viterbi beats |
-|---|---|---|---|
+| K0 | K after splits | generated | single windows | energy kept (≥ 2) | energy kept (generated) | lowest | held-out mixture density | WAVEFILE: density given Viterbi's pick | Viterbi beats |
+|---|---|---|---|---|---|---|---|---|---|
 {ktable}
 
-The mixture density (how well the vocabularies describe held-out dancing) keeps rising
-with K; BIC alone picks its largest candidate, 32. The density of the real bar given the
-vocabulary Viterbi chose from the music (what generation uses) is, for every K > 1, no
-better than one GP for everything (K = 1): with one paired song the music says little
-about which vocabulary comes. Among K > 1 it is best at 8–20, and at K = 20 Viterbi's
-choice beats the most other vocabularies; K = 20 is fixed in the manifest as the balance
-of a rich vocabulary and music-conditioned choice. At K = 32 (BIC) the bundled data's
-generation froze on one vocabulary for the whole of WAVEFILE.
+(The noise bound makes every vocabulary sure of its move, so the held-out densities are low
+in absolute terms: a held-out window unlike any vocabulary scores its distance / σ².)
 
-## Beat-level figures
-
-Beat alignment (0..1; FACT = over motion beats, Bailando = over music beats; σ = 0.05 s;
-`core/metrics.py`) against the song's beats ({beats['song']}, {beats['tempo']:.1f} BPM, {beats['bars']} bars;
-the generated dance uses {beats['distinct_vocab']} distinct vocabularies, each kept {beats['mean_run']:.1f} bars on average):
-
-| motion | FACT | Bailando |
-|---|---|---|
-| generated for {beats['song']} | {f(beats['generated'][0])} | {f(beats['generated'][1])} |
-| the real dance ({beats['dance']}) on the same beats | {f(beats['real'][0])} | {f(beats['real'][1])} |
-| generated, against beats shifted by half a beat (chance level) | {f(beats['shifted'][0])} | {f(beats['shifted'][1])} |
-| generated for a synthesised 128 BPM song (not in training), its true beats | {f(beats['synthetic'][0])} | {f(beats['synthetic'][1])} |
-
-For the synthesised song the dance uses {beats['synthetic_distinct']} vocabularies, kept {beats['synthetic_mean_run']:.1f} bars
-on average. The same song 10 dB quieter gives {'the same' if beats['quiet_same'] else 'a different'} vocabulary sequence.
+{song_lines}
 
 This card's figures took {seconds:.0f} s to compute (`python training/model_card.py`).
 
@@ -193,8 +207,9 @@ Trained from `../shared/data/mmd` (not part of the add-on; never redistributed w
 - dances by **hino**: WAVEFILE (`wavefile_v2.vmd`), galaxias! (`galaxias_miku_v2.vmd`),
   XYZの魔法 (`magic_of_xyz.vmd`), 好き！雪！本気マジック (`suki_yuki_maji_magic.vmd`).
   Their readmes: modification and redistribution are free; for commercial use ask the
-  author first (WAVEFILE, 好き！雪！本気マジック: unauthorised commercial use is forbidden);
-  好き！雪！本気マジック allows non-commercial modification and redistribution only.
+  author first; 好き！雪！本気マジック allows non-commercial modification and redistribution only.
+- **Kiss me 愛してる** (`kiss_me_aishiteru_L.vmd`, ボカペラP): free to use without troubling the
+  original artists; **Spring Shower** (`SpringShowerL.vmd`): free to use and modify.
 - song: **WAVEFILE (short ver.) by LamazeP** (`wavefile_short.mp3`): no commercial use of
   his works without contacting him.
 
@@ -204,18 +219,31 @@ permission. The terms are also stored in the model file (`python -m machinedanci
 
 > {model.data_terms}
 
+The CMU salsa captures (`../shared/data/mocap`, free for research and commercial use) are
+**not** in this model: see *Motion capture* in `docs/ARCHITECTURE.md` for the figures with and
+without them.
+
 ## Limitations
 
-- One paired song: the music → vocabulary link is learnt from 47 bars of one song; the
-  three dances without audio are linked to music only through transitions. For music
-  unlike WAVEFILE, every bar tends to fall into the same music cluster, and the Viterbi
-  path then follows the HMM alone: a recurring phrase of the training choreography
-  (a loop of a few vocabularies) rather than the song's own sections.
-- Beat grids of the dances without audio are estimated from the motion (or recorded in
-  the manifest); 4/4 is assumed throughout.
-- A vocabulary's motion is the GP posterior mean of its windows: an average, smoother
-  than any single danced bar; `--variation` adds posterior samples.
+- One paired song: the music → vocabulary link is learnt from 47 bars of one song; for music
+  unlike WAVEFILE every bar tends to fall into one music cluster, and the dance's order then
+  follows the HMM's transitions and the variety cost.
+- Beat grids of the dances without audio are estimated from the motion; 4/4 throughout.
+- A vocabulary's motion is the posterior mean of a few windows: it keeps what they share.
 - Generated dances are FK only (IK switched off); feet are not pinned to the floor.
+
+## Every vocabulary
+
+Windows: the unique windows the GP saw (labelled: with the copies of pasted choreography);
+σ² noise, lengthscale in bars, a² signal variance; members' energy in standardised units per step.
+
+<details><summary>{model.n_vocab} vocabularies</summary>
+
+| v | windows | labelled | generated | σ² | lengthscale | a² | members' energy | energy kept |
+|---|---|---|---|---|---|---|---|---|
+{vtable}
+
+</details>
 """
 
 
@@ -223,33 +251,35 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--model", default=str(ROOT / "addon" / "machinedancing" / "models" / "default.npz"))
     ap.add_argument("--manifest", default=str(ROOT / "training" / "manifest.toml"))
-    ap.add_argument("--folds", type=int, default=5)
+    ap.add_argument("--folds", type=int, default=3)
+    ap.add_argument("--music-dir", type=Path, default=ROOT.parent / "shared" / "data" / "music")
     ap.add_argument("-o", "--output", default=str(ROOT / "addon" / "machinedancing" / "models" / "MODEL_CARD.md"))
     args = ap.parse_args()
 
     from machinedancing.core import fileio, model as model_mod, pipeline
+    from machinedancing.core.windows import GRID_T
 
     t0 = time.perf_counter()
     model = model_mod.load_model(args.model)
 
     def say(f, m=""):
         print(f"\r[card] {100 * f:3.0f}% {m[:70]:<70}", end="", file=sys.stderr, flush=True)
-    dances = pipeline.prepare_training_set(args.manifest, progress=lambda f, m="": say(0.1 * f, m))
-    seed = int(model.metadata["training"]["seed"])
-    cv = pipeline.held_out_evaluation(dances, folds=args.folds, n_vocab=model.n_vocab, n_music=model.n_music,
-                                      seed=seed, progress=lambda f, m="": say(0.1 + 0.2 * f, m))
-    table = {}
-    candidates = sorted({1, 8, 16, 24, 32, model.n_vocab} - {model.n_vocab})
-    for i, k in enumerate(candidates):
-        table[k] = pipeline.held_out_evaluation(
-            dances, folds=args.folds, n_vocab=k, n_music=model.n_music, seed=seed,
-            progress=lambda f, m="", i=i: say(0.3 + 0.65 * (i + f) / len(candidates), f"K = {k}: {m}"))
-    table[model.n_vocab] = cv
-    cv1 = table[1]
-    say(0.95, "beat alignment")
-    beats = beat_figures(model, Path(args.manifest), ROOT / "out" / "model_card")
+    dances = pipeline.prepare_training_set(args.manifest, progress=lambda f, m="": say(0.05 * f, m))
+    tr = model.metadata["training"]
+    seed, k0 = int(tr["seed"]), tr.get("n_vocab_requested")
+    say(0.05, "refitting the vocabularies")
+    fitted = model_mod.fit_model(dances, GRID_T, n_vocab=k0, n_music=model.n_music, seed=seed)
+    same = fitted.n_vocab == model.n_vocab and np.allclose(fitted.vocab.theta, model.vocab.theta, atol=1e-6)
+    print(f"\n[card] refitted model {'matches' if same else 'DIFFERS FROM'} {args.model}", file=sys.stderr)
+    rows = vocabulary_rows(fitted, dances)
+    summary = energy_summary(rows)
+    comparison = k_comparison(dances, sorted(set(K_CANDIDATES) | {k0}), model.n_music, seed, args.folds,
+                              lambda f, m="": say(0.1 + 0.75 * f, m))
+    say(0.9, "whole songs")
+    music = args.music_dir if args.music_dir.is_dir() else None
+    songs = whole_songs(model, Path(args.manifest), music, ROOT / "out" / "model_card")
     print(file=sys.stderr)
-    text = card_text(model, cv, cv1, beats, args.folds, time.perf_counter() - t0, table)
+    text = card_text(model, rows, summary, comparison, songs, args.folds, time.perf_counter() - t0)
     fileio.write_bytes_atomic(args.output, text.encode("utf-8"))
     print(f"{args.output}: written ({time.perf_counter() - t0:.0f} s)")
     return 0

@@ -154,6 +154,12 @@ def test_report_on_a_synthetic_set(dances, tmp_path):
     assert len(saved["folds"]) == 4 and saved["settings"]["seeds"] == 2
     targets = evaluation.check_targets(result)
     assert len(targets) == 6 and all(isinstance(t["holds"], bool) for t in targets)
+    songs = {"rows": [{"song": "x", "speed_ratio": 1.0, "beat_ratio": 2.0, "copies": 0.0},
+                      {"song": "synthesised_100bpm", "speed_ratio": 0.5, "beat_ratio": 1.0, "copies": 0.1}]}
+    with_songs = {t["target"].split(":")[0]: t["holds"] for t in evaluation.check_targets(result, songs)}
+    assert with_songs["moves on every song"] is False            # the synthesised song is too slow
+    assert with_songs["on the beat"] is True                     # judged on the real songs only
+    assert with_songs["whole songs not copies"] is False
 
 
 def test_the_real_model_trains_and_generates_in_the_protocol(dances):
@@ -319,10 +325,12 @@ def test_targets_are_judged_on_the_fold_means_of_the_measured_numbers():
     assert fact["holds"] is False and "in 1 of 2 folds (not in: b)" in fact["detail"]
     bailando = targets["beat alignment (Bailando) at least matches cut-and-paste"]
     assert bailando["holds"] is True and bailando["model"] == pytest.approx(0.2)   # 0.2 vs 0.2: matches
-    joins = targets["joins smoother than cut-and-paste's"]
-    assert joins["holds"] is True and joins["model"] == pytest.approx(200.0)
-    assert "joins / inside: model 4.00 vs cut-and-paste 1.11" in joins["detail"]   # the ratio is shown too
-    assert targets["novelty above zero (not copies)"]["holds"] is True
+    joins = targets["jerk at joins over jerk inside at most 1.5"]
+    # joins / inside from the fold means: model 200 / 50 = 4 > 1.5, cut-and-paste 1000 / 900
+    assert joins["holds"] is False and joins["model"] == pytest.approx(4.0)
+    assert "joins / inside: model 4.00 vs cut-and-paste 1.11" in joins["detail"]
+    copies_target = "not a copy: at most 5% of windows within 0.05 u of a training window"
+    assert targets[copies_target]["holds"] is True
     # the distribution targets only use the folds that have retrieval (b): 12 > 11 missed, 5 > 4 missed
     fid_k = targets["distribution distance (FID_k) no worse than retrieval's"]
     assert fid_k["holds"] is False and fid_k["folds"] == ["b"] and fid_k["model"] == pytest.approx(12.0)
@@ -332,5 +340,5 @@ def test_targets_are_judged_on_the_fold_means_of_the_measured_numbers():
     result = evaluation.EvaluationResult(folds=[_fold("a", "leave-one-out", model=copies, cut_and_paste=cut)],
                                          dances=[], settings={})
     targets = {t["target"]: t for t in evaluation.check_targets(result)}
-    assert targets["novelty above zero (not copies)"]["holds"] is False      # under the copy threshold
+    assert targets[copies_target]["holds"] is False      # under the copy threshold
     assert targets["distribution distance (FID_k) no worse than retrieval's"]["holds"] is False   # no retrieval

@@ -170,4 +170,4 @@ downbeat_frame = 15.0
     assert set(by_name) == {"song", "capture"}
     assert by_name["capture"]["windows"] >= BARS - 2 and by_name["capture"]["grid"] == "bpm"
     assert summary["music_windows"] < summary["windows"]              # the capture has no music
-    assert model.n_vocab == 3
+    assert summary["n_vocab_requested"] == 3 and model.n_vocab >= 3     # hard EM's K, then energy splits

@@ -3,10 +3,13 @@
 
     python -m machinedancing evaluate MANIFEST_OR_DIR -o OUTDIR [--seeds N] [--vocab K | --bic]
                                       [--music K] [--variation F] [--fps F] [--no-time-split]
+                                      [--songs DIR ...] [--model MODEL]
 
 Writes ``OUTDIR/report.md`` (tables, targets, definitions), ``OUTDIR/results.json``
-and the PNG figures (matplotlib, Agg backend).  ``python build.py report`` runs it
-on ``training/manifest.toml`` into ``out/report``.
+and the PNG figures (matplotlib, Agg backend).  With ``--songs``, also the whole-song
+checks (``song_checks``) of MODEL (default: the bundled one) on every song with a
+beats file in those folders, on the manifest's songs and on two synthesised songs.
+``python build.py report`` runs it on ``training/manifest.toml`` into ``out/report``.
 """
 from __future__ import annotations
 
@@ -38,6 +41,11 @@ def add_commands(subparsers) -> None:
                     help="posterior-sample scale of the 'model (variation)' row; 0 drops the row (default 0.5)")
     ev.add_argument("--fps", type=float, default=None, metavar="F", help="frame rate of the measures (default 30)")
     ev.add_argument("--no-time-split", action="store_true", help="leave-one-dance-out folds only")
+    ev.add_argument("--songs", nargs="+", default=None, metavar="DIR",
+                    help="also check the dance MODEL generates on every song with a NAME.beats.txt in DIR "
+                         "(and on the manifest's songs and two synthesised ones): speed, beat, copies")
+    ev.add_argument("--model", default=None, metavar="MODEL",
+                    help="the model of the whole-song checks (default: the bundled one)")
     ev.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     ev.set_defaults(run=run_evaluate)
 
@@ -85,11 +93,45 @@ def run_evaluate(args) -> int:
     with ProgressBar("evaluating", enabled=not args.quiet) as bar:
         result = evaluation.evaluate(dances, seeds=args.seeds, fps=fps, variation=variation, n_vocab=n_vocab,
                                      n_music=n_music, time_split=not args.no_time_split, progress=bar)
+    songs = None
+    if args.songs:
+        with ProgressBar("whole songs", enabled=not args.quiet) as bar:
+            songs = whole_song_checks(dances, args.source, args.songs, args.output, args.model, bar)
     command = "python -m machinedancing evaluate " + " ".join(sys.argv[2:] if sys.argv[1:2] == ["evaluate"]
                                                             else [str(args.source), "-o", str(args.output)])
-    report = evaluation.write_report(result, args.output, command=command)
-    targets = evaluation.check_targets(result)
+    report = evaluation.write_report(result, args.output, command=command, songs=songs)
+    targets = evaluation.check_targets(result, songs)
     print(f"report: {report} ({result.seconds:.0f} s)")
     for t in targets:
         print(f"  [{'ok' if t['holds'] else 'MISSED'}] {t['target']}: {t['detail']}")
     return 0
+
+
+def whole_song_checks(dances, source, song_dirs, output, model_path, progress) -> dict:
+    """``song_checks`` rows for the songs of ``song_dirs``, the manifest's and two synthesised
+    ones: ``{"rows": [...], "speeds": {dance: u/s}, "model": path}``."""
+    from pathlib import Path
+
+    from . import manifest as manifest_mod, pipeline, song_checks
+    from .errors import UserInputError
+
+    cases = []
+    for d in song_dirs:
+        if not Path(d).is_dir():
+            raise UserInputError(f"--songs {d}: no such folder; give folders of songs with NAME.beats.txt beside them")
+        cases += song_checks.song_cases(d)
+    if Path(source).is_file():
+        for spec in manifest_mod.read_manifest(source).dances:
+            if spec.audio is not None and spec.beats_file is not None:
+                cases.append(song_checks.SongCase(spec.audio.stem, spec.audio, spec.beats_file))
+    cases += song_checks.synthesised_cases(Path(output) / "songs")
+    model = pipeline.resolve_model(model_path)
+    speeds = song_checks.training_dance_speeds(dances)
+    reference = sum(speeds.values()) / len(speeds)
+    joints = song_checks.training_solo_joints(model, __import__("numpy").concatenate([d.pose_windows for d in dances]))
+    rows = []
+    for i, case in enumerate(cases):
+        progress(i / len(cases), case.name)
+        rows.append(song_checks.check_song(model, case, reference, joints))
+    progress(1.0, "done")
+    return {"rows": rows, "speeds": speeds, "model": str(model.path or "the given model")}

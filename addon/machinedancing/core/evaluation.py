@@ -715,11 +715,22 @@ def _fold_tally(result: EvaluationResult, a: str, b: str, metric: str, better) -
     return text + (f" (not in: {', '.join(bad)})" if bad else "")
 
 
-def check_targets(result: EvaluationResult) -> list[dict]:
-    """The issue's targets, each ``{"target", "holds", "model", "other", "folds", "detail"}``.
+#: The model's mean jerk at window joins may be at most this many times its jerk inside windows.
+MAX_JOIN_JERK_RATIO = 1.5
+#: At most this share of the model's windows may be copies of a training window.
+MAX_COPIES = 0.05
+#: Whole songs: the dance's upper-body speed within this band of the training dances' mean ...
+SPEED_BAND = (0.7, 1.3)
+#: ... and its beat alignment at the beats at least this many times that at beats moved half a beat.
+MIN_BEAT_RATIO = 1.5
+
+
+def check_targets(result: EvaluationResult, songs: dict | None = None) -> list[dict]:
+    """The targets, each ``{"target", "holds", "model", "other", "folds", "detail"}``.
 
     A target is judged on the mean over the folds where both methods exist;
-    the detail also says in how many single folds it holds.
+    the detail also says in how many single folds it holds.  ``songs`` (the
+    ``whole_song_checks`` of ``cli_evaluate``) adds the whole-song targets.
     """
     out = []
     for metric, name in (("ba_fact", "FACT"), ("ba_bailando", "Bailando")):
@@ -731,28 +742,54 @@ def check_targets(result: EvaluationResult) -> list[dict]:
                               f"model ≥ cut-and-paste {tally}"})
     m, c, folds = _paired(result, "model", "cut_and_paste", "jerk_joins")
     mr, cr = overall(result, "model", "jerk_ratio"), overall(result, "cut_and_paste", "jerk_ratio")
-    out.append({"target": "joins smoother than cut-and-paste's", "holds": bool(folds) and m < c,
-                "model": m, "other": c, "folds": folds,
-                "detail": f"jerk at joins: model {m:.0f} vs cut-and-paste {c:.0f} u/s³, lower "
-                          f"{_fold_tally(result, 'model', 'cut_and_paste', 'jerk_joins', lambda x, y: x < y)}; "
-                          f"but joins / inside: model {mr:.2f} vs cut-and-paste {cr:.2f} (the model's jerk "
-                          f"gathers at its joins)" if mr > cr else
-                          f"jerk at joins: model {m:.0f} vs cut-and-paste {c:.0f} u/s³; joins / inside "
-                          f"{mr:.2f} vs {cr:.2f}"})
+    out.append({"target": f"jerk at joins over jerk inside at most {MAX_JOIN_JERK_RATIO}",
+                "holds": bool(np.isfinite(mr)) and mr <= MAX_JOIN_JERK_RATIO, "model": mr, "other": cr,
+                "folds": folds,
+                "detail": f"joins / inside: model {mr:.2f} vs cut-and-paste {cr:.2f}; jerk at joins: model "
+                          f"{m:.0f} vs cut-and-paste {c:.0f} u/s³"})
     nov = overall(result, "model", "novelty")
     copies = overall(result, "model", "copies")
     cp_nov = overall(result, "cut_and_paste", "novelty")
-    out.append({"target": "novelty above zero (not copies)", "holds": bool(np.isfinite(nov)) and nov > COPY_THRESHOLD,
-                "model": nov, "other": cp_nov, "folds": [f["name"] for f in result.folds],
-                "detail": f"model's mean window novelty {nov:.3f} u (copies: {copies:.0%} of windows under "
-                          f"{COPY_THRESHOLD} u); cut-and-paste {cp_nov:.3f} u"})
+    out.append({"target": f"not a copy: at most {MAX_COPIES:.0%} of windows within {COPY_THRESHOLD} u of a "
+                          "training window",
+                "holds": bool(np.isfinite(copies)) and copies <= MAX_COPIES and nov > COPY_THRESHOLD,
+                "model": copies, "other": cp_nov, "folds": [f["name"] for f in result.folds],
+                "detail": f"copies: {copies:.1%} of the model's windows; its mean window novelty {nov:.3f} u; "
+                          f"cut-and-paste {cp_nov:.3f} u"})
     for metric, name in (("fid_k", "FID_k"), ("fid_g", "FID_g")):
         m, r, folds = _paired(result, "model", "retrieval", metric)
         out.append({"target": f"distribution distance ({name}) no worse than retrieval's",
                     "holds": bool(folds) and m <= r, "model": m, "other": r, "folds": folds,
                     "detail": (f"model {m:.2f} vs retrieval {r:.2f} ({', '.join(folds)})" if folds
                                else "no fold has retrieval (needs music in training and target)")})
+    if songs:
+        out += _song_targets(songs)
     return out
+
+
+def _song_targets(songs: dict) -> list[dict]:
+    rows = songs["rows"]
+    lo, hi = SPEED_BAND
+    speed_ok = [r for r in rows if lo <= r["speed_ratio"] <= hi]
+    real = [r for r in rows if not r["song"].startswith("synthesised")]
+    beat_ok = [r for r in real if r["beat_ratio"] >= MIN_BEAT_RATIO]
+    copy_ok = [r for r in rows if r["copies"] <= MAX_COPIES]
+
+    def listing(key, fmt):
+        return ", ".join(f"{r['song']} {fmt.format(r[key])}" for r in rows if key in r)
+    return [
+        {"target": f"moves on every song: speed {lo}–{hi}× the training dances' mean", "holds": len(speed_ok) == len(rows),
+         "model": None, "other": None, "folds": [r["song"] for r in rows],
+         "detail": f"{len(speed_ok)} of {len(rows)} songs: " + listing("speed_ratio", "{:.2f}×")},
+        {"target": f"on the beat: (FACT + Bailando) at the beats ≥ {MIN_BEAT_RATIO}× at beats moved half a beat",
+         "holds": bool(real) and len(beat_ok) == len(real), "model": None, "other": None,
+         "folds": [r["song"] for r in real],
+         "detail": f"{len(beat_ok)} of {len(real)} real songs: "
+                   + ", ".join(f"{r['song']} {r['beat_ratio']:.2f}" for r in real)},
+        {"target": f"whole songs not copies: at most {MAX_COPIES:.0%} of windows", "holds": len(copy_ok) == len(rows),
+         "model": None, "other": None, "folds": [r["song"] for r in rows],
+         "detail": f"{len(copy_ok)} of {len(rows)} songs: " + listing("copies", "{:.0%}")},
+    ]
 
 
 # ----------------------------------------------------------------------------- figures
@@ -944,35 +981,31 @@ def _summary_table(result: EvaluationResult) -> list[str]:
 
 
 def _close_text(result: EvaluationResult, target: str) -> str:
-    """Why a target is missed, with the run's own figures, and what would close it."""
+    """Why a target is missed, with the run's own figures."""
     sp_model, sp_real = overall(result, "model", "speed"), overall(result, "real", "speed")
-    sp_var = overall(result, "model_sampled", "speed")
-    amplitude = (f"The model moves at {sp_model:.1f} u/s on average against the real dances' {sp_real:.1f} u/s "
-                 f"(variation row: {sp_var:.1f} u/s): each window is a GP posterior mean, an average of the "
-                 "vocabulary's training windows shrunk towards the mean pose by the fitted noise, so the "
-                 "accents that make speed minima and the spread of speeds are averaged away.")
+    speeds = (f"The model moves at {sp_model:.1f} u/s on average against the real dances' {sp_real:.1f} u/s. ")
     if target.startswith("beat"):
         mb_m = overall(result, "model", "motion_beats_per_music_beat")
         mb_r = overall(result, "real", "motion_beats_per_music_beat")
-        return (f"{amplitude} Motion beats per music beat: model {mb_m:.2f}, real {mb_r:.2f}. What would close it: "
-                "vocabularies whose members agree in timing (larger K or a tightness criterion, or aligning "
-                "members by their speed minima before averaging), a per-vocabulary signal variance in the GP so "
-                "the mean is not shrunk, or accents restored from a posterior sample (variation).")
-    if target.startswith("joins"):
-        return ("Windows of different vocabularies do not meet in the cross-fade. What would close it: "
-                "scoring transitions by how well the two windows' overlaps agree, or a longer / smoother "
-                "(cosine) fade.")
-    if target.startswith("novelty"):
-        return ("Vocabularies with a single (or a few identical, e.g. still) windows reproduce them. What "
-                "would close it: fewer, larger vocabularies or a minimum cluster size.")
-    return (f"{amplitude} Pasted real windows keep real speeds and poses, so they sit closer to the real "
-            "distribution. What would close it: the same remedies (signal variance per vocabulary, "
-            "tighter vocabularies, posterior samples), and more training dances with songs: the time split "
-            "trains on 30 windows of one song only.")
+        return (f"{speeds}Motion beats per music beat: model {mb_m:.2f}, real {mb_r:.2f}. A vocabulary's mean "
+                "window keeps the accents its members share (members registered within 1/16 bar); accents "
+                "that differ between members still average out.")
+    if target.startswith("jerk"):
+        return ("Windows of different vocabularies meet in the linear cross-fade over beats 3–4: where the two "
+                "disagree, the fade's start and end put a kink in the velocity.")
+    if target.startswith("not a copy"):
+        return ("A vocabulary of few windows generates a mean close to them; small vocabularies whose mean is "
+                "a copy of a member are not generated, larger ones may pass close to a member.")
+    return (f"{speeds}Pasted real windows keep real speeds and poses, so they sit closer to the real "
+            "distribution; a vocabulary's mean keeps about 60–75 % of its members' energy (MODEL_CARD.md).")
 
 
-def write_report(result: EvaluationResult, outdir, *, command: str = "") -> Path:
-    """Write ``outdir/report.md``, ``outdir/results.json`` and the PNG figures; return the report's path."""
+def write_report(result: EvaluationResult, outdir, *, command: str = "", songs: dict | None = None) -> Path:
+    """Write ``outdir/report.md``, ``outdir/results.json`` and the PNG figures; return the report's path.
+
+    ``songs`` (``cli_evaluate.whole_song_checks``) adds the whole-song section, with the
+    contact sheets ``outdir/sheets/NAME.png`` that ``blender_scripts/report_sheets.py`` renders
+    (linked when present)."""
     from .fileio import atomic_output
 
     outdir = Path(outdir)
@@ -994,7 +1027,7 @@ def write_report(result: EvaluationResult, outdir, *, command: str = "") -> Path
     result.figures = figures
 
     s = result.settings
-    targets = check_targets(result)
+    targets = check_targets(result, songs)
     lines = ["# MachineDancing evaluation report", ""]
     if command:
         lines += [f"Made by `{command}` in {result.seconds:.0f} s "
@@ -1007,9 +1040,20 @@ def write_report(result: EvaluationResult, outdir, *, command: str = "") -> Path
         lines.append(f"| {t['target']} | {'yes' if t['holds'] else '**no**'} | {t['detail']} |")
     missed = [t for t in targets if not t["holds"]]
     if missed:
-        lines += ["", "Missed targets and what would close them:", ""]
+        lines += ["", "Missed targets, and why:", ""]
         for t in missed:
             lines.append(f"- **{t['target']}** — {t['detail']}. {_close_text(result, t['target'])}")
+    if songs:
+        from .song_checks import markdown_section
+
+        lines += [""] + markdown_section(songs["rows"], songs["speeds"],
+                                         credit=f"Model: {songs['model']}. The four real songs are by Muldjord "
+                                                "(CC BY-SA 3.0), not part of this repository.")
+        sheets = sorted((outdir / "sheets").glob("*.png")) if (outdir / "sheets").is_dir() else []
+        if sheets:
+            lines += ["Contact sheets (Workbench; 8 frames over 2 bars, one per beat): the generated dance "
+                      "(top row) beside a real training dance at a similar tempo (bottom row).", ""]
+            lines += [f"![{p.stem}](sheets/{p.name})" for p in sheets] + [""]
     lines += ["", "## Summary over folds", "",
               f"Mean over folds of each fold's mean over {s['seeds']} seed(s); a method appears in the folds "
               "where it applies (retrieval needs music in training and target).", ""]
@@ -1090,7 +1134,10 @@ def write_report(result: EvaluationResult, outdir, *, command: str = "") -> Path
         tmp.write_text(text, encoding="utf-8")
     from .model import _json_default        # the model file's JSON rules (numpy scalars, arrays, paths)
 
+    saved = result.to_json()
+    if songs:
+        saved["whole_songs"] = songs
     with atomic_output(outdir / "results.json") as tmp:
-        tmp.write_text(json.dumps(result.to_json(), indent=1, ensure_ascii=False, default=_json_default) + "\n",
+        tmp.write_text(json.dumps(saved, indent=1, ensure_ascii=False, default=_json_default) + "\n",
                        encoding="utf-8")
     return report

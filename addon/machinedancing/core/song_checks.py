@@ -1,0 +1,160 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Generated dances on whole songs: do they move like the training dances, on the beat?
+
+For each song (audio + its beats file), the dance a model generates on the song's
+beats is measured as a viewer would judge it:
+
+- **speed**: its upper-body speed relative to センター (``energy.upper_body_speed`` of
+  the FK joints at 30 fps) against the mean of the training dances' own speeds;
+- **on the beat**: its beat alignment (``metrics.beat_alignment``, FACT and Bailando)
+  at the song's beats and at the same beats moved by half a beat, and their ratio
+  (a dance on the beat scores well above the shifted beats);
+- **variety and copies**: how many vocabularies it uses, and the share of its windows
+  whose solo part (beats 1–2, ``blend.SOLO_SPAN``) lies within
+  ``metrics.COPY_DISTANCE`` of a training window's.
+
+:func:`song_cases` finds songs with ``NAME.beats.txt`` beside them; :func:`synthesised_cases`
+writes synthesised songs with their true beats.  Shapes: T frames, J joints, N bars.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from . import blend, metrics
+from .energy import upper_body_speed
+from .skeleton import STANDARD
+
+__all__ = ["SongCase", "AUDIO_SUFFIXES", "song_cases", "synthesised_cases", "dance_speed",
+           "training_dance_speeds", "half_beat_shifted", "check_song", "markdown_section"]
+
+AUDIO_SUFFIXES = (".ogg", ".wav", ".flac", ".mp3")
+FPS = 30.0
+
+
+@dataclass(frozen=True)
+class SongCase:
+    """A song to check: ``name``, ``audio`` file, ``beats`` file (the reference beats)."""
+
+    name: str
+    audio: Path
+    beats: Path
+
+
+def song_cases(directory) -> list[SongCase]:
+    """Every audio file in ``directory`` with a ``NAME.beats.txt`` beside it, by name."""
+    directory = Path(directory)
+    out = []
+    for audio in sorted(directory.iterdir()):
+        beats = audio.with_name(audio.stem + ".beats.txt")
+        if audio.suffix.lower() in AUDIO_SUFFIXES and beats.is_file():
+            out.append(SongCase(audio.stem, audio, beats))
+    return out
+
+
+def synthesised_cases(directory, tempos=(100.0, 150.0), *, bars: int = 48) -> list[SongCase]:
+    """Synthesised songs (``synth.synthesize_song``, sections of 8 bars in three timbres)
+    at ``tempos`` BPM, written as WAV + true beats into ``directory``."""
+    import soundfile
+
+    from . import beats as beats_mod, synth
+
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    out = []
+    for bpm in tempos:
+        y, sr, grid = synth.synthesize_song(bpm=float(bpm), bars=bars,
+                                            sections=[(i % 3, 8) for i in range(bars // 8)], seed=int(bpm))
+        name = f"synthesised_{bpm:g}bpm"
+        soundfile.write(str(directory / f"{name}.wav"), y, sr)
+        beats_mod.write_beats_file(directory / f"{name}.beats.txt", grid, header=f"{name}: true beats")
+        out.append(SongCase(name, directory / f"{name}.wav", directory / f"{name}.beats.txt"))
+    return out
+
+
+def _body_joints(pose) -> np.ndarray:
+    return STANDARD.joints_from_pose(np.asarray(pose, dtype=float))
+
+
+def dance_speed(pose, fps: float = FPS) -> float:
+    """Upper-body speed (units / s) of poses ``(T, 79)`` at ``fps``."""
+    return upper_body_speed(_body_joints(pose), fps)
+
+
+def training_dance_speeds(dances, fps: float = FPS) -> dict:
+    """{name: upper-body speed} of evaluation dances (``evaluation.EvalDance``) over their windows' span."""
+    out = {}
+    for d in dances:
+        t0 = float(d.grid.position_to_time(float(d.bars[0]) - 0.5))
+        t1 = float(d.grid.position_to_time(float(d.bars[-1]) + 1.0))
+        times = t0 + np.arange(int((t1 - t0) * fps)) / fps
+        out[d.name] = dance_speed(d.pose_at(times), fps)
+    return out
+
+
+def half_beat_shifted(beat_times) -> np.ndarray:
+    """``beat_times (B,)`` each moved half of its own beat later (the last by the previous beat's)."""
+    b = np.asarray(beat_times, dtype=float)
+    if b.size < 2:
+        return b.copy()
+    period = np.diff(b)
+    return b + 0.5 * np.r_[period, period[-1]]
+
+
+def _copies(model, vocab, training_solo_joints) -> float:
+    """Share of the dance's windows whose solo part is a copy of a training window's."""
+    solo = (model.grid_t >= blend.SOLO_SPAN[0]) & (model.grid_t < blend.SOLO_SPAN[1])
+    body = metrics.body_joint_indices(STANDARD)
+    gen = np.stack([_body_joints(model.window_poses(int(v), model.grid_t[solo])) for v in vocab])[:, :, body]
+    return float(np.mean(metrics.novelty(gen, training_solo_joints) < metrics.COPY_DISTANCE))
+
+
+def training_solo_joints(model, pose_windows) -> np.ndarray:
+    """Joints ``(N, S_solo, J_body, 3)`` of training windows ``(N, S, 79)`` on the solo part."""
+    solo = (model.grid_t >= blend.SOLO_SPAN[0]) & (model.grid_t < blend.SOLO_SPAN[1])
+    w = np.asarray(pose_windows, dtype=float)[:, solo]
+    body = metrics.body_joint_indices(STANDARD)
+    return _body_joints(w.reshape(-1, w.shape[-1])).reshape(w.shape[0], w.shape[1], -1, 3)[:, :, body]
+
+
+def check_song(model, case: SongCase, reference_speed: float, training_joints: np.ndarray) -> dict:
+    """The measures of the module docstring for one song (the dance generated at variation 0)."""
+    from .pipeline import generate_dance
+
+    dance = generate_dance(case.audio, beats=case.beats, model=model)
+    pose = np.asarray(dance.pose, dtype=float)
+    speed = dance_speed(pose, dance.fps)
+    body = _body_joints(pose)[:, metrics.body_joint_indices(STANDARD)]
+    beat_times = dance.grid.times
+    at = metrics.beat_alignment(body, dance.fps, beat_times)
+    off = metrics.beat_alignment(body, dance.fps, half_beat_shifted(beat_times))
+    return {"song": case.name, "tempo_bpm": float(dance.grid.tempo_bpm()), "bars": int(dance.bars.size),
+            "speed": speed, "speed_ratio": speed / reference_speed,
+            "fact": at.fact, "bailando": at.bailando, "fact_shifted": off.fact, "bailando_shifted": off.bailando,
+            "beat_ratio": (at.fact + at.bailando) / max(off.fact + off.bailando, 1e-9),
+            "distinct_vocabularies": int(len(set(dance.vocab.tolist()))),
+            "copies": _copies(model, dance.vocab, training_joints)}
+
+
+def markdown_section(rows: list[dict], speeds: dict, *, credit: str = "") -> list[str]:
+    """The report's section on whole songs: a table of :func:`check_song` rows and the reference."""
+    reference = float(np.mean(list(speeds.values())))
+    lines = ["## Whole songs: speed, beat and copies", "",
+             "The dance the model trained on every dance of the manifest generates for each song on the "
+             "song's own beats (its beats file), at variation 0. Speed: upper-body joints relative to "
+             f"センター, units / s; the training dances' mean is {reference:.2f} u/s "
+             f"({', '.join(f'{k} {v:.2f}' for k, v in speeds.items())}). Beat: FACT and Bailando alignment at "
+             "the song's beats and at the beats moved half a beat (ratio: (FACT + Bailando) at the beats over "
+             "the shifted). Copies: windows whose beats 1–2 lie within "
+             f"{metrics.COPY_DISTANCE} u of a training window's." + (f" {credit}" if credit else ""), "",
+             "| song | BPM | bars | speed (u/s) | × training mean | FACT | Bailando | FACT, ½ beat off | "
+             "Bailando, ½ beat off | beat ratio | vocabularies used | copies |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['song']} | {r['tempo_bpm']:.1f} | {r['bars']} | {r['speed']:.2f} | "
+                     f"{r['speed_ratio']:.2f} | {r['fact']:.3f} | {r['bailando']:.3f} | {r['fact_shifted']:.3f} | "
+                     f"{r['bailando_shifted']:.3f} | {r['beat_ratio']:.2f} | {r['distinct_vocabularies']} | "
+                     f"{r['copies']:.0%} |")
+    return lines + [""]
