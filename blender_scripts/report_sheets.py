@@ -82,7 +82,8 @@ def render_beats(addon, scene, armature, frames: list[int], work: Path) -> list[
     extent = float(np.max(flat.max(axis=0) - flat.min(axis=0)))
     preview.setup_workbench(scene, settings, meshes, floor_height=float(flat[:, 2].min()), floor_size=extent * 400.0,
                             floor_centre=(float(flat[:, 0].mean()), float(flat[:, 1].mean())))
-    return preview.render_frames(scene, frames, work)
+    # beats are not evenly stepped frames: one render per beat
+    return [preview.render_frames(scene, [f], work / f"beat_{i:02d}")[0] for i, f in enumerate(frames)]
 
 
 def main(argv):

@@ -32,8 +32,8 @@ def add_commands(subparsers) -> None:
     ev.add_argument("--seeds", type=int, default=3, metavar="N", help="runs per fold, seeds 0..N-1 (default 3)")
     group = ev.add_mutually_exclusive_group()
     group.add_argument("--vocab", type=int, default=None, metavar="K",
-                       help="dance vocabularies of every fold's model (default: the bundled model's K, "
-                            f"else {FALLBACK_VOCAB})")
+                       help="the K hard EM starts from in every fold's model (default: the bundled "
+                            f"model's, else {FALLBACK_VOCAB})")
     group.add_argument("--bic", action="store_true", help="choose K by BIC in every fold (much slower)")
     ev.add_argument("--music", type=int, default=None, metavar="K",
                     help="music clusters (default: the bundled model's, else chosen by BIC)")
@@ -51,7 +51,8 @@ def add_commands(subparsers) -> None:
 
 
 def _bundled_sizes() -> tuple[int | None, int | None]:
-    """(K, Kz) of the bundled model, or (None, None) when there is none or it cannot be read."""
+    """(the K hard EM started from, Kz) of the bundled model, or (None, None) when there is none or
+    it cannot be read (its K after the energy splits is larger)."""
     try:
         from .pipeline import BUNDLED_MODEL
         from .model import load_model
@@ -59,7 +60,8 @@ def _bundled_sizes() -> tuple[int | None, int | None]:
         if not BUNDLED_MODEL.is_file():
             return None, None
         m = load_model(BUNDLED_MODEL)
-        return m.n_vocab, m.n_music
+        start = m.metadata.get("training", {}).get("n_vocab_requested")
+        return (int(start) if start else m.n_vocab), m.n_music
     except Exception:  # no usable bundled model: fall back to the defaults
         return None, None
 
