@@ -69,11 +69,11 @@ def main(argv):
             beats = md_common.beats_file_for(song, args.beats_dir)
             scene, armature = md_common.build_dance_scene(addon, song, beats_file=beats, seed=args.seed,
                                                           variation=args.variation, model=args.model,
-                                                          key_step=args.key_step)
+                                                          **md_common.key_settings(args))
             with md_common.staged_outputs(args.output_dir) as stage:
                 if settings is not None:  # first, so the .blend keeps the preview camera and settings
                     md_common.render_scene_preview(addon, scene, armature, stage, song.stem, settings)
-                md_common.write_blend_and_vmd(stage, song.stem, armature)
+                md_common.write_blend_and_vmd(stage, song.stem, armature, every_frame=args.every_frame)
         except Exception as exc:  # noqa: BLE001 - one bad song must not stop the batch
             if md_common.is_user_error(exc) or isinstance(exc, OSError):
                 message = str(exc)

@@ -92,13 +92,13 @@ def main(argv):
         t_song = time.perf_counter()
         scene, armature = md_common.build_dance_scene(addon, song, beats_file=beats, seed=args.seed,
                                                       variation=args.variation, model=args.model,
-                                                      key_step=args.key_step)
+                                                      **md_common.key_settings(args))
         t_dance = time.perf_counter()
         result = md_common.render_scene_preview(addon, scene, armature, stage, STEM, settings)
         t_render = time.perf_counter()
         if final_song != song:
             repoint_song(scene, song, final_song)
-        md_common.write_blend_and_vmd(stage, STEM, armature)
+        md_common.write_blend_and_vmd(stage, STEM, armature, every_frame=args.every_frame)
     t_end = time.perf_counter()
     print(f"{SCRIPT}: wrote {out}/: {STEM}.blend, {STEM}.vmd"
           + (f", {STEM}.mp4 ({'with' if result.mp4_has_audio else 'without'} the song)" if result.mp4 else "")

@@ -47,10 +47,10 @@ def main(argv):
     addon = md_common.load_addon()
     scene, armature = md_common.build_dance_scene(addon, song, beats_file=beats, seed=args.seed,
                                                   variation=args.variation, model=args.model,
-                                                  key_step=args.key_step)
+                                                  **md_common.key_settings(args))
     stem = args.name or song.stem
     with md_common.staged_outputs(args.output_dir) as stage:
-        md_common.write_blend_and_vmd(stage, stem, armature)
+        md_common.write_blend_and_vmd(stage, stem, armature, every_frame=args.every_frame)
     out = args.output_dir
     print(f"{SCRIPT}: wrote {out / (stem + '.blend')} and {out / (stem + '.vmd')} "
           f"(frames {scene.frame_start}-{scene.frame_end}, beats {'from ' + str(beats) if beats else 'detected'}, "

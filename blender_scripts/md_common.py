@@ -95,8 +95,13 @@ def add_generation_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--variation", type=float, default=0.0,
                    help="0 = each vocabulary's mean motion (default); up to 1 adds seeded variety")
     g.add_argument("--model", type=Path, default=None, help="a trained model (.npz); default: the bundled one")
-    g.add_argument("--key-step", type=int, default=1,
-                   help="key every frame (1, default) or every N frames (easier to edit)")
+    g.add_argument("--every-frame", action="store_true",
+                   help="key every frame on every bone (default: sparse bezier keys, like a hand-made "
+                        "dance, within the tolerances below)")
+    g.add_argument("--rotation-tolerance", type=float, default=1.0, metavar="DEG",
+                   help="reduced keys: largest rotation error of any bone, degrees (default 1)")
+    g.add_argument("--position-tolerance", type=float, default=0.02, metavar="UNITS",
+                   help="reduced keys: largest error of the centre's position, MMD units (default 0.02)")
 
 
 def add_preview_arguments(parser: argparse.ArgumentParser, *, frames_default: bool) -> None:
@@ -367,14 +372,22 @@ def new_scene(fps: int = 30):
     return scene
 
 
+def key_settings(args) -> dict:
+    """The ``build_dance_scene`` keyword arguments of :func:`add_generation_arguments`' key options."""
+    return {"every_frame": bool(args.every_frame), "rotation_tolerance": float(args.rotation_tolerance),
+            "position_tolerance": float(args.position_tolerance)}
+
+
 def build_dance_scene(addon: Addon, song: Path, *, beats_file: Path | None = None, seed: int = 0,
-                      variation: float = 0.0, model: Path | None = None, key_step: int = 1):
+                      variation: float = 0.0, model: Path | None = None, every_frame: bool = False,
+                      rotation_tolerance: float = 1.0, position_tolerance: float = 0.02):
     """A new scene with the standard armature dancing to ``song``, through the add-on's operators.
 
     The song plays from frame 1 (a sound strip when this Blender can load
     sound, else the panel's audio file); beats come from ``beats_file``
     (written as markers) or are detected by ``machinedancing.detect_beats``;
-    ``machinedancing.generate_dance`` writes the keys.  Returns ``(scene,
+    ``machinedancing.generate_dance`` writes the keys (reduced unless ``every_frame``, within
+    the tolerances: degrees, MMD units).  Returns ``(scene,
     armature)`` with the scene's frame range set to the dance.
     """
     import bpy
@@ -384,8 +397,11 @@ def build_dance_scene(addon: Addon, song: Path, *, beats_file: Path | None = Non
         raise ScriptError(f"{beats_file}: no such beats file; give a file of beat times (see --help)")
     if model is not None and not Path(model).is_file():
         raise ScriptError(f"{model}: no such model file; give a model trained with `python -m machinedancing train`")
-    if key_step < 1:
-        raise ScriptError(f"--key-step {key_step}: give 1 (every frame) or more")
+    if not (0.05 <= rotation_tolerance <= 45.0):
+        raise ScriptError(f"--rotation-tolerance {rotation_tolerance:g}: give degrees between 0.05 and 45, e.g. 2")
+    if not (0.001 <= position_tolerance <= 10.0):
+        raise ScriptError(f"--position-tolerance {position_tolerance:g}: give MMD units between 0.001 and 10, "
+                          "e.g. 0.05")
     preview = addon.module("blender.preview")
     markers = addon.module("blender.markers")
     scene = new_scene()
@@ -412,7 +428,9 @@ def build_dance_scene(addon: Addon, song: Path, *, beats_file: Path | None = Non
         call_operator("machinedancing.detect_beats")
     settings.seed = seed
     settings.variation = variation
-    settings.key_step = key_step
+    settings.key_density = "EVERY_FRAME" if every_frame else "REDUCED"
+    settings.key_rotation_tolerance = rotation_tolerance
+    settings.key_position_tolerance = position_tolerance
     if model is not None:
         settings.model_source = "FILE"
         settings.model_file = str(Path(model).resolve())
@@ -425,14 +443,15 @@ def build_dance_scene(addon: Addon, song: Path, *, beats_file: Path | None = Non
     return scene, armature
 
 
-def write_blend_and_vmd(stage: Path, stem: str, armature) -> tuple[Path, Path]:
-    """Export the armature's action as ``stage/stem.vmd`` and save ``stage/stem.blend``."""
+def write_blend_and_vmd(stage: Path, stem: str, armature, *, every_frame: bool = False) -> tuple[Path, Path]:
+    """Export the armature's action as ``stage/stem.vmd`` (keyed every frame when ``every_frame``,
+    else the action's reduced keys) and save ``stage/stem.blend``."""
     import bpy
 
     bpy.context.view_layer.objects.active = armature
     vmd = stage / f"{stem}.vmd"
     blend = stage / f"{stem}.blend"
-    call_operator("machinedancing.export_vmd", filepath=str(vmd))
+    call_operator("machinedancing.export_vmd", filepath=str(vmd), reduce_keys=not every_frame)
     save_blend(blend)
     return blend, vmd
 

@@ -8,6 +8,7 @@ from machinedancing.blender import keyframes, markers
 from machinedancing.blender.armature import create_standard_armature
 from machinedancing.blender.properties import sound_strips
 from machinedancing.core import quat
+from machinedancing.core.skeleton import POSE_BONES
 from rigs import MIXAMO_ROLES, mixamo_tpose, world_delta_rotations, world_directions
 from songs import add_sound_strip, write_song
 
@@ -32,6 +33,7 @@ def _keys(obj):
 
 def test_generate_keys_every_frame_over_the_marker_range(scene, tmp_path, tiny_model):
     _setup(scene, tmp_path, tiny_model[0], start=1)
+    scene.machinedancing.key_density = "EVERY_FRAME"
     obj = create_standard_armature()
     first, last = markers.marker_frame_range(scene)
     assert bpy.ops.machinedancing.generate_dance() == {"FINISHED"}
@@ -49,15 +51,41 @@ def test_generate_keys_every_frame_over_the_marker_range(scene, tmp_path, tiny_m
     assert np.abs(a - b).max() > 1e-3
 
 
-def test_generate_honours_the_sound_strips_start_and_key_step(scene, tmp_path, tiny_model):
+def test_generate_honours_the_sound_strips_start_with_reduced_keys_on_beats(scene, tmp_path, tiny_model):
+    """Reduced keys are the default: sparse, spanning the marker range from the strip's start,
+    most of them on beat markers or half way between two, and the same dance as every frame."""
     _setup(scene, tmp_path, tiny_model[0], start=31, use_strip=True)
-    scene.machinedancing.key_step = 4
+    assert scene.machinedancing.key_density == "REDUCED"
     obj = create_standard_armature()
     first, last = markers.marker_frame_range(scene)
     assert first >= 31
     assert bpy.ops.machinedancing.generate_dance() == {"FINISHED"}
-    for frames in _keys(obj).values():
-        assert frames == list(range(first, last + 1, 4)) + ([last] if (last - first) % 4 else [])
+    reduced = obj.animation_data.action
+    keys = _keys(obj)
+    beat = np.array(sorted(m.frame for m in scene.timeline_markers))
+    on_grid = set(beat.tolist()) | set(np.round(0.5 * (beat[1:] + beat[:-1])).astype(int).tolist())
+    inner = [f for frames in keys.values() for f in frames if first < f < last]
+    for frames in keys.values():
+        assert frames[0] == first and frames[-1] in (first, last)
+    rotation_keys = [v for (path, i), v in keys.items() if path.endswith("rotation_quaternion") and i == 0]
+    assert np.mean([len(v) for v in rotation_keys]) < 0.4 * (last - first + 1)
+    assert np.mean([f in on_grid for f in inner]) > 0.5
+    scene.machinedancing.key_density = "EVERY_FRAME"
+    assert bpy.ops.machinedancing.generate_dance() == {"FINISHED"}
+    dense = obj.animation_data.action
+    worst_angle = worst_move = 0.0
+    for f in range(first, last + 1):
+        poses = []
+        for action in (reduced, dense):
+            obj.animation_data.action = action
+            scene.frame_set(f)
+            q = np.array([tuple(obj.pose.bones[n].rotation_quaternion) for n in POSE_BONES])
+            poses.append((q / np.linalg.norm(q, axis=-1, keepdims=True), np.array(obj.pose.bones["センター"].location)))
+        dots = np.abs(np.sum(poses[0][0] * poses[1][0], axis=-1))
+        worst_angle = max(worst_angle, float(np.degrees(2 * np.arccos(np.clip(dots, 0, 1))).max()))
+        worst_move = max(worst_move, float(np.linalg.norm(poses[0][1] - poses[1][1])))
+    assert worst_angle <= 1.0 + 1e-3, worst_angle                 # every bone within 1° of the dense dance
+    assert worst_move <= 0.02 * 0.08 + 1e-6, worst_move         # the centre within 0.02 MMD units
 
 
 def test_generating_twice_keeps_earlier_work(scene, tmp_path, tiny_model):

@@ -72,16 +72,19 @@ def test_object_transform_is_honoured(scene):
     assert np.abs(got - exp).max() < 1e-5
 
 
-def test_key_every_n_frames(scene):
+def test_reduced_keys_are_sparse_bezier_keys_that_keep_the_pose(scene):
     obj = create_standard_armature()
-    pose = synthetic_pose(50, seed=6)
-    keyframes.write_pose_keyframes(obj, pose, frame_start=1, step=4)
-    for fc in _fcurves(obj):
-        frames = [kp.co[0] for kp in fc.keyframe_points]
-        assert frames == list(range(1, 50, 4)) + [50]
-        assert all(kp.interpolation == "BEZIER" for kp in fc.keyframe_points)
-    # keyed frames are exact
-    _check_joints(obj, pose, 1, [1, 9, 29, 50], 1e-5)
+    pose = synthetic_pose(90, seed=6)
+    keyframes.write_pose_keyframes(obj, pose, frame_start=1, density="REDUCED")
+    curves = list(_fcurves(obj))
+    rotation_w = [fc for fc in curves if fc.data_path.endswith("rotation_quaternion") and fc.array_index == 0]
+    assert len(rotation_w) == 20
+    counts = [len(fc.keyframe_points) for fc in rotation_w]
+    assert max(counts) < 45 and sorted(counts)[1] >= 2        # only the centre's (unused) rotation holds
+    assert any(kp.interpolation == "BEZIER" and kp.handle_right_type == "FREE"
+               for fc in rotation_w for kp in fc.keyframe_points)
+    # every bone within 1° of its pose: joints within 1° x the 1.6 m of the longest chain
+    _check_joints(obj, pose, 1, range(1, 91), 0.03)
 
 
 def test_previous_action_is_kept_and_generating_twice_keeps_both(scene):

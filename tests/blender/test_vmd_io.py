@@ -5,7 +5,7 @@ import pytest
 
 import bpy
 
-from machinedancing.blender import keyframes, vmd_io
+from machinedancing.blender import keyframes, mmd_fcurves, vmd_io
 from machinedancing.blender.armature import create_standard_armature, mmd_to_blender_positions
 from machinedancing.core import bake, vmd
 from machinedancing.core.skeleton import POSE_BONES, STANDARD
@@ -102,8 +102,8 @@ def test_bezier_curves_become_free_handles(scene, tmp_path):
             if abs(d[1]) > 1e-4:
                 assert (k0.handle_right[1] - k0.co[1]) / d[1] == pytest.approx(c[1], abs=3.0)
                 assert (k1.handle_left[1] - k0.co[1]) / d[1] == pytest.approx(c[3], abs=3.0)
-    # Blender's F-curves play MMD's slerp: the bone's rotation at every frame, also for the
-    # head's long turns, whose segments are halved (easing kept) where one bezier cannot follow
+    # Blender's F-curves play MMD's slerp within the import's tolerance (0.005°) at every frame, also
+    # for the head's long turns, whose segments are halved (easing kept) where one bezier cannot follow
     from mathutils import Quaternion
     f = np.arange(0, 41, dtype=float)
     for track in (neck, head):
@@ -117,7 +117,9 @@ def test_bezier_curves_become_free_handles(scene, tmp_path):
             x, y, z, w = mmd[i]
             expected = Quaternion((w, -x, -z, -y))     # MMD (x, y, z) -> Blender (x, z, y), a reflection
             sign = 1.0 if world.dot(expected) >= 0 else -1.0
-            assert np.abs(np.array(world) - sign * np.array(expected)).max() < 2e-5, (bone, frame)
+            chord = np.linalg.norm(np.array(world) - sign * np.array(expected))
+            angle = np.degrees(4.0 * np.arcsin(min(1.0, chord / 2.0)))   # accurate for float32 values
+            assert angle <= mmd_fcurves.ROTATION_TOLERANCE_DEG * 1.01, (bone, frame, angle)
     head_keys = [k.co[0] for k in fcs[(keyframes.rotation_path("頭"), 0)].keyframe_points]
     assert {1, 11, 26, 41} <= set(head_keys) and len(head_keys) < 20   # split, not a key per frame
     # a bone without keys gets one key
@@ -167,7 +169,7 @@ def test_export_of_a_keyed_pose_sequence_plays_back_the_pose_in_the_core(scene, 
     pose = synthetic_pose(60, seed=8)
     keyframes.write_pose_keyframes(obj, pose, frame_start=1)
     out = tmp_path / "dance.vmd"
-    vmd_io.export_vmd(obj, out)
+    vmd_io.export_vmd(obj, out, reduce_keys=False)     # keyed every frame, kept so: exact
     baked = bake.bake_motion(vmd.read_vmd(out), frames=np.arange(60.0))
     joints = STANDARD.joints_from_pose(pose)
     idx = [STANDARD.index(n) for n in BODY]
@@ -210,7 +212,7 @@ def test_export_from_a_tpose_mixamo_rig_gives_back_the_mmd_pose(scene, tmp_path)
     pose = synthetic_pose(45, seed=12)
     keyframes.write_pose_keyframes(rig, pose, frame_start=1)
     out = tmp_path / "from mixamo.vmd"
-    vmd_io.export_vmd(rig, out)
+    vmd_io.export_vmd(rig, out, reduce_keys=False)
     baked = bake.bake_motion(vmd.read_vmd(out), frames=np.arange(45.0))
     got = np.asarray(baked.pose, dtype=float)
     np.testing.assert_allclose(got[:, :3], pose[:, :3], atol=1e-3)          # centre, MMD units

@@ -267,20 +267,28 @@ class MACHINEDANCING_OT_export_vmd(bpy.types.Operator, ExportHelper):
 
     filename_ext = ".vmd"
     filter_glob: StringProperty(default="*.vmd", options={"HIDDEN"})
+    reduce_keys: BoolProperty(
+        name="Reduce keys", default=True,
+        description="An action keyed on every frame gets sparse bezier keys (within the panel's key "
+                    "tolerances); a sparse action keeps its own keys either way")
 
     def execute(self, context):
         try:
+            from ..core.keyreduce import Tolerance
             from .vmd_io import export_vmd
 
             path = output_file(self.filepath, "VMD")
             obj = active_armature_or_none(context) or target_armature(context)
             leave_edit_mode(context, obj)
+            settings = context.scene.machinedancing
+            tolerance = Tolerance(rotation_deg=settings.key_rotation_tolerance,
+                                  position=settings.key_position_tolerance)
             with progress_reporter(context) as progress:
-                info = export_vmd(obj, path, progress=progress)
+                info = export_vmd(obj, path, reduce_keys=self.reduce_keys, tolerance=tolerance, progress=progress)
         except Exception as exc:
             return _fail(self, exc)
         self.report({"INFO"}, f"wrote {self.filepath}: VMD frames {info['frames'][0]}-{info['frames'][1]}, "
-                              f"{info['keys']} keys")
+                              f"{info['keys']} keys" + (" (reduced)" if info["reduced"] else ""))
         return {"FINISHED"}
 
 
@@ -321,6 +329,7 @@ class MACHINEDANCING_OT_generate_dance(bpy.types.Operator):
         settings = scene.machinedancing
         try:
             from ..core import pipeline
+            from ..core.keyreduce import Tolerance
             from .keyframes import write_pose_keyframes
 
             obj = target_armature(context)
@@ -342,15 +351,34 @@ class MACHINEDANCING_OT_generate_dance(bpy.types.Operator):
                         raise UserInputError(f"frames {first}-{last} lie outside the song (it plays from frame "
                                              f"{zero_frame:g} for {pose.shape[0] / fps:.1f} s); move the markers "
                                              "or the sound strip")
-                    progress(0.92, "writing keys")
+                    progress(0.92, "writing keys" + (" (reducing)" if settings.key_density == "REDUCED" else ""))
                     leave_edit_mode(context, obj)
-                    action = write_pose_keyframes(obj, pose[i0:i1 + 1], frame_start=int(round(zero_frame)) + i0,
-                                                  step=settings.key_step, action_name=song, bone_map=bone_map)
+                    action = write_pose_keyframes(
+                        obj, pose[i0:i1 + 1], frame_start=int(round(zero_frame)) + i0,
+                        density=settings.key_density, fps=fps, grid=grid, time_offset=i0 / fps,
+                        tolerance=Tolerance(rotation_deg=settings.key_rotation_tolerance,
+                                            position=settings.key_position_tolerance),
+                        action_name=song, bone_map=bone_map)
         except Exception as exc:
             return _fail(self, exc)
+        keys = _rotation_keys(action, obj)
+        seconds = max(i1 - i0, 1) / fps
         self.report({"INFO"}, f"{obj.name}: new action {action.name!r}, frames "
-                              f"{int(round(zero_frame)) + i0}-{int(round(zero_frame)) + i1}")
+                              f"{int(round(zero_frame)) + i0}-{int(round(zero_frame)) + i1}, "
+                              f"{keys} bone keys ({keys / max(len(bone_map.bones), 1) / seconds:.1f} per bone "
+                              "per second)")
         return {"FINISHED"}
+
+
+def _rotation_keys(action, obj) -> int:
+    """Keys on the action's rotation W curves: one per bone key."""
+    from .keyframes import action_fcurves
+
+    fcurves = action_fcurves(action, obj)
+    if fcurves is None:
+        return 0
+    return sum(len(fc.keyframe_points) for fc in fcurves
+               if fc.data_path.endswith("rotation_quaternion") and fc.array_index == 0)
 
 
 class MACHINEDANCING_OT_train_model(bpy.types.Operator):

@@ -91,7 +91,11 @@ class VIEW3D_PT_machinedancing(_Sidebar, bpy.types.Panel):
         else:
             col.prop(settings, "frame_start")
             col.prop(settings, "frame_end")
-        box.prop(settings, "key_step")
+        box.prop(settings, "key_density")
+        if settings.key_density == "REDUCED":
+            col = box.column(align=True)
+            col.prop(settings, "key_rotation_tolerance", text="Rotation (°)")
+            col.prop(settings, "key_position_tolerance", text="Position")
 
 
 class VIEW3D_PT_machinedancing_bones(_Sidebar, bpy.types.Panel):

@@ -76,9 +76,17 @@ class MACHINEDANCING_PG_scene(bpy.types.PropertyGroup):
         description="Dance from the first beat marker to the last one")
     frame_start: IntProperty(name="Start", default=1, min=0)
     frame_end: IntProperty(name="End", default=250, min=0)
-    key_step: IntProperty(
-        name="Key every", default=1, min=1, max=60,
-        description="Key every frame (1) or every N frames (bezier keys, easier to edit)")
+    key_density: EnumProperty(
+        name="Key density", default="REDUCED",
+        items=(("REDUCED", "Reduced", "Sparse bezier keys, like a hand-made dance (keys prefer beats and "
+                                      "half-beats), within the tolerances below at every frame: easy to edit"),
+               ("EVERY_FRAME", "Every frame", "A linear key per bone on every frame (the exact generated motion)")))
+    key_rotation_tolerance: FloatProperty(
+        name="Rotation tolerance", default=1.0, min=0.05, max=45.0, soft_max=10.0, precision=2,
+        description="Largest rotation error of any bone at any frame, degrees (larger: sparser keys)")
+    key_position_tolerance: FloatProperty(
+        name="Position tolerance", default=0.02, min=0.001, max=10.0, soft_max=1.0, precision=3,
+        description="Largest error of the centre's position at any frame, MMD units (0.02 = 1.6 mm)")
 
 
 def stored_bone_map(obj) -> BoneMap | None:

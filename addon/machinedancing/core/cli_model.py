@@ -52,6 +52,15 @@ def add_commands(subparsers) -> None:
     gen.add_argument("--variation", type=float, default=0.0, metavar="F",
                      help="0 = the most likely motion (default); > 0 adds F x a random posterior "
                           "deviation (try 0.5-1)")
+    keys = gen.add_argument_group("keys", "By default the VMD has sparse bezier keys (like a hand-made "
+                                           "dance; keys prefer beats and half-beats) that play back within "
+                                           "the tolerances below at every frame.")
+    keys.add_argument("--every-frame", action="store_true",
+                      help="key every frame on every bone instead (linear, 30 keys per bone per second)")
+    keys.add_argument("--rotation-tolerance", type=float, default=1.0, metavar="DEG",
+                      help="largest rotation error of any bone, degrees (default 1; larger: sparser keys)")
+    keys.add_argument("--position-tolerance", type=float, default=0.02, metavar="UNITS",
+                      help="largest error of the centre's position, MMD units (default 0.02, 1.6 mm)")
     gen.add_argument("--npz", default=None, metavar="OUT.npz",
                      help="also write the poses (T x 79), times, bars, vocabularies and beats as .npz")
     gen.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
@@ -137,17 +146,42 @@ def run_generate(args) -> int:
     check_output_path(args.output, option="-o", example="dance.vmd")
     if args.npz is not None:
         check_output_path(args.npz, option="--npz", example="dance.npz")
+    tolerance = key_tolerance(args.rotation_tolerance, args.position_tolerance)
     with ProgressBar("generate", enabled=not args.quiet) as bar:
         dance = generate_dance(args.audio, beats=args.beats, bpm=args.bpm, downbeat=args.downbeat,
                                model=args.model, fps=30.0, seed=args.seed, variation=args.variation,
-                               progress=bar)
-        write_dance_vmd(dance, args.output)
+                               progress=lambda f, m="": bar(0.9 * f, m))
+        bar(0.9, "every frame's keys" if args.every_frame else "reducing keys")
+        write_dance_vmd(dance, args.output, every_frame=args.every_frame, tolerance=tolerance)
         if args.npz:
             write_dance_npz(dance, args.npz)
+        bar(1.0, "done")
+    from .vmd import read_vmd
+
+    keys = read_vmd(args.output).bones.shape[0]
     print(f"{args.output}: {dance.pose.shape[0]} frames ({dance.duration:.1f} s at 30 fps), "
           f"{dance.bars.size} bars at {dance.grid.tempo_bpm():.1f} BPM, "
-          f"{len(set(dance.vocab.tolist()))} distinct vocabularies")
+          f"{len(set(dance.vocab.tolist()))} distinct vocabularies; {keys} bone keys "
+          f"({keys / 20 / max(dance.duration, 1e-9):.1f} per bone per second"
+          + (", every frame)" if args.every_frame else
+             f", within {tolerance.rotation_deg:g}° and {tolerance.position:g} units)"))
     return 0
+
+
+def key_tolerance(rotation_deg: float, position: float):
+    """The :class:`.keyreduce.Tolerance` of the CLI's options; bad values raise UserInputError."""
+    import math
+
+    from .errors import UserInputError
+    from .keyreduce import Tolerance
+
+    for option, value, example in (("--rotation-tolerance", rotation_deg, "2"),
+                                   ("--position-tolerance", position, "0.05")):
+        if not (math.isfinite(value) and value > 0):
+            raise UserInputError(f"{option} {value:g}: give a positive number, e.g. {option} {example}")
+    if rotation_deg > 45:
+        raise UserInputError(f"--rotation-tolerance {rotation_deg:g}: at most 45 degrees (1-5 is sensible)")
+    return Tolerance(rotation_deg=float(rotation_deg), position=float(position))
 
 
 def run_info(args) -> int:

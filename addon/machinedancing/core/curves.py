@@ -28,6 +28,7 @@ __all__ = ["bezier_ease", "bezier_parameter", "sample_track", "sample_tracks", "
 
 _S_TOL = 1e-12        # Newton/bisection stop: step or bracket below this (|error in y| << 1e-7)
 _MAX_ITER = 100
+_UNMASKED_STEPS = 12  # Newton steps taken by every sample until few are left, who go on alone
 
 
 def bezier_ease(u: np.ndarray, control: np.ndarray) -> np.ndarray:
@@ -54,7 +55,8 @@ def bezier_ease(u: np.ndarray, control: np.ndarray) -> np.ndarray:
     return out
 
 
-def bezier_parameter(u: np.ndarray, x1: np.ndarray, x2: np.ndarray) -> np.ndarray:
+def bezier_parameter(u: np.ndarray, x1: np.ndarray, x2: np.ndarray, start: np.ndarray | None = None
+                     ) -> np.ndarray:
     """The curve parameter ``s (...)`` at which an MMD bezier's x reaches ``u (...)``.
 
     The curve runs from (0, 0) to (1, 1) with control x values ``x1`` and ``x2`` in
@@ -65,13 +67,17 @@ def bezier_parameter(u: np.ndarray, x1: np.ndarray, x2: np.ndarray) -> np.ndarra
     [0, 1] and the controls to [0, 1], where Bx is monotone.  Solved by Newton's
     method safeguarded by bisection, until the step or the bracket is below 1e-12
     (``Bx(s)`` within 1e-11 of ``u``); ``x1 = 1/3, x2 = 2/3`` gives ``s = u`` exactly.
+    ``start`` (broadcast like ``u``): a first guess of s (e.g. the solution for nearby
+    controls), which saves steps; by default s = u.
     """
     u = np.clip(np.asarray(u, dtype=float), 0.0, 1.0)
     x1 = np.clip(np.asarray(x1, dtype=float), 0.0, 1.0)
     x2 = np.clip(np.asarray(x2, dtype=float), 0.0, 1.0)
     shape = np.broadcast_shapes(u.shape, x1.shape, x2.shape)
     flat = [np.broadcast_to(a, shape).reshape(-1) for a in (u, x1, x2)]
-    return _solve_parameter(*flat).reshape(shape)
+    if start is not None:
+        start = np.clip(np.broadcast_to(np.asarray(start, dtype=float), shape).reshape(-1), 0.0, 1.0)
+    return _solve_parameter(*flat, start=start).reshape(shape)
 
 
 def _bezier_coefficients(p1: np.ndarray, p2: np.ndarray):
@@ -79,13 +85,41 @@ def _bezier_coefficients(p1: np.ndarray, p2: np.ndarray):
     return 1.0 + 3.0 * p1 - 3.0 * p2, 3.0 * p2 - 6.0 * p1, 3.0 * p1
 
 
-def _solve_parameter(x: np.ndarray, x1: np.ndarray, x2: np.ndarray) -> np.ndarray:
-    """s in [0, 1] where Bx(s) = x, all arrays ``(N,)`` (controls in [0, 1])."""
+def _solve_parameter(x: np.ndarray, x1: np.ndarray, x2: np.ndarray, start: np.ndarray | None = None
+                     ) -> np.ndarray:
+    """s in [0, 1] where Bx(s) = x, all arrays ``(N,)`` (controls in [0, 1]), from ``start`` (or x).
+
+    A few safeguarded Newton steps on every sample at once (no indexing: most
+    samples converge in these), then the samples still moving go on alone.
+    """
     ax, bx, cx = _bezier_coefficients(x1, x2)
-    s = x.copy()
+    s = x.copy() if start is None else start.copy()
     lo = np.zeros_like(s)
     hi = np.ones_like(s)
-    active = np.arange(s.shape[0])
+    done = np.zeros(s.shape[0], dtype=bool)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for step in range(_UNMASKED_STEPS):
+            # the masked loop's update on every sample; finished samples keep their value, so
+            # a sample's result never depends on the others solved with it
+            f = ((ax * s + bx) * s + cx) * s - x
+            np.copyto(lo, s, where=f < 0.0)
+            np.copyto(hi, s, where=f > 0.0)
+            d = (3.0 * ax * s + 2.0 * bx) * s + cx
+            s_new = s - f / d
+            bad = ~((d > 1e-12) & (s_new > lo) & (s_new < hi))        # NaN counts as bad
+            s_new[bad] = 0.5 * (lo[bad] + hi[bad])
+            keep = done | (f == 0.0)
+            s_new[keep] = s[keep]
+            done |= (f == 0.0) | (np.abs(s_new - s) < _S_TOL) | (hi - lo < _S_TOL)
+            s = s_new
+            if np.count_nonzero(~done) * 64 < s.shape[0]:
+                break
+    active = np.flatnonzero(~done)
+    return _solve_masked(x, ax, bx, cx, s, lo, hi, active)
+
+
+def _solve_masked(x, ax, bx, cx, s, lo, hi, active) -> np.ndarray:
+    """Newton with bisection for the samples ``active`` until step or bracket < 1e-12."""
     for _ in range(_MAX_ITER):
         if active.shape[0] == 0:
             break

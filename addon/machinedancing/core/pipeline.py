@@ -5,7 +5,8 @@
 - :func:`generate_dance` — a song → :class:`~.model.GeneratedDance` (poses at
   i / fps from the song's time 0);
 - :func:`dance_to_vmd` / :func:`write_dance_vmd` — a generated dance as a VMD
-  that plays in MMD (FK keys for the 20 pose bones, IK off, frame 0 = song time 0);
+  that plays in MMD (FK keys for the 20 pose bones, reduced to sparse bezier keys
+  unless every frame is asked for, IK off, frame 0 = song time 0);
 - :func:`write_dance_npz` — the poses and their beat grid as a ``.npz``.
 
 Nothing here prints: progress goes through ``progress(fraction 0..1, message)``.
@@ -193,27 +194,35 @@ def _resample_to_vmd_frames(dance: GeneratedDance) -> np.ndarray:
     return out
 
 
-def dance_to_vmd(dance: GeneratedDance, *, model_name: str = "MachineDancing"):
-    """A ``vmd.VmdMotion`` of the dance: one key per VMD frame (30 fps, frame 0 = the
-    song's time 0) for センター (position) and the 19 pose bones (rotation), linear
-    curves, and a property frame at 0 switching the leg and toe IK bones off."""
-    from .skeleton import POSE_POSITION_BONE, POSE_ROTATION_BONES, STANDARD, pose_rotation_slice
-    from .vmd import BoneTrack, VmdMotion
+def dance_to_vmd(dance: GeneratedDance, *, model_name: str = "MachineDancing", every_frame: bool = False,
+                 tolerance=None):
+    """A ``vmd.VmdMotion`` of the dance at 30 fps (frame 0 = the song's time 0): FK keys for
+    センター (position) and the 19 pose bones (rotation), and a property frame at 0 switching
+    the leg and toe IK bones off.
+
+    Keys are reduced (:func:`.dance_keys.reduce_pose`: sparse bezier keys, preferring the
+    song's beats and half-beats, within ``tolerance``, a :class:`.keyreduce.Tolerance`; default
+    1° and 0.02 units) unless ``every_frame``, which keys every frame with linear curves."""
+    from . import dance_keys
+    from .skeleton import STANDARD
+    from .vmd import VmdMotion
 
     pose = _resample_to_vmd_frames(dance)
-    frames = np.arange(pose.shape[0], dtype=np.int64)
-    tracks = [BoneTrack.linear(POSE_POSITION_BONE, frames, locations=pose[:, :3])]
-    for k, name in enumerate(POSE_ROTATION_BONES):
-        tracks.append(BoneTrack.linear(name, frames, rotations=pose[:, pose_rotation_slice(k)]))
+    if every_frame:
+        tracks = dance_keys.every_frame_bone_tracks(pose)
+    else:
+        reduced = dance_keys.reduce_pose(pose, fps=VMD_FPS, grid=dance.grid, tolerance=tolerance)
+        tracks = dance_keys.reduced_bone_tracks(reduced, pose)
     ik_off = {chain.ik_bone: False for chain in STANDARD.ik_chains}
     return VmdMotion.from_bone_tracks(tracks, model_name=model_name, ik_enabled=ik_off)
 
 
-def write_dance_vmd(dance: GeneratedDance, path, *, model_name: str = "MachineDancing") -> None:
+def write_dance_vmd(dance: GeneratedDance, path, *, model_name: str = "MachineDancing", every_frame: bool = False,
+                    tolerance=None) -> None:
     """Write the dance as a VMD (see :func:`dance_to_vmd`), atomically."""
     from .vmd import write_vmd
 
-    write_vmd(dance_to_vmd(dance, model_name=model_name), path)
+    write_vmd(dance_to_vmd(dance, model_name=model_name, every_frame=every_frame, tolerance=tolerance), path)
 
 
 def write_dance_npz(dance: GeneratedDance, path) -> None:

@@ -1,0 +1,291 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Key reduction: sparse MMD bezier keys that play a dense dance back within tolerances.
+
+From a track's samples at every frame, :func:`reduce_tracks` chooses, per track,
+the frames to key and the bezier curves of the segments between keys (MMD's
+per-channel curves: X, Y, Z of a position, one curve for a rotation; bytes
+0..127), with as few keys as it can, so that every segment is feasible
+(:mod:`.keysegments`: MMD's playback within :class:`~.keysegments.Tolerance` of
+the dense motion at every frame).  Every step is batched over all tracks and
+segments:
+
+1. start with a key every :data:`INITIAL_STEP` frames;
+2. split every infeasible segment at its worst frame (the frame the linear
+   interpolation misses most, or where the fitted curve misses most), moved to a
+   nearby preferred frame (beats and half-beats) when there is one, until every
+   segment is feasible (a one-frame segment always is);
+3. remove every key whose two segments can be one (alternating keys, so that
+   removals are independent), until none can;
+4. move keys onto preferred frames within :data:`BEAT_REACH` frames where both
+   segments stay feasible, then remove keys again.
+
+On the shared dances this is within 2 % of the key count of a greedy
+longest-segment search with the same feasibility test.
+
+Arrays: T samples; a track's keys are indices 0..T-1 into them (the first and
+last sample are always keys, except for a track that holds still, which gets
+one key).  Quaternions x, y, z, w.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .keysegments import LINEAR_CURVE_BYTES as _LINEAR
+from .keysegments import SegmentEvaluator, Tolerance, TrackSamples, evaluate
+
+__all__ = ["Tolerance", "TrackSamples", "ReducedKeys", "reduce_tracks", "preferred_frames",
+           "INITIAL_STEP", "BEAT_REACH"]
+
+#: Frames between the keys the search starts from.
+INITIAL_STEP = 32
+#: How far (frames) a key may move to sit on a beat or half-beat.
+BEAT_REACH = 2
+_MAX_MERGE_ROUNDS = 8
+
+
+@dataclass
+class ReducedKeys:
+    """The keys chosen for each track.
+
+    Attributes:
+        names: (B,) track names.
+        frames: B arrays (K_b,) int of key indices into the dense samples, increasing.
+        curves: B arrays (K_b, 4, 4) uint8 ``[channel X, Y, Z, R][x1, y1, x2, y2]``: row k shapes
+            the segment ending on key k (row 0 is linear).
+        n_frames: T; fps: samples per second.
+        max_rotation_error_deg, max_position_error: worst error of MMD's playback over all tracks.
+        preferred_fraction: share of keys (frames 0 and T-1 left out) on preferred frames
+            (nan without preferred frames).
+    """
+
+    names: list
+    frames: list
+    curves: list
+    n_frames: int
+    fps: float
+    max_rotation_error_deg: float = 0.0
+    max_position_error: float = 0.0
+    preferred_fraction: float = float("nan")
+    tolerance: Tolerance = field(default_factory=Tolerance)
+
+    @property
+    def key_count(self) -> int:
+        return int(sum(f.shape[0] for f in self.frames))
+
+    def keys_per_bone_per_second(self) -> float:
+        """Mean keys per track per second of the dance."""
+        seconds = max(self.n_frames - 1, 1) / self.fps
+        return self.key_count / max(len(self.frames), 1) / seconds
+
+
+def preferred_frames(grid, n_frames: int, fps: float, *, time_offset: float = 0.0) -> np.ndarray:
+    """``(T,)`` bool: the frames nearest each beat and half-beat of ``grid`` (frame i at time
+    ``time_offset + i / fps``, seconds on the grid's time axis)."""
+    mask = np.zeros(n_frames, dtype=bool)
+    if grid is None or n_frames == 0:
+        return mask
+    times = np.asarray(grid.times, dtype=float)
+    halves = 0.5 * (times[1:] + times[:-1])
+    idx = np.round((np.concatenate([times, halves]) - time_offset) * fps).astype(np.int64)
+    idx = idx[(idx >= 0) & (idx < n_frames)]
+    mask[idx] = True
+    return mask
+
+
+
+# ----------------------------------------------------------------------------- choosing keys
+
+def _snap(split: np.ndarray, a: np.ndarray, c: np.ndarray, preferred: np.ndarray | None) -> np.ndarray:
+    """Move split frames to the nearest preferred frame within reach (strictly inside (a, c))."""
+    if preferred is None or not np.any(preferred):
+        return split
+    out = split.copy()
+    reach = np.clip((c - a) // 6, 1, BEAT_REACH + 1)
+    done = preferred[split]
+    for dist in range(1, BEAT_REACH + 2):
+        for sign in (-1, 1):
+            cand = split + sign * dist
+            take = (~done) & (dist <= reach) & (cand > a) & (cand < c)
+            take &= preferred[np.clip(cand, 0, preferred.shape[0] - 1)]
+            out[take] = cand[take]
+            done |= take
+    return out
+
+
+class _Keys:
+    """Key frames of every track (a list of sorted int arrays) and segment bookkeeping."""
+
+    def __init__(self, frames: list):
+        self.frames = frames
+
+    def segments(self):
+        bone = np.concatenate([np.full(max(f.shape[0] - 1, 0), b) for b, f in enumerate(self.frames)])
+        a = np.concatenate([f[:-1] for f in self.frames])
+        c = np.concatenate([f[1:] for f in self.frames])
+        return bone.astype(np.int64), a.astype(np.int64), c.astype(np.int64)
+
+
+def _top_down(m: SegmentEvaluator, keys: list, preferred) -> list:
+    """Split infeasible segments until all are feasible; returns the tracks' key frames."""
+    done = [[] for _ in keys]
+    bone, a, c = _Keys(keys).segments()
+    while bone.shape[0]:
+        ev = evaluate(m, bone, a, c)
+        good = ev.ok
+        split = _snap(ev.split, a, c, preferred)
+        keep_b, keep_a, keep_c = bone[good], a[good], c[good]
+        for b, x, y in zip(keep_b.tolist(), keep_a.tolist(), keep_c.tolist()):
+            done[b].append((x, y))
+        bad = ~good
+        bb, ba, bc, bm = bone[bad], a[bad], c[bad], split[bad]
+        bone = np.concatenate([bb, bb])
+        a = np.concatenate([ba, bm])
+        c = np.concatenate([bm, bc])
+    out = []
+    for b, segs in enumerate(done):
+        pts = sorted({x for x, _ in segs} | {y for _, y in segs})
+        out.append(np.array(pts, dtype=np.int64))
+    return out
+
+
+def _merge(m: SegmentEvaluator, keys: list) -> tuple[list, int]:
+    """Remove keys whose two segments can be one, alternating parity, until none can."""
+    tried = np.zeros(0, dtype=np.int64)
+    removed_total = 0
+    for _ in range(_MAX_MERGE_ROUNDS):
+        removed = 0
+        for parity in (1, 0):
+            bone, a, c, idx = [], [], [], []
+            for b, f in enumerate(keys):
+                i = np.arange(1, f.shape[0] - 1)
+                i = i[(i % 2) == parity]
+                bone.append(np.full(i.shape[0], b))
+                a.append(f[i - 1])
+                c.append(f[i + 1])
+                idx.append(i)
+            bone = np.concatenate(bone).astype(np.int64)
+            a = np.concatenate(a).astype(np.int64)
+            c = np.concatenate(c).astype(np.int64)
+            idx = np.concatenate(idx).astype(np.int64)
+            code = (bone * m.T + a) * m.T + c
+            fresh = ~np.isin(code, tried)
+            if not np.any(fresh):
+                continue
+            tried = np.union1d(tried, code[fresh])
+            ev = evaluate(m, bone[fresh], a[fresh], c[fresh])
+            gone_b, gone_i = bone[fresh][ev.ok], idx[fresh][ev.ok]
+            for b in np.unique(gone_b):
+                keys[b] = np.delete(keys[b], gone_i[gone_b == b])
+            removed += int(gone_b.shape[0])
+        removed_total += removed
+        if removed == 0:
+            break
+    return keys, removed_total
+
+
+def _slide_to_beats(m: SegmentEvaluator, keys: list, preferred: np.ndarray) -> list:
+    """Move keys onto preferred frames within reach where both segments stay feasible."""
+    for parity in (1, 0):
+        bone, a, c, idx, to = [], [], [], [], []
+        for b, f in enumerate(keys):
+            i = np.arange(1, f.shape[0] - 1)
+            i = i[((i % 2) == parity) & ~preferred[f[i]]]
+            if i.shape[0] == 0:
+                continue
+            target = _snap(f[i], f[i - 1], f[i + 1], preferred)
+            moved = target != f[i]
+            i, target = i[moved], target[moved]
+            bone.append(np.full(i.shape[0], b))
+            a.append(f[i - 1])
+            c.append(f[i + 1])
+            idx.append(i)
+            to.append(target)
+        if not bone:
+            continue
+        bone, a, c, idx, to = (np.concatenate(x).astype(np.int64) for x in (bone, a, c, idx, to))
+        n = bone.shape[0]
+        ev = evaluate(m, np.concatenate([bone, bone]), np.concatenate([a, to]), np.concatenate([to, c]))
+        ok = ev.ok[:n] & ev.ok[n:]
+        for b, i, t in zip(bone[ok].tolist(), idx[ok].tolist(), to[ok].tolist()):
+            keys[b][i] = t
+    return keys
+
+
+def reduce_tracks(tracks: list[TrackSamples], *, fps: float, preferred: np.ndarray | None = None,
+                  tolerance: Tolerance | None = None) -> ReducedKeys:
+    """Choose keys and curves for ``tracks`` (see the module docstring).
+
+    Args:
+        tracks: B tracks of T samples each (rotations (T, 4) and/or locations (T, 3)).
+        fps: samples per second (for the statistics).
+        preferred: (T,) bool frames keys should sit on when the tolerance allows
+            (:func:`preferred_frames`: beats and half-beats), or None.
+        tolerance: :class:`Tolerance` (default: 1°, 0.02 units, Blender within 0.01°).
+
+    Returns:
+        :class:`ReducedKeys`.
+    """
+    tolerance = tolerance or Tolerance()
+    m = SegmentEvaluator(tracks, tolerance)
+    T = m.T
+    if preferred is not None:
+        preferred = np.asarray(preferred, dtype=bool).reshape(-1)
+        if preferred.shape[0] != T:
+            raise ValueError(f"preferred must have one flag per frame ({T}), got {preferred.shape[0]}")
+    B = len(tracks)
+    if T == 1:
+        frames = [np.zeros(1, dtype=np.int64) for _ in range(B)]
+    else:
+        grid = np.unique(np.append(np.arange(0, T, INITIAL_STEP), T - 1))
+        if preferred is not None:
+            grid = np.unique(np.concatenate([[0, T - 1], _snap(grid[1:-1], grid[1:-1] - INITIAL_STEP // 2,
+                                                               grid[1:-1] + INITIAL_STEP // 2, preferred)]))
+        frames = _top_down(m, [grid.copy() for _ in range(B)], preferred)
+        frames, _ = _merge(m, frames)
+        if preferred is not None and np.any(preferred):
+            frames = _slide_to_beats(m, frames, preferred)
+            frames, _ = _merge(m, frames)
+        frames = [_hold_if_still(m, b, f) for b, f in enumerate(frames)]
+    return _finish(m, tracks, frames, fps, preferred, tolerance)
+
+
+def _hold_if_still(m: SegmentEvaluator, b: int, f: np.ndarray) -> np.ndarray:
+    """One key for a track that never leaves its first sample's tolerance."""
+    if f.shape[0] != 2:
+        return f
+    still = True
+    if m.rot_of[b] >= 0:
+        q = m.rot[m.rot_of[b]]
+        still &= bool(np.all(np.abs(q @ q[0]) >= m.cos_half))
+    if m.loc_of[b] >= 0:
+        p = m.loc[m.loc_of[b]]
+        still &= bool(np.all(np.linalg.norm(p - p[0], axis=-1) <= m.tol.position))
+    return f[:1] if still else f
+
+
+def _finish(m, tracks, frames, fps, preferred, tolerance) -> ReducedKeys:
+    curves = []
+    rot_worst = loc_worst = 0.0
+    bone, a, c = _Keys(frames).segments()
+    seg_curves = np.zeros((0, 4, 4), dtype=np.uint8)
+    if bone.shape[0]:
+        seg_curves, rot_err, loc_err = m.recall(bone, a, c)
+        rot_worst = float(rot_err.max())
+        loc_worst = float(loc_err.max())
+    pos = 0
+    for f in frames:
+        k = f.shape[0]
+        cv = np.broadcast_to(_LINEAR, (k, 4, 4)).copy()
+        cv[1:] = seg_curves[pos:pos + k - 1]
+        pos += k - 1
+        curves.append(cv)
+    share = float("nan")
+    if preferred is not None and np.any(preferred):
+        inner = np.concatenate([f[(f > 0) & (f < m.T - 1)] for f in frames])
+        share = float(np.mean(preferred[inner])) if inner.shape[0] else float("nan")
+    return ReducedKeys(names=[t.name for t in tracks], frames=frames, curves=curves, n_frames=m.T, fps=float(fps),
+                       max_rotation_error_deg=float(np.degrees(rot_worst)), max_position_error=loc_worst,
+                       preferred_fraction=share, tolerance=tolerance)
+
