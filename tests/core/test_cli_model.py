@@ -62,9 +62,10 @@ def test_generate_writes_a_vmd_and_npz(files, tmp_path):
     d, grid = files
     out, npz = tmp_path / "dance.vmd", tmp_path / "dance.npz"
     proc = run("generate", d / "song.wav", "-m", d / "model.npz", "-o", out, "--npz", npz,
-               "--beats", d / "song.beats.txt", "--variation", "0.5", "--seed", "3")
+               "--beats", d / "song.beats.txt", "--variation", "0.5", "--seed", "3", "--every-frame")
     assert proc.returncode == 0, proc.stderr
     assert "[" in proc.stderr and "100%" in proc.stderr        # the progress bar
+    assert "every frame" in proc.stdout
     motion = vmd.read_vmd(out)
     assert len(motion.bone_tracks()) == 20
     umask = os.umask(0)
@@ -75,10 +76,51 @@ def test_generate_writes_a_vmd_and_npz(files, tmp_path):
         first = z["pose"].copy()
     again = tmp_path / "again.npz"
     assert run("generate", d / "song.wav", "-m", d / "model.npz", "-o", tmp_path / "again.vmd", "--npz", again,
-               "--beats", d / "song.beats.txt", "--variation", "0.5", "--seed", "3", "-q").returncode == 0
+               "--beats", d / "song.beats.txt", "--variation", "0.5", "--seed", "3", "-q",
+               "--every-frame").returncode == 0
     with np.load(again, allow_pickle=False) as z:
         np.testing.assert_array_equal(z["pose"], first)             # same seed, same dance
     assert (tmp_path / "again.vmd").read_bytes() == out.read_bytes()
+
+
+def test_generate_reduces_keys_by_default_within_the_tolerances(files, tmp_path):
+    from machinedancing.core import dance_keys, quat
+
+    d, grid = files
+    outputs = {}
+    for label, extra in (("default", []), ("loose", ["--rotation-tolerance", "3", "--position-tolerance", "0.1"]),
+                         ("dense", ["--every-frame"])):
+        out, npz = tmp_path / f"{label}.vmd", tmp_path / f"{label}.npz"
+        proc = run("generate", d / "song.wav", "-m", d / "model.npz", "-o", out, "--npz", npz,
+                   "--beats", d / "song.beats.txt", "--variation", "0.5", "-q", *extra)
+        assert proc.returncode == 0, proc.stderr
+        assert "per bone per second" in proc.stdout
+        with np.load(npz, allow_pickle=False) as z:
+            pose = z["pose"].astype(float)
+        outputs[label] = (out, vmd.read_vmd(out))
+    T = pose.shape[0]
+    sizes = {label: out.stat().st_size for label, (out, _) in outputs.items()}
+    assert sizes["default"] < 0.25 * sizes["dense"] and sizes["loose"] < sizes["default"]
+    for label, tol_deg, tol_pos in (("default", 1.0, 0.02), ("loose", 3.0, 0.1)):
+        played = dance_keys.playback_pose(outputs[label][1].bone_tracks(), np.arange(T, dtype=float))
+        assert np.linalg.norm(played[:, :3] - pose[:, :3], axis=-1).max() <= tol_pos + 1e-5
+        for k in range(19):
+            a, b = played[:, 3 + 4 * k:7 + 4 * k], pose[:, 3 + 4 * k:7 + 4 * k]
+            assert np.degrees(quat.angle_between(a, b)).max() <= tol_deg + 1e-3
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--rotation-tolerance", "-1"], ["--rotation-tolerance", "positive"]),
+    (["--rotation-tolerance", "90"], ["--rotation-tolerance", "45"]),
+    (["--position-tolerance", "0"], ["--position-tolerance", "positive"]),
+])
+def test_generate_bad_tolerances(files, tmp_path, args, words):
+    d, _ = files
+    out = tmp_path / "out.vmd"
+    proc = run("generate", d / "song.wav", "-m", d / "model.npz", "-o", out, "--beats", d / "song.beats.txt",
+               *args)
+    assert_clear_failure(proc, *words)
+    assert not out.exists()
 
 
 def test_generate_with_bpm_and_downbeat(files, tmp_path):

@@ -61,7 +61,7 @@ def test_vmd_output_plays_the_dance(trained, song_files, tmp_path):
     d, arr, grid, duration = song_files
     dance = pipeline.generate_dance(d / "song.wav", model=model, beats=grid, variation=0.3, seed=2)
     out = tmp_path / "dance.vmd"
-    pipeline.write_dance_vmd(dance, out)
+    pipeline.write_dance_vmd(dance, out, every_frame=True)
     motion = vmd.read_vmd(out)
     tracks = motion.bone_tracks()
     assert set(tracks) == set(POSE_BONES)
@@ -84,7 +84,7 @@ def test_vmd_of_a_dance_at_another_frame_rate_is_resampled_to_30_fps(trained, so
     d, arr, grid, duration = song_files
     at24 = pipeline.generate_dance(d / "song.wav", model=model, beats=grid, fps=24.0)
     at30 = pipeline.generate_dance(d / "song.wav", model=model, beats=grid, fps=30.0)
-    motion = pipeline.dance_to_vmd(at24)
+    motion = pipeline.dance_to_vmd(at24, every_frame=True)
     tracks = motion.bone_tracks()
     assert len(tracks["センター"]) == at30.pose.shape[0]
     # at times shared by both rates (every 1/6 s) the poses agree
@@ -92,6 +92,31 @@ def test_vmd_of_a_dance_at_another_frame_rate_is_resampled_to_30_fps(trained, so
     np.testing.assert_allclose(tracks["センター"].locations[shared30], at30.pose[shared30, :3], atol=1e-4)
     q = tracks["左腕"].rotations[shared30]
     np.testing.assert_allclose(np.abs(np.sum(q * at30.pose[shared30][:, ROT[6]], axis=1)), 1.0, atol=1e-5)
+
+
+def test_reduced_vmd_plays_the_dance_within_tolerance_with_keys_on_beats(trained, song_files, tmp_path):
+    from machinedancing.core import bake, keyreduce
+
+    model = trained[0]
+    d, arr, grid, duration = song_files
+    dance = pipeline.generate_dance(d / "song.wav", model=model, beats=grid, variation=0.3, seed=2)
+    out = tmp_path / "dance.vmd"
+    pipeline.write_dance_vmd(dance, out)
+    motion = vmd.read_vmd(out)
+    T = dance.pose.shape[0]
+    tracks = motion.bone_tracks()
+    assert set(tracks) == set(POSE_BONES)
+    assert np.mean([len(t) for t in tracks.values()]) < 6 * duration            # at most 6 keys/bone/s
+    # what MMD plays: the project's own reader and bake, IK off
+    played = np.asarray(bake.bake_motion(motion, frames=np.arange(T, dtype=float)).pose, dtype=float)
+    assert np.linalg.norm(played[:, :3] - dance.pose[:, :3], axis=-1).max() <= 0.02 + 1e-5
+    for k in range(len(POSE_ROTATION_BONES)):
+        assert np.degrees(quat.angle_between(played[:, ROT[k]], dance.pose[:, ROT[k]])).max() <= 1.0 + 1e-3
+    preferred = keyreduce.preferred_frames(grid, T, 30.0)
+    inner = np.concatenate([t.frames[(t.frames > 0) & (t.frames < T - 1)] for t in tracks.values()])
+    assert np.mean(preferred[inner]) > 2 * np.mean(preferred)                   # keys prefer beats
+    for chain in STANDARD.ik_chains:
+        assert not motion.ik_enabled(chain.ik_bone, np.array([0.0, T - 1.0])).any()
 
 
 def test_npz_output(trained, song_files, tmp_path):

@@ -32,13 +32,14 @@ import numpy as np
 
 from .curves import bezier_parameter
 
-__all__ = ["bezier_y", "bezier_dy", "fit_y_only", "fit_ease", "eased_by_problem", "fit_y_controls",
+__all__ = ["bezier_y", "bezier_dy", "fit_y_only", "chord_start", "fit_ease", "eased_by_problem", "fit_y_controls",
            "nlerp_parameter", "slerp_parameter", "segment_samples", "nlerp_y_controls", "LINEAR_CONTROLS"]
 
 #: MMD's linear curve (20, 20, 107, 107) in unit-square units.
 LINEAR_CONTROLS = np.array([20.0, 20.0, 107.0, 107.0]) / 127.0
 _RIDGE = 1e-6          # pull of the y fit towards its prior (keeps 1-sample problems determined)
-_LM_ITERATIONS = 4
+_LM_ITERATIONS = 4    # Levenberg-Marquardt steps for every problem
+_LM_MORE = 6          # more for the problems near their tolerance
 _NEWTON_STEPS = 3      # warm-started steps of the inner Bx(s) = u solve per LM iteration
 
 
@@ -115,19 +116,20 @@ def _prepare(problem, u, target, weight, n):
 
 
 def fit_y_only(problem: np.ndarray, u: np.ndarray, target: np.ndarray, weight: np.ndarray, n: int, *,
-               quantize: bool = True) -> tuple[np.ndarray, np.ndarray]:
-    """Controls ``(n, 4)`` with x at (1/3, 2/3) (bytes 42, 85 when quantized) and least-squares y.
+               quantize: bool = True, x: tuple[float, float] = (1.0 / 3.0, 2.0 / 3.0)
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """Controls ``(n, 4)`` with x fixed (default 1/3, 2/3: s = u; rounded to bytes when
+    quantized) and least-squares y.
 
     The cheap first try of a fit (see :func:`fit_ease` for the arguments).  Returns the
     controls and the eased parameter ``E (M,)`` they give at the samples.
     """
     problem, u, target, weight, starts = _prepare(problem, u, target, weight, n)
     c = np.empty((n, 4))
-    if quantize:
-        c[:, 0], c[:, 2] = 42.0 / 127.0, 85.0 / 127.0
+    c[:, 0], c[:, 2] = (np.round(np.array(x) * 127.0) / 127.0) if quantize else x
+    if quantize or tuple(x) != (1.0 / 3.0, 2.0 / 3.0):
         s = bezier_parameter(u, c[problem, 0], c[problem, 2], start=u)
     else:
-        c[:, 0], c[:, 2] = 1.0 / 3.0, 2.0 / 3.0
         s = u
     prior = np.broadcast_to(np.array([1.0 / 3.0, 2.0 / 3.0]), (n, 2))
     y = np.clip(fit_y_controls(problem, s, target, weight, prior, starts), 0.0, 1.0)
@@ -137,8 +139,31 @@ def fit_y_only(problem: np.ndarray, u: np.ndarray, target: np.ndarray, weight: n
     return c, bezier_y(s, c[problem, 1], c[problem, 3])
 
 
+def chord_start(problem: np.ndarray, u: np.ndarray, target: np.ndarray, n: int) -> np.ndarray:
+    """Controls ``(n, 4)`` of the bezier through the points (u, target) of each problem, placed by
+    chord length: s_j is the share of the polyline (0, 0), (u_j, target_j)..., (1, 1) up to point j,
+    and both coordinates are fitted by least squares at those s (a start for :func:`fit_ease` that
+    sees where a sharp ease turns).  Clipped to [0, 1]."""
+    problem, u, target, _, starts = _prepare(problem, u, target, np.ones_like(u), n)
+    du = np.diff(u, prepend=0.0)
+    de = np.diff(target, prepend=0.0)
+    du[starts], de[starts] = u[starts], target[starts]            # from (0, 0) at each problem's start
+    step = np.hypot(du, de)
+    run = np.cumsum(step)
+    before = np.repeat(run[starts] - step[starts], np.diff(np.append(starts, u.shape[0])))
+    last = np.append(starts[1:], u.shape[0]) - 1
+    total = run[last] - (run[starts] - step[starts]) + np.hypot(1.0 - u[last], 1.0 - target[last])
+    s = (run - before) / np.repeat(total, np.diff(np.append(starts, u.shape[0])))
+    prior = np.broadcast_to(np.array([1.0 / 3.0, 2.0 / 3.0]), (n, 2))
+    ones = np.ones_like(u)
+    x = fit_y_controls(problem, s, u, ones, prior, starts)
+    y = fit_y_controls(problem, s, target, ones, prior, starts)
+    return np.clip(np.stack([x[:, 0], y[:, 0], x[:, 1], y[:, 1]], axis=-1), 0.0, 1.0)
+
+
 def fit_ease(problem: np.ndarray, u: np.ndarray, target: np.ndarray, weight: np.ndarray, n: int, *,
-             quantize: bool = True, start: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+             quantize: bool = True, start: np.ndarray | None = None,
+             near: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Controls ``(n, 4)`` x1, y1, x2, y2 in [0, 1] whose eased parameter fits each problem's targets.
 
     Args:
@@ -148,6 +173,8 @@ def fit_ease(problem: np.ndarray, u: np.ndarray, target: np.ndarray, weight: np.
         n: number of problems.
         quantize: round to MMD's byte grid (multiples of 1/127); else continuous.
         start: (n, 4) controls to start from (default: :func:`fit_y_only`'s).
+        near: (n,) weighted squared errors below which a problem gets :data:`_LM_MORE` more
+            steps after the first :data:`_LM_ITERATIONS` (None: none does).
 
     Returns:
         ``(controls (n, 4), E (M,))``: the controls minimise the weighted squared error (not
@@ -156,39 +183,9 @@ def fit_ease(problem: np.ndarray, u: np.ndarray, target: np.ndarray, weight: np.
     problem, u, target, weight, starts = _prepare(problem, u, target, weight, n)
     if n == 0:
         return np.zeros((0, 4)), np.zeros(0)
-    if start is None:
-        c, _ = fit_y_only(problem, u, target, weight, n, quantize=False)
-    else:
-        c = np.clip(np.array(start, dtype=float), 0.0, 1.0)
-    s = bezier_parameter(u, c[problem, 0], c[problem, 2], start=u)
-    lam = np.full(n, 1e-3)
-    r, jac = _cost_terms(u, target, c[problem], s)
-    cost = _problem_sums((weight * r * r)[:, None], starts)[:, 0]
-    eye = np.eye(4)
-    upper = np.triu_indices(4)
-    for _ in range(_LM_ITERATIONS):
-        wj = weight[:, None] * jac
-        cols = [wj[:, i] * jac[:, j] for i, j in zip(*upper)] + [wj[:, i] * r for i in range(4)]
-        sums = _problem_sums(np.stack(cols, axis=-1), starts)
-        a = np.empty((n, 4, 4))
-        a[:, upper[0], upper[1]] = sums[:, :10]
-        a[:, upper[1], upper[0]] = sums[:, :10]
-        g = sums[:, 10:]
-        diag = np.einsum("pii->pi", a)
-        damp = (lam[:, None] * diag + 1e-12 * (diag.sum(-1) + 1e-30)[:, None])[:, :, None] * eye
-        step = np.linalg.solve(a + damp, -g[:, :, None])[:, :, 0]
-        trial = np.clip(c + step, 0.0, 1.0)
-        s_trial = _newton_parameter(u, trial[problem, 0], trial[problem, 2], s)
-        r_trial, jac_trial = _cost_terms(u, target, trial[problem], s_trial)
-        cost_trial = _problem_sums((weight * r_trial * r_trial)[:, None], starts)[:, 0]
-        better = cost_trial < cost
-        c[better] = trial[better]
-        cost[better] = cost_trial[better]
-        lam = np.where(better, lam * 0.3, lam * 10.0)
-        take = better[problem]
-        s = np.where(take, s_trial, s)
-        r = np.where(take, r_trial, r)
-        jac = np.where(take[:, None], jac_trial, jac)
+    first = (fit_y_only(problem, u, target, weight, n, quantize=False)[0] if start is None
+             else np.clip(np.array(start, dtype=float), 0.0, 1.0))
+    c, s = _levenberg_marquardt(problem, u, target, weight, n, starts, first, near)
     if not quantize:
         s = bezier_parameter(u, c[problem, 0], c[problem, 2], start=s)
         return c, bezier_y(s, c[problem, 1], c[problem, 3])
@@ -197,6 +194,65 @@ def fit_ease(problem: np.ndarray, u: np.ndarray, target: np.ndarray, weight: np.
     y = fit_y_controls(problem, s, target, weight, c[:, [1, 3]], starts)
     c[:, [1, 3]] = np.round(np.clip(y, 0.0, 1.0) * 127.0) / 127.0
     return c, bezier_y(s, c[problem, 1], c[problem, 3])
+
+
+def _levenberg_marquardt(problem, u, target, weight, n, starts, c, near):
+    """Continuous LM from controls ``c (n, 4)``: :data:`_LM_ITERATIONS` steps for every problem,
+    up to :data:`_LM_MORE` more for those whose cost is below ``near (n,)``.
+    Returns (controls, s (M,))."""
+    c = c.copy()
+    s = bezier_parameter(u, c[problem, 0], c[problem, 2], start=u)
+    r, jac = _cost_terms(u, target, c[problem], s)
+    cost = _problem_sums((weight * r * r)[:, None], starts)[:, 0]
+    lam = np.full(n, 1e-3)
+    for _ in range(_LM_ITERATIONS):
+        c, s, r, jac, cost, lam = _lm_step(problem, u, target, weight, n, starts, c, s, r, jac, cost, lam)
+    going = np.flatnonzero((cost < near) & (cost > 1e-12)) if near is not None else np.zeros(0, int)
+    if going.shape[0]:
+        renumber = np.full(n, -1)
+        renumber[going] = np.arange(going.shape[0])
+        mask = renumber[problem] >= 0
+        p2 = renumber[problem[mask]]
+        args = (p2, u[mask], target[mask], weight[mask], going.shape[0], _starts(p2, going.shape[0]))
+        c2, s2, r2, j2, cost2, lam2 = c[going], s[mask], r[mask], jac[mask], cost[going], lam[going]
+        for _ in range(_LM_MORE):
+            c2, s2, r2, j2, cost2, lam2 = _lm_step(*args, c2, s2, r2, j2, cost2, lam2)
+        c[going], s[mask] = c2, s2
+    return c, s
+
+
+def _lm_step(problem, u, target, weight, n, starts, c, s, r, jac, cost, lam):
+    """One projected Levenberg-Marquardt step of every problem; a step is kept where it lowers the cost."""
+    eye = np.eye(4)
+    upper = np.triu_indices(4)
+    wj = weight[:, None] * jac
+    cols = [wj[:, i] * jac[:, j] for i, j in zip(*upper)] + [wj[:, i] * r for i in range(4)]
+    sums = _problem_sums(np.stack(cols, axis=-1), starts)
+    a = np.empty((n, 4, 4))
+    a[:, upper[0], upper[1]] = sums[:, :10]
+    a[:, upper[1], upper[0]] = sums[:, :10]
+    g = sums[:, 10:]
+    # controls on a bound that the gradient pushes outwards stay there (projected steps)
+    held = ((c <= 0.0) & (g > 0.0)) | ((c >= 1.0) & (g < 0.0))
+    free = (~held).astype(float)
+    a = a * free[:, :, None] * free[:, None, :] + held[:, :, None] * eye
+    g = g * free
+    diag = np.einsum("pii->pi", a)
+    damp = (lam[:, None] * diag + 1e-12 * (diag.sum(-1) + 1e-30)[:, None])[:, :, None] * eye
+    step = np.linalg.solve(a + damp, -g[:, :, None])[:, :, 0] * free
+    trial = np.clip(c + step, 0.0, 1.0)
+    s_trial = _newton_parameter(u, trial[problem, 0], trial[problem, 2], s)
+    r_trial, jac_trial = _cost_terms(u, target, trial[problem], s_trial)
+    cost_trial = _problem_sums((weight * r_trial * r_trial)[:, None], starts)[:, 0]
+    better = cost_trial < cost
+    c = np.where(better[:, None], trial, c)
+    cost = np.where(better, cost_trial, cost)
+    lam = np.where(better, lam * 0.3, lam * 10.0)
+    take = better[problem]
+    s = np.where(take, s_trial, s)
+    r = np.where(take, r_trial, r)
+    jac = np.where(take[:, None], jac_trial, jac)
+    return c, s, r, jac, cost, lam
 
 
 def eased_by_problem(controls: np.ndarray, problem: np.ndarray, u: np.ndarray) -> np.ndarray:

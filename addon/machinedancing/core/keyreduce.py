@@ -15,7 +15,8 @@ segments:
    nearby preferred frame (beats and half-beats) when there is one, until every
    segment is feasible (a one-frame segment always is);
 3. remove every key whose two segments can be one (alternating keys, so that
-   removals are independent), until none can;
+   removals are independent), until none can; then each remaining key of the
+   starting grid together with a neighbour where the two can go;
 4. move keys onto preferred frames within :data:`BEAT_REACH` frames where both
    segments stay feasible, then remove keys again.
 
@@ -43,6 +44,8 @@ INITIAL_STEP = 32
 #: How far (frames) a key may move to sit on a beat or half-beat.
 BEAT_REACH = 2
 _MAX_MERGE_ROUNDS = 8
+#: Longest segment (frames) a merge makes: bounds the work on a bone that holds for minutes.
+MAX_SEGMENT = 900
 
 
 @dataclass
@@ -82,13 +85,13 @@ class ReducedKeys:
 
 def preferred_frames(grid, n_frames: int, fps: float, *, time_offset: float = 0.0) -> np.ndarray:
     """``(T,)`` bool: the frames nearest each beat and half-beat of ``grid`` (frame i at time
-    ``time_offset + i / fps``, seconds on the grid's time axis)."""
+    ``time_offset + i / fps``, seconds on the grid's time axis; a tie goes to the later frame)."""
     mask = np.zeros(n_frames, dtype=bool)
     if grid is None or n_frames == 0:
         return mask
     times = np.asarray(grid.times, dtype=float)
     halves = 0.5 * (times[1:] + times[:-1])
-    idx = np.round((np.concatenate([times, halves]) - time_offset) * fps).astype(np.int64)
+    idx = np.floor((np.concatenate([times, halves]) - time_offset) * fps + 0.5).astype(np.int64)
     idx = idx[(idx >= 0) & (idx < n_frames)]
     mask[idx] = True
     return mask
@@ -151,16 +154,17 @@ def _top_down(m: SegmentEvaluator, keys: list, preferred) -> list:
 
 
 def _merge(m: SegmentEvaluator, keys: list) -> tuple[list, int]:
-    """Remove keys whose two segments can be one, alternating parity, until none can."""
+    """Remove keys whose two neighbours can make one segment, until none can (every other key
+    in turn, so that the removals of one batch are independent)."""
     tried = np.zeros(0, dtype=np.int64)
     removed_total = 0
     for _ in range(_MAX_MERGE_ROUNDS):
         removed = 0
-        for parity in (1, 0):
+        for phase in (1, 0):
             bone, a, c, idx = [], [], [], []
             for b, f in enumerate(keys):
                 i = np.arange(1, f.shape[0] - 1)
-                i = i[(i % 2) == parity]
+                i = i[(i % 2) == phase]
                 bone.append(np.full(i.shape[0], b))
                 a.append(f[i - 1])
                 c.append(f[i + 1])
@@ -169,11 +173,10 @@ def _merge(m: SegmentEvaluator, keys: list) -> tuple[list, int]:
             a = np.concatenate(a).astype(np.int64)
             c = np.concatenate(c).astype(np.int64)
             idx = np.concatenate(idx).astype(np.int64)
-            code = (bone * m.T + a) * m.T + c
-            fresh = ~np.isin(code, tried)
+            fresh = ~np.isin(m.code(bone, a, c), tried) & (c - a <= MAX_SEGMENT)
             if not np.any(fresh):
                 continue
-            tried = np.union1d(tried, code[fresh])
+            tried = np.union1d(tried, m.code(bone, a, c)[fresh])
             ev = evaluate(m, bone[fresh], a[fresh], c[fresh])
             gone_b, gone_i = bone[fresh][ev.ok], idx[fresh][ev.ok]
             for b in np.unique(gone_b):
@@ -183,6 +186,45 @@ def _merge(m: SegmentEvaluator, keys: list) -> tuple[list, int]:
         if removed == 0:
             break
     return keys, removed_total
+
+
+def _free_start_keys(m: SegmentEvaluator, keys: list, grid: np.ndarray) -> list:
+    """Try removing each remaining key of the starting grid together with a neighbour.
+
+    A starting key and a key a split put beside it can both be needless while neither can go
+    alone (each single merge misses); removing the pair tests the segment from the key before
+    to the key after.  Non-overlapping candidates are applied, the first ones first.
+    """
+    for side in (-1, 1):
+        bone, a, c, gone = [], [], [], []
+        for b, f in enumerate(keys):
+            i = np.flatnonzero(np.isin(f, grid[1:-1]))
+            lo, hi = (i - 1, i) if side < 0 else (i, i + 1)        # the two keys to remove
+            ok = (lo >= 1) & (hi <= f.shape[0] - 2)
+            lo, hi = lo[ok], hi[ok]
+            bone.append(np.full(lo.shape[0], b))
+            a.append(f[lo - 1])
+            c.append(f[hi + 1])
+            gone.append(np.stack([f[lo], f[hi]], axis=-1))
+        bone = np.concatenate(bone).astype(np.int64)
+        if bone.shape[0] == 0:
+            continue
+        a = np.concatenate(a).astype(np.int64)
+        c = np.concatenate(c).astype(np.int64)
+        gone = np.concatenate(gone).astype(np.int64)
+        near = c - a <= MAX_SEGMENT
+        ev = evaluate(m, bone[near], a[near], c[near])
+        touched: set = set()
+        removals: dict = {}
+        for b, x, y, (g0, g1) in zip(bone[near][ev.ok].tolist(), a[near][ev.ok].tolist(), c[near][ev.ok].tolist(),
+                                     gone[near][ev.ok].tolist()):
+            if {(b, x), (b, g0), (b, g1), (b, y)} & touched:
+                continue
+            touched |= {(b, x), (b, g0), (b, g1), (b, y)}
+            removals.setdefault(b, []).extend([g0, g1])
+        for b, frames in removals.items():
+            keys[b] = keys[b][~np.isin(keys[b], frames)]
+    return keys
 
 
 def _slide_to_beats(m: SegmentEvaluator, keys: list, preferred: np.ndarray) -> list:
@@ -244,6 +286,7 @@ def reduce_tracks(tracks: list[TrackSamples], *, fps: float, preferred: np.ndarr
                                                                grid[1:-1] + INITIAL_STEP // 2, preferred)]))
         frames = _top_down(m, [grid.copy() for _ in range(B)], preferred)
         frames, _ = _merge(m, frames)
+        frames = _free_start_keys(m, frames, grid)
         if preferred is not None and np.any(preferred):
             frames = _slide_to_beats(m, frames, preferred)
             frames, _ = _merge(m, frames)

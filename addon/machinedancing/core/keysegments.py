@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import quat
-from .keyfit import fit_ease, fit_y_only, nlerp_y_controls
+from .keyfit import chord_start, fit_ease, fit_y_only, nlerp_y_controls
 
 __all__ = ["Tolerance", "TrackSamples", "SegmentEvaluator", "Evaluation", "LINEAR_CURVE_BYTES",
            "BLENDER_SAFE_TURN_DEG"]
@@ -40,6 +40,9 @@ _LINEAR = LINEAR_CURVE_BYTES
 #: A turn this small (degrees) is followed by Blender's component-wise F-curves within 0.002°
 #: whatever its MMD curve (the error grows as the turn cubed; tests/core/test_keyfit.py checks).
 BLENDER_SAFE_TURN_DEG = 10.0
+#: Fits missing their tolerance by less than this factor (least squares over the samples) get
+#: more Levenberg-Marquardt steps; farther misses are split anyway.
+NEAR_MISS = 2.0
 
 
 @dataclass(frozen=True)
@@ -156,21 +159,38 @@ def _monotone_fits(e: np.ndarray, band: np.ndarray, seg: np.ndarray) -> np.ndarr
     return (np.maximum.accumulate(lo) <= hi) & (e - band <= 1.0) & (e + band >= 0.0)
 
 
-def _two_stage_fit(prob, u, target, weight, n, group, group_ok):
-    """Fit ``n`` problems: y controls alone first, then all four (Levenberg-Marquardt) for the
-    problems whose group (``group (n,)``: the segment of each problem) ``group_ok(E) -> (G,) bool``
-    rejects.  Returns ``(controls (n, 4), E (M,))``."""
+def _staged_fit(prob, u, target, weight, n, group, group_error, near):
+    """Fit ``n`` problems, cheapest first; ``group (n,)`` is the segment of each problem and
+    ``group_error(E) -> (G,)`` each segment's worst error over its tolerance (<= 1: feasible).
+
+    1. y controls alone (x at 1/3, 2/3);
+    2. where that misses: all four by Levenberg-Marquardt from there, longer for problems whose
+       weighted squared error is below ``near (n,)``;
+    3. where that still misses: LM again from the curve through the samples placed by chord
+       length (:func:`.keyfit.chord_start`; the fit has local minima), the better kept.
+
+    Returns ``(controls (n, 4), E (M,))``.
+    """
     controls, E = fit_y_only(prob, u, target, weight, n)
-    redo = np.flatnonzero(~group_ok(E)[group])
-    if redo.shape[0]:
+    err = group_error(E)[group]
+    for stage in (2, 3):
+        redo = np.flatnonzero(err > 1.0)
+        if redo.shape[0] == 0:
+            break
         renumber = np.full(n, -1)
         renumber[redo] = np.arange(redo.shape[0])
         mask = renumber[prob] >= 0
-        c2, e2 = fit_ease(renumber[prob[mask]], u[mask], target[mask], weight[mask], redo.shape[0],
-                          start=controls[redo])
-        controls[redo] = c2
+        p2, u2, t2, w2 = renumber[prob[mask]], u[mask], target[mask], weight[mask]
+        start = controls[redo] if stage == 2 else chord_start(p2, u2, t2, redo.shape[0])
+        c2, e2 = fit_ease(p2, u2, t2, w2, redo.shape[0], start=start, near=near[redo])
+        sums = np.searchsorted(p2, np.arange(redo.shape[0]))
+        better = (np.add.reduceat(w2 * (e2 - t2) ** 2, sums) <= np.add.reduceat(w2 * (E[mask] - t2) ** 2, sums))
+        if stage == 2:
+            better[:] = True          # LM from stage 1's curve is at least as good before rounding
+        controls[redo[better]] = c2[better]
         E = E.copy()
-        E[mask] = e2
+        E[mask] = np.where(better[p2], e2, E[mask])
+        err = group_error(E)[group]
     return controls, E
 
 
@@ -258,8 +278,10 @@ def _rotation_part(m, bone, a, c, seg, frame, u, out, badness) -> None:
             return 2.0 * np.arccos(np.clip(r_f * np.cos(th_f * E - al_f), -1.0, 1.0))
 
         weight = 1.0 / np.maximum(band[fs], 1e-6) ** 2
-        controls, E = _two_stage_fit(prob, uu[fs], e[fs], weight, fit.shape[0], np.arange(fit.shape[0]),
-                                     lambda E: np.maximum.reduceat(errors(E), fstarts) <= tol)
+        # near the tolerance: a sum of squared band-relative errors of a few per sample
+        near = NEAR_MISS ** 2 * np.diff(np.append(fstarts, fs.shape[0]))
+        controls, E = _staged_fit(prob, uu[fs], e[fs], weight, fit.shape[0], np.arange(fit.shape[0]),
+                                  lambda E: np.maximum.reduceat(errors(E), fstarts) / tol, near)
         err = errors(E)
         seg_err[fit] = np.maximum.reduceat(err, fstarts)
         sample_bad[fs] = err / tol
@@ -329,8 +351,10 @@ def _location_part(m, bone, a, c, seg, frame, u, out, badness) -> None:
             eased[samp, chan] = E
             return np.linalg.norm(pa_f + delta_f * eased - p_f, axis=-1)
 
-        controls, E = _two_stage_fit(prob, uu[fs[samp]], e[fs[samp], chan], d * d, int(mov.sum()),
-                                     problem_segment, lambda E: np.maximum.reduceat(errors(E), fstarts) <= tol)
+        n_prob = int(mov.sum())
+        near = (NEAR_MISS * tol) ** 2 * np.bincount(prob, minlength=n_prob)
+        controls, E = _staged_fit(prob, uu[fs[samp]], e[fs[samp], chan], d * d, n_prob,
+                                  problem_segment, lambda E: np.maximum.reduceat(errors(E), fstarts) / tol, near)
         fit_rows, fit_chans = np.nonzero(mov)
         curves[fit[fit_rows], fit_chans] = np.round(controls[pid[fit_rows, fit_chans]] * 127.0).astype(np.uint8)
         err = errors(E)
