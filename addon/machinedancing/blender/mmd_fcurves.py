@@ -28,7 +28,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..core.curves import bezier_parameter
-from ..core.keyfit import bezier_y, nlerp_y_controls
+from ..core.keyfit import bezier_y, nlerp_parameter, nlerp_y_controls, segment_parameters
 from ..core.skeleton import POSE_POSITION_BONE
 from . import keyframes
 from .keyframes import FCurveKeys, location_path, rotation_path
@@ -43,29 +43,19 @@ LINEAR_CURVE = np.array([20, 20, 107, 107], dtype=np.uint8)
 LINEAR_CONTROLS = LINEAR_CURVE / 127.0
 
 
-def _inner_samples(key_frames: np.ndarray, segs: np.ndarray):
-    """Every frame strictly inside segments ``segs (S,)`` (segment k runs from key k-1 to key k).
-
-    Returns (row in segs (M,), frame (M,) int, u (M,)).
-    """
-    f0, f1 = key_frames[segs - 1], key_frames[segs]
-    counts = np.maximum(f1 - f0 - 1, 0)
-    row = np.repeat(np.arange(segs.shape[0]), counts)
-    first = np.repeat(np.cumsum(counts) - counts, counts)
-    frame = f0[row] + 1 + (np.arange(row.shape[0]) - first)
-    return row, frame, (frame - f0[row]) / (f1 - f0)[row]
-
-
 def _segment_errors(dense, key_frames, controls, segs, is_quaternion) -> np.ndarray:
-    """Worst error (S,) of the F-curves of segments ``segs`` against ``dense (T, C)``:
-    degrees for quaternions (w, x, y, z), the largest component difference otherwise."""
+    """Worst error (S,) of the F-curves of segments ``segs`` (segment k runs from key k-1 to key k)
+    against ``dense (T, C)`` at every frame inside: degrees for quaternions (w, x, y, z), the
+    largest component difference otherwise."""
     out = np.zeros(segs.shape[0])
-    row, frame, u = _inner_samples(key_frames, segs)
+    f0, f1 = key_frames[segs - 1], key_frames[segs]
+    c = controls[segs]
+    row, u, s = segment_parameters(f1 - f0, c[:, 0], c[:, 2], steps=1)
     if row.shape[0] == 0:
         return out
-    c = controls[segs[row]]
-    t = bezier_y(bezier_parameter(u, c[:, 0], c[:, 2]), c[:, 1], c[:, 3])
-    v0, v1 = dense[key_frames[segs - 1]][row], dense[key_frames[segs]][row]
+    frame = f0[row] + np.rint(u * (f1 - f0)[row]).astype(np.int64)
+    t = bezier_y(s, c[row, 1], c[row, 3])
+    v0, v1 = dense[f0][row], dense[f1][row]
     pred = v0 + t[:, None] * (v1 - v0)
     if is_quaternion:
         pred /= np.linalg.norm(pred, axis=-1, keepdims=True)
@@ -76,15 +66,49 @@ def _segment_errors(dense, key_frames, controls, segs, is_quaternion) -> np.ndar
     return out
 
 
-def _blender_controls(dense, key_frames, controls, is_quaternion) -> np.ndarray:
-    """F-curve controls (K, 4) from MMD controls: rotation y handles refitted to Blender's nlerp."""
-    out = np.asarray(controls, dtype=float).copy()
+def _middle_misses(dense, key_frames, controls, segs, tolerance, is_quaternion) -> np.ndarray:
+    """(S,) whether MMD's own playback of each segment misses ``dense`` at its middle frame by
+    more than 20 tolerances (far more than Blender's interpolation can differ from it)."""
+    f0, f1 = key_frames[segs - 1], key_frames[segs]
+    mid = (f0 + f1) // 2
+    inside = mid > f0
+    u = (mid - f0) / np.maximum(f1 - f0, 1)
+    c = controls[segs]
+    e = bezier_y(bezier_parameter(u, c[:, 0], c[:, 2]), c[:, 1], c[:, 3])
+    v0, v1 = dense[f0], dense[f1]
+    if is_quaternion:
+        dot = np.sum(v0 * v1, axis=-1)
+        v1 = np.where(dot[:, None] < 0, -v1, v1)
+        theta = np.arccos(np.clip(np.abs(dot), 0.0, 1.0))
+        t = nlerp_parameter(e, theta)
+    else:
+        t = e
+    pred = v0 + t[:, None] * (v1 - v0)
+    return inside & (_distance_rows(pred, dense[mid], is_quaternion) > 20.0 * tolerance)
+
+
+def _distance_rows(a: np.ndarray, b: np.ndarray, is_quaternion: bool) -> np.ndarray:
+    if is_quaternion:
+        a = a / np.linalg.norm(a, axis=-1, keepdims=True)
+        return np.degrees(2.0 * np.arccos(np.clip(np.abs(np.sum(a * b, axis=-1)), 0.0, 1.0)))
+    return np.max(np.abs(a - b), axis=-1)
+
+
+def _blender_controls(dense, key_frames, controls, is_quaternion, segs=None, previous=None) -> np.ndarray:
+    """F-curve controls (K, 4) from MMD controls: rotation y handles refitted to Blender's nlerp.
+
+    Only segments ``segs`` are refitted when given; the others keep ``previous`` (K, 4).
+    """
+    out = np.asarray(controls, dtype=float).copy() if previous is None else previous.copy()
     if not is_quaternion or key_frames.shape[0] < 2:
         return out
-    q = dense[key_frames]
-    theta = np.arccos(np.clip(np.abs(np.sum(q[1:] * q[:-1], axis=-1)), 0.0, 1.0))
-    y, _ = nlerp_y_controls(np.diff(key_frames), theta, out[1:])
-    out[1:, 1], out[1:, 3] = y[:, 0], y[:, 1]
+    segs = np.arange(1, key_frames.shape[0]) if segs is None else segs
+    q0, q1 = dense[key_frames[segs - 1]], dense[key_frames[segs]]
+    theta = np.arccos(np.clip(np.abs(np.sum(q0 * q1, axis=-1)), 0.0, 1.0))
+    c = np.asarray(controls, dtype=float)[segs]
+    y, _ = nlerp_y_controls(key_frames[segs] - key_frames[segs - 1], theta, c)
+    out[segs] = c
+    out[segs, 1], out[segs, 3] = y[:, 0], y[:, 1]
     return out
 
 
@@ -152,30 +176,85 @@ def merged_curves(key_frames: np.ndarray, curves: np.ndarray, out_frames: np.nda
     return out
 
 
-def sparse_keys(dense: np.ndarray, key_frames: np.ndarray, controls: np.ndarray, tolerance: float,
-                *, is_quaternion: bool) -> tuple[np.ndarray, np.ndarray]:
-    """Key frames and F-curve controls for one channel group that reproduce ``dense``.
+def sparse_keys(dense: np.ndarray, key_frames: list, controls: list, tolerance: float,
+                *, is_quaternion: bool) -> list:
+    """Key frames and F-curve controls for G channel groups that reproduce ``dense``.
 
     Args:
-        dense: (T, C) values at frames 0..T-1 (quaternions w, x, y, z, sign-continuous).
-        key_frames: (K,) candidate key frames (the MMD track's keys) within 0..T-1, increasing.
-        controls: (K, 4) the MMD curve on each candidate key, 0..1 units (bytes / 127).
+        dense: (G, T, C) values at frames 0..T-1 of each group (quaternions w, x, y, z,
+            sign-continuous).
+        key_frames: G arrays (K_g,) of candidate key frames (the MMD track's keys) within
+            0..T-1, increasing.
+        controls: G arrays (K_g, 4): the MMD curve on each candidate key, 0..1 units (bytes / 127).
         tolerance: degrees for quaternions (compared normalised, as Blender shows them),
             else the largest difference per component.
         is_quaternion: whether ``dense`` holds quaternions.
 
     Returns:
-        frames (N,) int of the keys to write and their controls (N, 4) (row i shapes the
-        segment ending on key i; linear where keyed every frame).
+        G pairs ``(frames (N,) int, controls (N, 4))`` of the keys to write (row i shapes the
+        segment ending on key i; linear where keyed every frame).  The groups' segments are
+        checked in one batch; only groups with misses are worked on one by one.
     """
+    G, T = dense.shape[:2]
+    groups = [_candidates(dense[g], key_frames[g], controls[g], tolerance, is_quaternion) for g in range(G)]
+    live = [g for g in range(G) if groups[g] is not None]
+    out: list = [(np.array([0], dtype=np.int64), LINEAR_CONTROLS[None].copy()) for _ in range(G)]
+    if not live:
+        return out
+    # every group at once, on frames numbered g * T + f (no segment crosses from one group to the next)
+    flat = dense.reshape(G * T, -1)
+    kf = np.concatenate([groups[g][0] + g * T for g in live])
+    ctrl = np.concatenate([groups[g][1] for g in live])
+    owner = np.repeat(np.array(live), [groups[g][0].shape[0] for g in live])
+    segs = np.flatnonzero(owner[1:] == owner[:-1]) + 1
+    # a group whose segments mostly miss at their middle frames plays motion that is not its
+    # track's (IK, folded bones): keyed every frame, with no further work
+    keys_of = np.bincount(owner, minlength=G)
+    middle_miss = _middle_misses(flat, kf, ctrl, segs, tolerance, is_quaternion)
+    foreign = (keys_of > 8) & (np.bincount(owner[segs[middle_miss]], minlength=G) > 0.5 * (keys_of - 1))
+    dense_segs = segs[foreign[owner[segs]]]
+    segs = segs[~foreign[owner[segs]]]
+    eff = _blender_controls(flat, kf, ctrl, is_quaternion, segs, ctrl)
+    bad = segs[_segment_errors(flat, kf, eff, segs, is_quaternion) > tolerance]
+    for _ in range(MAX_SPLITS):
+        splittable = bad[kf[bad] - kf[bad - 1] >= 2]
+        if splittable.shape[0] == 0:
+            break
+        mids = (kf[splittable - 1] + kf[splittable]) // 2
+        old_kf, old_eff = kf, eff
+        kf, ctrl = _split_segments(kf, ctrl, splittable)
+        owner = np.insert(owner, np.searchsorted(old_kf, mids), owner[splittable])
+        dense_segs = np.searchsorted(kf, old_kf[dense_segs])
+        # only the pieces of the split segments change (and can miss now)
+        segs = 1 + np.flatnonzero(np.isin(kf[1:], mids) | np.isin(kf[:-1], mids))
+        eff = ctrl.copy()
+        kept = np.flatnonzero(~np.isin(np.arange(kf.shape[0]), segs))
+        eff[kept] = old_eff[np.searchsorted(old_kf, kf[kept])]
+        eff = _blender_controls(flat, kf, ctrl, is_quaternion, segs, eff)
+        bad = segs[_segment_errors(flat, kf, eff, segs, is_quaternion) > tolerance]
+    dense_segs = np.union1d(dense_segs, bad).astype(np.int64)
+    if dense_segs.shape[0]:
+        lengths = kf[dense_segs] - kf[dense_segs - 1]
+        first = np.repeat(kf[dense_segs - 1], lengths + 1)
+        steps = np.arange(first.shape[0]) - np.repeat(np.cumsum(lengths + 1) - (lengths + 1), lengths + 1)
+        new = np.union1d(kf, first + steps).astype(np.int64)
+        eff = merged_curves(kf, eff, new, LINEAR_CONTROLS)
+        kf = new
+    group = kf // T
+    for g in live:
+        rows = group == g
+        out[g] = (kf[rows] - g * T, eff[rows])
+    return out
+
+
+def _candidates(dense, key_frames, controls, tolerance, is_quaternion):
+    """The candidate keys and MMD controls of one group ``(kf, ctrl)``, the ends added where the
+    F-curve's hold before its first / after its last key misses; None for a group that holds still."""
     T = dense.shape[0]
-    hold = (np.degrees(2.0 * np.arccos(np.clip(np.abs(dense @ dense[0]), 0.0, 1.0))) if is_quaternion
-            else np.max(np.abs(dense - dense[:1]), axis=-1))
-    if np.all(hold <= tolerance):                         # constant: one key holds it
-        return np.array([0], dtype=np.int64), LINEAR_CONTROLS[None].copy()
+    if np.all(_distance(dense, dense[0], is_quaternion) <= tolerance):      # one key holds it
+        return None
     kf = np.asarray(key_frames, dtype=np.int64)
     ctrl = np.asarray(controls, dtype=float)
-    # the F-curve holds before its first and after its last key: add the ends where that misses
     first, last = int(kf[0]), int(kf[-1])
     ends = []
     if first > 0 and np.any(_distance(dense[:first], dense[first], is_quaternion) > tolerance):
@@ -186,31 +265,7 @@ def sparse_keys(dense: np.ndarray, key_frames: np.ndarray, controls: np.ndarray,
         new = np.union1d(kf, ends)
         ctrl = merged_curves(kf, ctrl, new, LINEAR_CONTROLS)
         kf = new
-    K = kf.shape[0]
-    eff = _blender_controls(dense, kf, ctrl, is_quaternion)
-    segs = np.arange(1, K)
-    bad = segs[_segment_errors(dense, kf, eff, segs, is_quaternion) > tolerance]
-    if K > 8 and bad.shape[0] > 0.5 * (K - 1):
-        splits = 0       # most segments miss: the motion is not this track's (IK, folded bones)
-    else:
-        splits = MAX_SPLITS
-    for _ in range(splits):
-        splittable = bad[kf[bad] - kf[bad - 1] >= 2]
-        if splittable.shape[0] == 0:
-            break
-        mids = (kf[splittable - 1] + kf[splittable]) // 2
-        kf, ctrl = _split_segments(kf, ctrl, splittable)
-        eff = _blender_controls(dense, kf, ctrl, is_quaternion)
-        # only the pieces of the split segments can miss now
-        segs = 1 + np.flatnonzero(np.isin(kf[1:], mids) | np.isin(kf[:-1], mids))
-        bad = segs[_segment_errors(dense, kf, eff, segs, is_quaternion) > tolerance]
-    if bad.shape[0] == 0:
-        return kf, eff
-    dense_mask = np.zeros(T, dtype=bool)
-    for s in bad:
-        dense_mask[int(kf[s - 1]):int(kf[s]) + 1] = True
-    out_frames = np.union1d(kf, np.flatnonzero(dense_mask)).astype(np.int64)
-    return out_frames, merged_curves(kf, eff, out_frames, LINEAR_CONTROLS)
+    return kf, ctrl
 
 
 def _distance(values: np.ndarray, ref: np.ndarray, is_quaternion: bool) -> np.ndarray:
@@ -280,25 +335,35 @@ def track_fcurves(retarget, channels: dict, tracks: dict, centre_location: np.nd
     Returns:
         (F-curve keys, number of keys written).
     """
+    bones = list(channels)
+    if not bones:
+        return [], 0
+    T = channels[bones[0]].rotation.shape[0]
+    rot_dense = np.stack([channels[b].rotation[:, [3, 0, 1, 2]] for b in bones])
+    cand = [track_keys(tracks.get(retarget.role_of[b]), T) for b in bones]
+    rot = sparse_keys(rot_dense, [kf for kf, _ in cand], [kc[:, 3].astype(float) / 127.0 for _, kc in cand],
+                      ROTATION_TOLERANCE_DEG, is_quaternion=True)
     curves: list[FCurveKeys] = []
     n_keys = 0
-    for bone, ch in channels.items():
-        T = ch.rotation.shape[0]
-        role = retarget.role_of[bone]
-        kf, kc = track_keys(tracks.get(role), T)
-        kc = kc.astype(float) / 127.0
-        wxyz = ch.rotation[:, [3, 0, 1, 2]]
-        rf, rc = sparse_keys(wxyz, kf, kc[:, 3], ROTATION_TOLERANCE_DEG, is_quaternion=True)
+    for b, bone in enumerate(bones):
+        frames, controls = rot[b]
         for c in range(4):
-            curves.append(fcurve_keys(rotation_path(bone), c, bone, rf, wxyz[rf, c], rc, frame_offset))
-        n_keys += 4 * rf.shape[0]
-        if ch.location is not None:
-            lkf, lkc = track_keys(tracks.get(POSE_POSITION_BONE) if role == POSE_POSITION_BONE else None, T)
-            lkc = lkc.astype(float) / 127.0
-            source = matching_channels(ch.location, centre_location)
-            for c in range(3):
-                f, cv = sparse_keys(ch.location[:, c:c + 1], lkf, lkc[:, source[c]], LOCATION_TOLERANCE,
-                                    is_quaternion=False)
-                curves.append(fcurve_keys(location_path(bone), c, bone, f, ch.location[f, c], cv, frame_offset))
-                n_keys += f.shape[0]
+            curves.append(fcurve_keys(rotation_path(bone), c, bone, frames, rot_dense[b, frames, c], controls,
+                                      frame_offset))
+        n_keys += 4 * frames.shape[0]
+    for bone in bones:
+        location = channels[bone].location
+        if location is None:
+            continue
+        role = retarget.role_of[bone]
+        lkf, lkc = track_keys(tracks.get(POSE_POSITION_BONE) if role == POSE_POSITION_BONE else None, T)
+        source = matching_channels(location, centre_location)
+        loc = sparse_keys(location.T[:, :, None], [lkf] * 3, [lkc[:, source[c]].astype(float) / 127.0
+                                                              for c in range(3)],
+                          LOCATION_TOLERANCE, is_quaternion=False)
+        for c in range(3):
+            frames, controls = loc[c]
+            curves.append(fcurve_keys(location_path(bone), c, bone, frames, location[frames, c], controls,
+                                      frame_offset))
+            n_keys += frames.shape[0]
     return curves, n_keys

@@ -143,7 +143,7 @@ def _bake_all_frames(motion, path):
 
 
 def import_vmd(path, armature_obj=None, *, context=None, bone_map: BoneMap | None = None,
-               action_name: str | None = None, progress=None) -> ImportResult:
+               action_name: str | None = None, progress=None, timings: dict | None = None) -> ImportResult:
     """Import a VMD dance as a new action on ``armature_obj`` (a new standard armature when None).
 
     Args:
@@ -153,16 +153,20 @@ def import_vmd(path, armature_obj=None, *, context=None, bone_map: BoneMap | Non
         bone_map: role -> bone mapping (the object's stored / automatic mapping when None).
         action_name: the new action's name (the file's stem when None).
         progress: optional ``progress(fraction, message)``.
+        timings: optional dict; seconds spent are added under "read", "bake", "retarget",
+            "keys" and "write".
 
     Returns:
         :class:`ImportResult`.  Raises :class:`~..core.errors.UserInputError` (nothing changed)
         for an unreadable file or an armature whose bones do not map.
     """
     from ..core import vmd
+    from ..core.model import Laps
     from .properties import bone_map_for
 
     context = context or bpy.context
     progress = progress or (lambda f, m: None)
+    lap = Laps(timings)
     path = Path(path)
     progress(0.0, f"reading {path.name}")
     motion = vmd.read_vmd(path)
@@ -170,9 +174,11 @@ def import_vmd(path, armature_obj=None, *, context=None, bone_map: BoneMap | Non
     if armature_obj is not None:
         rig_map = bone_map or bone_map_for(armature_obj)
         rig_map.check(armature_obj.name)
+    lap("read")
     progress(0.1, "baking the motion (IK, folded bones)")
     tracks, pose, _baked = _bake_all_frames(motion, path)
     T = pose.shape[0]
+    lap("bake")
     progress(0.6, "converting to the armature")
     created = armature_obj is None
     if created:
@@ -181,12 +187,15 @@ def import_vmd(path, armature_obj=None, *, context=None, bone_map: BoneMap | Non
     try:
         retarget = Retarget(RigRest.from_object(armature_obj), rig_map)
         channels = retarget.solve_pose(pose)
+        lap("retarget")
         curves, n_keys = mmd_fcurves.track_fcurves(retarget, channels, tracks, pose[:, :3],
                                                    frame_offset=float(FRAME_OFFSET))
         curves += keyframes.ik_influence_curves(armature_obj, channels.keys(), float(FRAME_OFFSET))
+        lap("keys")
         progress(0.9, "writing keys")
         action = keyframes.write_action(armature_obj, action_name or path.stem, curves)
         keyframes.prepare_bones(armature_obj, channels.keys())   # after the keys: a failed write changes nothing
+        lap("write")
     except BaseException:
         if created:
             _remove_armature(armature_obj)

@@ -119,24 +119,29 @@ def _solve_parameter(x: np.ndarray, x1: np.ndarray, x2: np.ndarray, start: np.nd
 
 
 def _solve_masked(x, ax, bx, cx, s, lo, hi, active) -> np.ndarray:
-    """Newton with bisection for the samples ``active`` until step or bracket < 1e-12."""
-    for _ in range(_MAX_ITER):
-        if active.shape[0] == 0:
-            break
-        sa, xa = s[active], x[active]
-        a, b, c = ax[active], bx[active], cx[active]
-        f = ((a * sa + b) * sa + c) * sa - xa
-        lo_a = np.where(f < 0.0, sa, lo[active])
-        hi_a = np.where(f > 0.0, sa, hi[active])
-        d = (3.0 * a * sa + 2.0 * b) * sa + c
-        with np.errstate(divide="ignore", invalid="ignore"):
+    """Newton with bisection for the samples ``active`` until step or bracket < 1e-12
+    (on compacted copies, written back as each sample finishes)."""
+    sa, xa, a, b, c = s[active], x[active], ax[active], bx[active], cx[active]
+    lo_a, hi_a = lo[active], hi[active]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for _ in range(_MAX_ITER):
+            if active.shape[0] == 0:
+                break
+            f = ((a * sa + b) * sa + c) * sa - xa
+            lo_a = np.where(f < 0.0, sa, lo_a)
+            hi_a = np.where(f > 0.0, sa, hi_a)
+            d = (3.0 * a * sa + 2.0 * b) * sa + c
             newton = sa - f / d
-        ok = (d > 1e-12) & (newton > lo_a) & (newton < hi_a)
-        s_new = np.where(ok, newton, 0.5 * (lo_a + hi_a))
-        s_new = np.where(f == 0.0, sa, s_new)
-        s[active], lo[active], hi[active] = s_new, lo_a, hi_a
-        done = (f == 0.0) | (np.abs(s_new - sa) < _S_TOL) | (hi_a - lo_a < _S_TOL)
-        active = active[~done]
+            ok = (d > 1e-12) & (newton > lo_a) & (newton < hi_a)
+            s_new = np.where(ok, newton, 0.5 * (lo_a + hi_a))
+            s_new = np.where(f == 0.0, sa, s_new)
+            done = (f == 0.0) | (np.abs(s_new - sa) < _S_TOL) | (hi_a - lo_a < _S_TOL)
+            s[active[done]] = s_new[done]
+            keep = ~done
+            active, sa, xa, a, b, c = active[keep], s_new[keep], xa[keep], a[keep], b[keep], c[keep]
+            lo_a, hi_a = lo_a[keep], hi_a[keep]
+    if active.shape[0]:
+        s[active] = sa
     return s
 
 

@@ -33,7 +33,7 @@ import numpy as np
 from .curves import bezier_parameter
 
 __all__ = ["bezier_y", "bezier_dy", "fit_y_only", "chord_start", "fit_ease", "eased_by_problem", "fit_y_controls",
-           "nlerp_parameter", "slerp_parameter", "segment_samples", "nlerp_y_controls", "LINEAR_CONTROLS"]
+           "nlerp_parameter", "slerp_parameter", "segment_samples", "segment_parameters", "nlerp_y_controls", "LINEAR_CONTROLS"]
 
 #: MMD's linear curve (20, 20, 107, 107) in unit-square units.
 LINEAR_CONTROLS = np.array([20.0, 20.0, 107.0, 107.0]) / 127.0
@@ -279,17 +279,44 @@ def slerp_parameter(t: np.ndarray, theta: np.ndarray) -> np.ndarray:
     return np.where(small, t, np.arctan2(t * np.sin(p), 1.0 - t + t * np.cos(p)) / p)
 
 
-def segment_samples(lengths: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Every whole and half frame strictly inside segments of ``lengths (S,)`` frames (>= 1).
+def segment_samples(lengths: np.ndarray, steps: int = 2) -> tuple[np.ndarray, np.ndarray]:
+    """Samples strictly inside segments of ``lengths (S,)`` frames (>= 1): every whole and half
+    frame (``steps`` 2) or every whole frame (1).
 
-    Returns ``(segment (M,), u (M,))``: 2 L - 1 samples per segment, u = j / (2 L).
+    Returns ``(segment (M,), u (M,))``: steps L - 1 samples per segment, u = j / (steps L).
     """
     lengths = np.asarray(lengths, dtype=np.int64)
-    counts = 2 * lengths - 1
+    counts = steps * lengths - 1
     seg = np.repeat(np.arange(lengths.shape[0]), counts)
     first = np.repeat(np.cumsum(counts) - counts, counts)
     j = np.arange(seg.shape[0]) - first + 1
-    return seg, j / (2.0 * lengths[seg])
+    return seg, j / (float(steps) * lengths[seg])
+
+
+def segment_parameters(lengths: np.ndarray, x1: np.ndarray, x2: np.ndarray, steps: int = 2
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`segment_samples` with the curve parameter s solving ``Bx(s) = u`` at each sample,
+    for the x controls ``x1, x2 (S,)`` of each segment.  Segments sharing their x controls and
+    length (MMD curves repeat: most are the linear 20, 107) are solved once.
+
+    Returns ``(segment (M,), u (M,), s (M,))``.
+    """
+    lengths = np.asarray(lengths, dtype=np.int64)
+    S = lengths.shape[0]
+    if S == 0:
+        return np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros(0)
+    keys = np.stack([np.asarray(x1, dtype=float), np.asarray(x2, dtype=float), lengths.astype(float)], axis=-1)
+    uniq, inverse = np.unique(keys, axis=0, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    u_len = uniq[:, 2].astype(np.int64)
+    useg, uu = segment_samples(u_len, steps)
+    us = bezier_parameter(uu, uniq[useg, 0], uniq[useg, 1])
+    ucount = steps * u_len - 1
+    ufirst = np.cumsum(ucount) - ucount
+    seg, u = segment_samples(lengths, steps)
+    counts = steps * lengths - 1
+    local = np.arange(seg.shape[0]) - np.repeat(np.cumsum(counts) - counts, counts)
+    return seg, u, us[ufirst[inverse[seg]] + local]
 
 
 def nlerp_y_controls(lengths: np.ndarray, theta: np.ndarray, controls: np.ndarray
@@ -313,9 +340,8 @@ def nlerp_y_controls(lengths: np.ndarray, theta: np.ndarray, controls: np.ndarra
     S = controls.shape[0]
     if S == 0:
         return np.zeros((0, 2)), np.zeros(0)
-    seg, u = segment_samples(lengths)
+    seg, u, s = segment_parameters(lengths, controls[:, 0], controls[:, 2])
     c = controls[seg]
-    s = bezier_parameter(u, c[:, 0], c[:, 2])
     e = bezier_y(s, c[:, 1], c[:, 3])
     th = theta[seg]
     t = nlerp_parameter(e, th)

@@ -1,0 +1,105 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""mmd_tools (the peer add-on, in ../shared/tools) for side-by-side benchmarks and tests.
+
+Never bundled: :func:`load` puts ``../shared/tools`` on ``sys.path``, imports ``mmd_tools``
+and registers it, or returns None with the reason (no ../shared, or a package it needs,
+``opencc-python-reimplemented``, missing).  :func:`standard_model_pmx` writes the standard
+skeleton as a PMX model (our standard armature with MMD's leg and toe IK set as Blender IK
+constraints, converted and exported by mmd_tools), and :func:`import_model` imports such a
+file as mmd_tools does a user's model (armature with IK constraints, mesh, morphs).
+"""
+from __future__ import annotations
+
+import logging
+import os
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def tools_dir() -> Path | None:
+    """``../shared/tools`` beside the checkout (or $MACHINEDANCING_SHARED_TOOLS), if present."""
+    env = os.environ.get("MACHINEDANCING_SHARED_TOOLS")
+    path = Path(env) if env else ROOT.parent / "shared" / "tools"
+    return path if (path / "mmd_tools" / "__init__.py").is_file() else None
+
+
+def load():
+    """``(mmd_tools module, None)`` registered in this bpy, or ``(None, reason)``."""
+    folder = tools_dir()
+    if folder is None:
+        return None, "mmd_tools not found (../shared/tools is absent)"
+    try:
+        import opencc  # noqa: F401  (mmd_tools imports it at registration)
+    except ImportError:
+        return None, "mmd_tools needs opencc-python-reimplemented==0.1.7 (pip install it into the environment)"
+    if str(folder) not in sys.path:
+        sys.path.insert(0, str(folder))
+    logging.getLogger().setLevel(logging.WARNING)        # mmd_tools logs every step at INFO
+    import bpy
+    import mmd_tools
+
+    if not hasattr(bpy.ops.mmd_tools, "import_vmd") or not _registered():
+        mmd_tools.register()
+    return mmd_tools, None
+
+
+def _registered() -> bool:
+    import bpy
+
+    try:
+        return bpy.ops.mmd_tools.import_vmd.get_rna_type() is not None
+    except (AttributeError, KeyError):
+        return False
+
+
+def standard_model_pmx(path: Path) -> Path:
+    """Write the standard skeleton (with leg and toe IK) as a PMX through mmd_tools; returns ``path``.
+
+    Leaves an empty factory scene.
+    """
+    import bpy
+
+    from machinedancing.blender.armature import create_standard_armature
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    obj = create_standard_armature(with_mannequin=True)
+    for side in "左右":
+        knee = obj.pose.bones[side + "ひざ"].constraints.new("IK")
+        knee.target, knee.subtarget, knee.chain_count, knee.iterations = obj, side + "足ＩＫ", 2, 40
+        ankle = obj.pose.bones[side + "足首"].constraints.new("IK")
+        ankle.target, ankle.subtarget, ankle.chain_count, ankle.iterations = obj, side + "つま先ＩＫ", 1, 3
+    bpy.context.view_layer.objects.active = obj
+    obj.select_set(True)
+    bpy.ops.mmd_tools.convert_to_mmd_model()
+    bpy.ops.mmd_tools.export_pmx(filepath=str(path), scale=0.08)
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    return path
+
+
+def import_model(pmx: Path):
+    """Import a PMX as mmd_tools does (armature, mesh, morphs; IK as constraints); returns the
+    armature object, active and selected."""
+    import bpy
+
+    bpy.ops.mmd_tools.import_model(filepath=str(pmx), scale=0.08, types={"MESH", "ARMATURE", "MORPHS"})
+    arm = next(o for o in bpy.context.scene.objects if o.type == "ARMATURE")
+    make_active(arm)
+    return arm
+
+
+def make_active(obj) -> None:
+    import bpy
+
+    for o in bpy.context.view_layer.objects:
+        o.select_set(False)
+    bpy.context.view_layer.objects.active = obj
+    obj.select_set(True)
+
+
+def import_vmd(path: Path) -> None:
+    """mmd_tools' VMD import onto the active armature (scale 0.08, as its users import)."""
+    import bpy
+
+    bpy.ops.mmd_tools.import_vmd(filepath=str(path), scale=0.08)
