@@ -10,6 +10,8 @@ file as mmd_tools does a user's model (armature with IK constraints, mesh, morph
 """
 from __future__ import annotations
 
+import contextlib
+import io
 import logging
 import os
 import sys
@@ -36,22 +38,30 @@ def load():
         return None, "mmd_tools needs opencc-python-reimplemented==0.1.7 (pip install it into the environment)"
     if str(folder) not in sys.path:
         sys.path.insert(0, str(folder))
-    logging.getLogger().setLevel(logging.WARNING)        # mmd_tools logs every step at INFO
-    import bpy
     import mmd_tools
 
-    if not hasattr(bpy.ops.mmd_tools, "import_vmd") or not _registered():
-        mmd_tools.register()
+    if not _registered():
+        with quiet():
+            mmd_tools.register()
     return mmd_tools, None
+
+
+@contextlib.contextmanager
+def quiet():
+    """mmd_tools logs every step (INFO, DEBUG) and prints: silenced while it works."""
+    previous = logging.root.manager.disable
+    logging.disable(logging.WARNING)
+    try:
+        with contextlib.redirect_stdout(io.StringIO()):
+            yield
+    finally:
+        logging.disable(previous)
 
 
 def _registered() -> bool:
     import bpy
 
-    try:
-        return bpy.ops.mmd_tools.import_vmd.get_rna_type() is not None
-    except (AttributeError, KeyError):
-        return False
+    return "MMD_TOOLS_OT_import_vmd" in dir(bpy.types) or hasattr(bpy.types, "MMD_TOOLS_OT_import_vmd")
 
 
 def standard_model_pmx(path: Path) -> Path:
@@ -70,10 +80,10 @@ def standard_model_pmx(path: Path) -> Path:
         knee.target, knee.subtarget, knee.chain_count, knee.iterations = obj, side + "足ＩＫ", 2, 40
         ankle = obj.pose.bones[side + "足首"].constraints.new("IK")
         ankle.target, ankle.subtarget, ankle.chain_count, ankle.iterations = obj, side + "つま先ＩＫ", 1, 3
-    bpy.context.view_layer.objects.active = obj
-    obj.select_set(True)
-    bpy.ops.mmd_tools.convert_to_mmd_model()
-    bpy.ops.mmd_tools.export_pmx(filepath=str(path), scale=0.08)
+    make_active(obj)
+    with quiet():
+        bpy.ops.mmd_tools.convert_to_mmd_model()
+        bpy.ops.mmd_tools.export_pmx(filepath=str(path), scale=0.08)
     bpy.ops.wm.read_factory_settings(use_empty=True)
     return path
 
@@ -83,7 +93,8 @@ def import_model(pmx: Path):
     armature object, active and selected."""
     import bpy
 
-    bpy.ops.mmd_tools.import_model(filepath=str(pmx), scale=0.08, types={"MESH", "ARMATURE", "MORPHS"})
+    with quiet():
+        bpy.ops.mmd_tools.import_model(filepath=str(pmx), scale=0.08, types={"MESH", "ARMATURE", "MORPHS"})
     arm = next(o for o in bpy.context.scene.objects if o.type == "ARMATURE")
     make_active(arm)
     return arm
@@ -102,4 +113,5 @@ def import_vmd(path: Path) -> None:
     """mmd_tools' VMD import onto the active armature (scale 0.08, as its users import)."""
     import bpy
 
-    bpy.ops.mmd_tools.import_vmd(filepath=str(path), scale=0.08)
+    with quiet():
+        bpy.ops.mmd_tools.import_vmd(filepath=str(path), scale=0.08)

@@ -106,7 +106,7 @@ def _solve_parameter(x: np.ndarray, x1: np.ndarray, x2: np.ndarray, start: np.nd
             np.copyto(hi, s, where=f > 0.0)
             d = (3.0 * ax * s + 2.0 * bx) * s + cx
             s_new = s - f / d
-            bad = ~((d > 1e-12) & (s_new > lo) & (s_new < hi))        # NaN counts as bad
+            bad = ~((d > 1e-12) & (s_new >= lo) & (s_new <= hi))      # NaN counts as bad
             s_new[bad] = 0.5 * (lo[bad] + hi[bad])
             keep = done | (f == 0.0)
             s_new[keep] = s[keep]
@@ -132,7 +132,7 @@ def _solve_masked(x, ax, bx, cx, s, lo, hi, active) -> np.ndarray:
             hi_a = np.where(f > 0.0, sa, hi_a)
             d = (3.0 * a * sa + 2.0 * b) * sa + c
             newton = sa - f / d
-            ok = (d > 1e-12) & (newton > lo_a) & (newton < hi_a)
+            ok = (d > 1e-12) & (newton >= lo_a) & (newton <= hi_a)
             s_new = np.where(ok, newton, 0.5 * (lo_a + hi_a))
             s_new = np.where(f == 0.0, sa, s_new)
             done = (f == 0.0) | (np.abs(s_new - sa) < _S_TOL) | (hi_a - lo_a < _S_TOL)

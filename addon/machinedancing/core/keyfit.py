@@ -39,8 +39,8 @@ __all__ = ["bezier_y", "bezier_dy", "fit_y_only", "chord_start", "fit_ease", "ea
 LINEAR_CONTROLS = np.array([20.0, 20.0, 107.0, 107.0]) / 127.0
 _RIDGE = 1e-6          # pull of the y fit towards its prior (keeps 1-sample problems determined)
 _LM_ITERATIONS = 4    # Levenberg-Marquardt steps for every problem
-_LM_MORE = 6          # more for the problems near their tolerance
-_NEWTON_STEPS = 3      # warm-started steps of the inner Bx(s) = u solve per LM iteration
+_LM_MORE = 4          # more for the problems near their tolerance
+_NEWTON_STEPS = 2      # warm-started steps of the inner Bx(s) = u solve per LM iteration
 
 
 def bezier_y(s: np.ndarray, y1: np.ndarray, y2: np.ndarray) -> np.ndarray:

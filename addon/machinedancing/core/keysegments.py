@@ -102,6 +102,7 @@ class SegmentEvaluator:
         self.rot = (quat.make_continuous(quat.normalize(np.stack(rot_list)), axis=1)
                     if rot_list else np.zeros((0, self.T, 4)))
         self.loc = np.stack(loc_list) if loc_list else np.zeros((0, self.T, 3))
+        self.rot_flat = self.rot.reshape(-1, 4)           # track r's frame f at r * T + f
         self.tol = tolerance
         self.feasible: list = []          # (codes, curves, rot_err, loc_err) of every feasible segment met
         self.cos_half = float(np.cos(np.radians(tolerance.rotation_deg) / 2.0))
@@ -219,6 +220,12 @@ def evaluate(m: SegmentEvaluator, bone: np.ndarray, a: np.ndarray, c: np.ndarray
     return out
 
 
+def _badness(cos_half_error: np.ndarray, cos_half_tol: float) -> np.ndarray:
+    """About the angle error over the tolerance, from the cosines of their halves (sqrt(1 - cos)
+    is nearly proportional to the angle; used only to rank frames)."""
+    return np.sqrt(np.maximum(1.0 - cos_half_error, 0.0) / max(1.0 - cos_half_tol, 1e-300))
+
+
 def _rotation_part(m, bone, a, c, seg, frame, u, out, badness) -> None:
     rb = m.rot_of[bone]
     has = rb >= 0
@@ -240,9 +247,9 @@ def _rotation_part(m, bone, a, c, seg, frame, u, out, badness) -> None:
     slot = np.full(seg.max() + 1 if seg.shape[0] else 1, -1)
     slot[segs] = np.arange(segs.shape[0])
     k = slot[seg[sel]]                                    # row in segs of each sample
-    q = m.rot[rb[seg[sel]], frame[sel]]
-    A = np.sum(q * qa[k], axis=-1)
-    B = np.sum(q * w[k], axis=-1)
+    q = m.rot_flat[rb[seg[sel]] * m.T + frame[sel]]
+    A = np.einsum("ij,ij->i", q, qa[k])
+    B = np.einsum("ij,ij->i", q, w[k])
     r = np.hypot(A, B)
     alpha = np.arctan2(B, A)
     th = theta[k]
@@ -250,20 +257,20 @@ def _rotation_part(m, bone, a, c, seg, frame, u, out, badness) -> None:
     alpha = np.where(alpha > 0.5 * th + 0.5 * np.pi, alpha - np.pi, alpha)
     uu = u[sel]
     cos_half = m.cos_half
-    # the error of plain linear easing: where to split a segment that cannot be fitted
-    lin_cos = np.where(moving[k], r * np.cos(th * uu - alpha), np.abs(A))
-    lin_err = 2.0 * np.arccos(np.clip(lin_cos, -1.0, 1.0))
     tol = 2.0 * np.arccos(cos_half)
-    sample_bad = lin_err / tol
-    ok_sample = np.where(moving[k], r >= cos_half, np.abs(A) >= cos_half)
-    e = np.where(moving[k], alpha / np.where(th > 0, th, 1.0), uu)
-    band = np.where(ok_sample & moving[k], np.arccos(np.clip(cos_half / np.maximum(r, 1e-300), -1.0, 1.0))
-                    / np.where(th > 0, th, 1.0), 0.0)
-    ok_sample &= np.where(moving[k], _monotone_fits(e, band, k), True)
+    mk = moving[k]
+    # the error of plain linear easing (cos of half the angle): where to split a segment that
+    # cannot be fitted; the angle itself only per segment (arccos is monotone)
+    lin_cos = np.where(mk, r * np.cos(th * uu - alpha), np.abs(A))
+    sample_bad = _badness(lin_cos, cos_half)
+    ok_sample = np.where(mk, r, np.abs(A)) >= cos_half
+    safe_th = np.where(th > 0, th, 1.0)
+    e = np.where(mk, alpha / safe_th, uu)
+    band = np.where(ok_sample & mk, np.arccos(np.clip(cos_half / np.maximum(r, 1e-300), -1.0, 1.0)) / safe_th, 0.0)
+    ok_sample &= np.where(mk, _monotone_fits(e, band, k), True)
     starts = np.searchsorted(k, np.arange(segs.shape[0]))
     pre_ok = np.logical_and.reduceat(ok_sample, starts)
-    lin_worst = np.maximum.reduceat(lin_err, starts)
-    seg_err = lin_worst.copy()                            # holds and failures: the linear error
+    seg_err = 2.0 * np.arccos(np.clip(np.minimum.reduceat(lin_cos, starts), -1.0, 1.0))  # holds, failures
     fit = np.flatnonzero(pre_ok & moving)
     curves_r = np.broadcast_to(_LINEAR, (segs.shape[0], 4)).copy()
     if fit.shape[0]:
@@ -274,17 +281,16 @@ def _rotation_part(m, bone, a, c, seg, frame, u, out, badness) -> None:
         fstarts = np.searchsorted(prob, np.arange(fit.shape[0]))
         r_f, th_f, al_f = r[fs], th[fs], alpha[fs]
 
-        def errors(E):
-            return 2.0 * np.arccos(np.clip(r_f * np.cos(th_f * E - al_f), -1.0, 1.0))
+        def worst(E):             # each fitted segment's worst angle error (radians)
+            return 2.0 * np.arccos(np.clip(np.minimum.reduceat(r_f * np.cos(th_f * E - al_f), fstarts), -1.0, 1.0))
 
         weight = 1.0 / np.maximum(band[fs], 1e-6) ** 2
         # near the tolerance: a sum of squared band-relative errors of a few per sample
         near = NEAR_MISS ** 2 * np.diff(np.append(fstarts, fs.shape[0]))
         controls, E = _staged_fit(prob, uu[fs], e[fs], weight, fit.shape[0], np.arange(fit.shape[0]),
-                                  lambda E: np.maximum.reduceat(errors(E), fstarts) / tol, near)
-        err = errors(E)
-        seg_err[fit] = np.maximum.reduceat(err, fstarts)
-        sample_bad[fs] = err / tol
+                                  lambda E: worst(E) / tol, near)
+        seg_err[fit] = worst(E)
+        sample_bad[fs] = _badness(r_f * np.cos(th_f * E - al_f), cos_half)
         curves_r[fit] = np.round(controls * 127.0).astype(np.uint8)
     ok = np.where(moving, pre_ok & (seg_err <= tol * (1.0 + 1e-9)), pre_ok)
     if m.blender_rad is not None and np.any(ok & moving & (theta > m.blender_safe_theta)):
