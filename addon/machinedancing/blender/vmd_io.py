@@ -138,8 +138,8 @@ def _bake_all_frames(motion, path):
         raise VmdFormatError(f"its last bone key is at frame {last} ({last / 30.0 / 3600.0:.1f} h at 30 fps), "
                              f"longer than one import takes ({bake.MAX_SAMPLES} frames); cut the motion in MMD "
                              "or a VMD editor and import the parts", path=path, section="bone keys")
-    baked = bake.bake_motion(motion, frames=np.arange(last + 1, dtype=float))
-    return tracks, np.asarray(baked.pose, dtype=float), baked
+    pose = bake.bake_poses(motion, np.arange(last + 1, dtype=float), tracks=tracks)
+    return tracks, np.asarray(pose, dtype=float)
 
 
 def import_vmd(path, armature_obj=None, *, context=None, bone_map: BoneMap | None = None,
@@ -176,7 +176,7 @@ def import_vmd(path, armature_obj=None, *, context=None, bone_map: BoneMap | Non
         rig_map.check(armature_obj.name)
     lap("read")
     progress(0.1, "baking the motion (IK, folded bones)")
-    tracks, pose, _baked = _bake_all_frames(motion, path)
+    tracks, pose = _bake_all_frames(motion, path)
     T = pose.shape[0]
     lap("bake")
     progress(0.6, "converting to the armature")

@@ -306,12 +306,13 @@ def bake_motion(motion, *, fps: float = 30.0, frames=None, skeleton: Skeleton = 
                        fps=float(fps), frames=frames.copy())
 
 
-def bake_poses(motion, frames, *, skeleton: Skeleton = STANDARD) -> np.ndarray:
+def bake_poses(motion, frames, *, skeleton: Skeleton = STANDARD, tracks=None) -> np.ndarray:
     """The poses alone of :func:`bake_motion` at ``frames (T,)``: ``(T, 79) float32``, equal to
     ``bake_motion(motion, frames=frames).pose``, for any number of frames (no joints are kept,
-    so about 320 bytes per frame; the caller bounds T, e.g. by the windows of a dance)."""
+    so about 320 bytes per frame; the caller bounds T, e.g. by the windows of a dance).
+    ``tracks``: ``motion.bone_tracks()`` when the caller has it already."""
     frames = _checked_frames(frames)
-    chunks = _baked_chunks(motion, frames, skeleton)
+    chunks = _baked_chunks(motion, frames, skeleton, tracks)
     pose = np.empty((frames.shape[0], POSE_DIM), dtype=np.float32)
     for rows, chunk_pose, _ in chunks:
         pose[rows] = chunk_pose
@@ -325,7 +326,7 @@ def _checked_frames(frames) -> np.ndarray:
     return frames
 
 
-def _baked_chunks(motion, frames: np.ndarray, skeleton: Skeleton):
+def _baked_chunks(motion, frames: np.ndarray, skeleton: Skeleton, tracks=None):
     """Yield ``(rows, pose (t, 79) float64, joints (t, J, 3))`` for chunks of ``frames (T,)``.
 
     Chunks go in time order (``rows`` a slice when ``frames`` is sorted, else indices), so
@@ -333,7 +334,7 @@ def _baked_chunks(motion, frames: np.ndarray, skeleton: Skeleton):
     float64 array is needed.
     """
     rig = _rig_for(skeleton)
-    tracks = motion.bone_tracks()
+    tracks = motion.bone_tracks() if tracks is None else tracks
     rig_tracks = [tracks.get(n) for n in rig.rig.names]
     _check_key_values(motion, rig_tracks)
     ik_names = [c.ik_bone for c in skeleton.ik_chains]
