@@ -279,7 +279,8 @@ def fcurve_keys(data_path: str, index: int, group: str, frames: np.ndarray, valu
     """F-curve keys on scene frames ``frame_offset + frames`` with free bezier handles from
     ``controls (N, 4)`` (0..1 units; row i shapes the segment ending on key i), as mmd_tools turns
     VMD curves into handles: ``handle_right(i-1) = co(i-1) + (x1, y1) · Δ``,
-    ``handle_left(i) = co(i-1) + (x2, y2) · Δ``; straight segments are linear."""
+    ``handle_left(i) = co(i-1) + (x2, y2) · Δ``; straight segments are linear (and a curve with
+    no bezier segment gets Blender's own handles, which it never uses)."""
     n = frames.shape[0]
     f = frames.astype(float) + frame_offset
     v = values.astype(float)
@@ -296,6 +297,8 @@ def fcurve_keys(data_path: str, index: int, group: str, frames: np.ndarray, valu
         hl[1:, 1] = v[:-1] + c[:, 3] * dv
         straight = (c[:, 0] == c[:, 1]) & (c[:, 2] == c[:, 3])
         interp[:-1] = np.where(straight, keyframes.INTERPOLATION["LINEAR"], keyframes.INTERPOLATION["BEZIER"])
+    if np.all(interp == keyframes.INTERPOLATION["LINEAR"]):      # no handle is ever used: let Blender place them
+        return FCurveKeys(data_path, index, group, f, v, "LINEAR")
     return FCurveKeys(data_path, index, group, f, v, interp, hl, hr)
 
 

@@ -38,6 +38,9 @@ __all__ = ["bezier_y", "bezier_dy", "fit_y_only", "chord_start", "fit_ease", "ea
 #: MMD's linear curve (20, 20, 107, 107) in unit-square units.
 LINEAR_CONTROLS = np.array([20.0, 20.0, 107.0, 107.0]) / 127.0
 _RIDGE = 1e-6          # pull of the y fit towards its prior (keeps 1-sample problems determined)
+#: Blender handles of MMD rotation segments up to this many frames long are fitted at the half
+#: frames too (longer ones at every frame).
+HALF_FRAMES_UP_TO = 3
 _LM_ITERATIONS = 4    # Levenberg-Marquardt steps for every problem
 _LM_MORE = 4          # more for the problems near their tolerance
 _NEWTON_STEPS = 2      # warm-started steps of the inner Bx(s) = u solve per LM iteration
@@ -279,25 +282,26 @@ def slerp_parameter(t: np.ndarray, theta: np.ndarray) -> np.ndarray:
     return np.where(small, t, np.arctan2(t * np.sin(p), 1.0 - t + t * np.cos(p)) / p)
 
 
-def segment_samples(lengths: np.ndarray, steps: int = 2) -> tuple[np.ndarray, np.ndarray]:
+def segment_samples(lengths: np.ndarray, steps=2) -> tuple[np.ndarray, np.ndarray]:
     """Samples strictly inside segments of ``lengths (S,)`` frames (>= 1): every whole and half
-    frame (``steps`` 2) or every whole frame (1).
+    frame (``steps`` 2) or every whole frame (1); ``steps`` may differ per segment ``(S,)``.
 
     Returns ``(segment (M,), u (M,))``: steps L - 1 samples per segment, u = j / (steps L).
     """
     lengths = np.asarray(lengths, dtype=np.int64)
-    counts = steps * lengths - 1
+    per = np.broadcast_to(np.asarray(steps, dtype=np.int64), lengths.shape) * lengths
+    counts = per - 1
     seg = np.repeat(np.arange(lengths.shape[0]), counts)
     first = np.repeat(np.cumsum(counts) - counts, counts)
     j = np.arange(seg.shape[0]) - first + 1
-    return seg, j / (float(steps) * lengths[seg])
+    return seg, j / per[seg].astype(float)
 
 
-def segment_parameters(lengths: np.ndarray, x1: np.ndarray, x2: np.ndarray, steps: int = 2
+def segment_parameters(lengths: np.ndarray, x1: np.ndarray, x2: np.ndarray, steps=2
                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """:func:`segment_samples` with the curve parameter s solving ``Bx(s) = u`` at each sample,
-    for the x controls ``x1, x2 (S,)`` of each segment.  Segments sharing their x controls and
-    length (MMD curves repeat: most are the linear 20, 107) are solved once.
+    for the x controls ``x1, x2 (S,)`` of each segment.  Segments sharing their x controls, length
+    and steps (MMD curves repeat: most are the linear 20, 107) are solved once.
 
     Returns ``(segment (M,), u (M,), s (M,))``.
     """
@@ -305,13 +309,15 @@ def segment_parameters(lengths: np.ndarray, x1: np.ndarray, x2: np.ndarray, step
     S = lengths.shape[0]
     if S == 0:
         return np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros(0)
-    keys = np.stack([np.asarray(x1, dtype=float), np.asarray(x2, dtype=float), lengths.astype(float)], axis=-1)
+    steps = np.broadcast_to(np.asarray(steps, dtype=np.int64), lengths.shape)
+    keys = np.stack([np.asarray(x1, dtype=float), np.asarray(x2, dtype=float), lengths.astype(float),
+                     steps.astype(float)], axis=-1)
     uniq, inverse = np.unique(keys, axis=0, return_inverse=True)
     inverse = inverse.reshape(-1)
-    u_len = uniq[:, 2].astype(np.int64)
-    useg, uu = segment_samples(u_len, steps)
+    u_len, u_steps = uniq[:, 2].astype(np.int64), uniq[:, 3].astype(np.int64)
+    useg, uu = segment_samples(u_len, u_steps)
     us = bezier_parameter(uu, uniq[useg, 0], uniq[useg, 1])
-    ucount = steps * u_len - 1
+    ucount = u_steps * u_len - 1
     ufirst = np.cumsum(ucount) - ucount
     seg, u = segment_samples(lengths, steps)
     counts = steps * lengths - 1
@@ -331,16 +337,18 @@ def nlerp_y_controls(lengths: np.ndarray, theta: np.ndarray, controls: np.ndarra
 
     Returns:
         ``y (S, 2)``: y1, y2 with which a bezier F-curve having the MMD x controls follows
-        slerp's rotation best (least squares at every whole and half frame inside), and
-        ``worst (S,)``: the largest rotation angle (radians) between the two playbacks at those
-        samples.
+        slerp's rotation best (least squares at every frame inside, and every half frame of
+        segments up to :data:`HALF_FRAMES_UP_TO` frames long, where the whole frames are too few),
+        and ``worst (S,)``: the largest rotation angle (radians) between the two playbacks there.
     """
     controls = np.asarray(controls, dtype=float)
     theta = np.asarray(theta, dtype=float)
     S = controls.shape[0]
     if S == 0:
         return np.zeros((0, 2)), np.zeros(0)
-    seg, u, s = segment_parameters(lengths, controls[:, 0], controls[:, 2])
+    lengths = np.asarray(lengths, dtype=np.int64)
+    steps = np.where(lengths <= HALF_FRAMES_UP_TO, 2, 1)
+    seg, u, s = segment_parameters(lengths, controls[:, 0], controls[:, 2], steps)
     c = controls[seg]
     e = bezier_y(s, c[:, 1], c[:, 3])
     th = theta[seg]
