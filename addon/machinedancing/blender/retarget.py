@@ -49,6 +49,19 @@ from .armature import (MMD_TO_METRES, blender_to_mmd_positions, blender_to_mmd_q
                        standard_rest_directions_blender)
 
 
+def _hierarchy_levels() -> list[np.ndarray]:
+    """The standard bones grouped by depth (roots first): each level's parents are in earlier ones."""
+    depth = np.zeros(STANDARD.num_bones, dtype=int)
+    for j in range(STANDARD.num_bones):
+        p = STANDARD.parents[j]
+        depth[j] = 0 if p < 0 else depth[p] + 1
+    return [np.flatnonzero(depth == d) for d in range(depth.max() + 1)]
+
+
+_LEVELS = _hierarchy_levels()
+_POSE_ROTATION_INDEX = np.array([STANDARD.index(n) for n in POSE_ROTATION_BONES])
+
+
 class BoneMappingError(UserInputError):
     """An armature whose bones cannot be matched to the standard MMD humanoid."""
 
@@ -409,8 +422,48 @@ class Retarget:
                 pose_head[p] + quat.rotate(rel, rig.rest_head[i] - rig.rest_head[p]))
 
     # ---- MMD -> rig
+    def _solve_plan(self):
+        """Constants of :meth:`solve`, for all mapped bones at once (computed on first use).
+
+        Walking the rig parents first, every needed bone's pose orientation is
+        ``q[anchor] ⊗ C`` with ``anchor`` its nearest mapped ancestor-or-self (the bones
+        between rest) and C constant.  A mapped bone i's orientation is
+        ``q_i = G ⊗ W_src ⊗ G⁻¹ ⊗ align ⊗ rest_i`` and its basis ``D⁻¹ ⊗ q[anchor of parent]⁻¹
+        ⊗ q_i`` with ``D = C_parent ⊗ rest_parent⁻¹ ⊗ rest_i`` (rest_i alone for a root).
+        """
+        if getattr(self, "_plan", None) is not None:
+            return self._plan
+        rig = self.rig
+        ident = quat.identity()
+        anchor, const = {}, {}
+        mapped, src, post, parent_anchor, d_inv = [], [], [], [], []
+        for i in self.order:
+            name = rig.names[i]
+            p = rig.parents[i]
+            if p < 0:
+                p_anchor, d = -1, rig.rest_rot[i]
+            else:
+                p_anchor = anchor[p]
+                d = quat.multiply(quat.multiply(const[p], quat.conjugate(rig.rest_rot[p])), rig.rest_rot[i])
+            role = self.role_of.get(name)
+            if role is None:
+                anchor[i], const[i] = p_anchor, d
+                continue
+            anchor[i], const[i] = len(mapped), ident
+            mapped.append(i)
+            src.append(STANDARD.index(self.source_role[role]))
+            post.append(quat.multiply(quat.multiply(self._g_inv, self.align[name]), rig.rest_rot[i]))
+            parent_anchor.append(p_anchor)
+            d_inv.append(quat.conjugate(d))
+        self._plan = (np.array(mapped, dtype=int), np.array(src, dtype=int), np.array(post).reshape(-1, 4),
+                      np.array(parent_anchor, dtype=int), np.array(d_inv).reshape(-1, 4), anchor, const)
+        return self._plan
+
     def solve(self, world_rot_mmd: np.ndarray, heads_mmd: np.ndarray) -> dict[str, BoneChannels]:
         """Local channels of every mapped bone from MMD world rotations and joint heads.
+
+        All mapped bones at once (see :meth:`_solve_plan`); the translation bone's location
+        from its chain's heads.
 
         Args:
             world_rot_mmd: (T, J, 4) world rotations of the standard bones (MMD frame; rest = identity).
@@ -421,38 +474,74 @@ class Retarget:
         """
         rig = self.rig
         T = world_rot_mmd.shape[0]
-        world_b = mmd_to_blender_quaternions(world_rot_mmd)  # (T, J, 4), Blender world frame
-        pose_rot = {}
-        pose_head = {}
+        mapped, src, post, parent_anchor, d_inv, anchor, const = self._solve_plan()
+        world_b = mmd_to_blender_quaternions(world_rot_mmd[:, src])           # (T, n, 4), Blender world
+        q = quat.multiply(quat.multiply(self._g, world_b), post)              # pose orientations (T, n, 4)
+        q_parent = np.where((parent_anchor >= 0)[None, :, None], q[:, np.maximum(parent_anchor, 0)],
+                            quat.identity())
+        basis = quat.multiply(d_inv, quat.multiply(quat.conjugate(q_parent), q))
+        basis = quat.make_continuous(quat.normalize(basis), axis=0)
         out: dict[str, BoneChannels] = {}
-        for i in self.order:
+        for k, i in enumerate(mapped):
             name = rig.names[i]
-            c_rot, c_trans = self._chain(i, pose_rot, pose_head, T)
-            r_i = rig.rest_rot[i]
-            role = self.role_of.get(name)
-            if role is None:
-                pose_rot[i], pose_head[i] = c_rot, c_trans
-                continue
-            src = STANDARD.index(self.source_role[role])
-            delta_arm = quat.multiply(quat.multiply(self._g, world_b[:, src]), self._g_inv)
-            q = quat.multiply(quat.multiply(delta_arm, self.align[name]), r_i)
-            basis = quat.normalize(quat.multiply(quat.conjugate(c_rot), q))
-            loc = None
-            head = c_trans
-            if name == self.translation_bone:
-                j = STANDARD.index(self.translation_role)
-                d_mmd = heads_mmd[:, j] - STANDARD.rest_heads[j]
-                d_arm = quat.rotate(self._g, mmd_to_blender_positions(d_mmd, self.scale)) / rig.object_scale
-                head = rig.rest_head[i] + d_arm
-                loc = quat.rotate(quat.conjugate(c_rot), head - c_trans)
-            pose_rot[i], pose_head[i] = q, head
-            out[name] = BoneChannels(quat.make_continuous(basis, axis=0), loc)
+            loc = self._translation(i, q, anchor, const, heads_mmd, T) if name == self.translation_bone else None
+            out[name] = BoneChannels(basis[:, k], loc)
         return out
 
+    def _translation(self, i: int, q: np.ndarray, anchor: dict, const: dict, heads_mmd: np.ndarray,
+                     T: int) -> np.ndarray:
+        """(T, 3) ``location`` of the translation bone i: where the MMD centre puts its head."""
+        rig = self.rig
+        chain = []
+        j = i
+        while j >= 0:
+            chain.append(j)
+            j = rig.parents[j]
+        pose_rot, pose_head = {}, {}
+        for j in reversed(chain):              # heads down the chain (the bones' own rotations from q)
+            c_rot, c_trans = self._chain(j, pose_rot, pose_head, T)
+            a = anchor[j]
+            pose_rot[j] = np.broadcast_to(const[j], (T, 4)) if a < 0 else quat.multiply(q[:, a], const[j])
+            pose_head[j] = c_trans
+        j = STANDARD.index(self.translation_role)
+        d_mmd = heads_mmd[:, j] - STANDARD.rest_heads[j]
+        d_arm = quat.rotate(self._g, mmd_to_blender_positions(d_mmd, self.scale)) / rig.object_scale
+        head = rig.rest_head[i] + d_arm
+        return quat.rotate(quat.conjugate(c_rot), head - c_trans)
+
     def solve_pose(self, pose: np.ndarray) -> dict[str, BoneChannels]:
-        """Local channels from 79-d poses ``(T, 79)`` (see :meth:`solve`)."""
-        rot, trans = STANDARD.pose_to_local(pose)
-        heads, world = STANDARD.forward_kinematics(rot, trans)
+        """Local channels from 79-d poses ``(T, 79)`` (see :meth:`solve`).
+
+        The standard skeleton's world rotations are composed a hierarchy level at a time;
+        only the translation role's head is walked (the one head :meth:`solve` reads).
+        """
+        pose = np.asarray(pose, dtype=float)
+        T = pose.shape[0]
+        J = STANDARD.num_bones
+        local = quat.identity((T, J))
+        local[:, _POSE_ROTATION_INDEX] = quat.normalize(pose[:, 3:].reshape(T, len(POSE_ROTATION_BONES), 4))
+        world = np.empty((T, J, 4))
+        for level in _LEVELS:
+            parents = STANDARD.parents[level]
+            roots = parents < 0
+            world[:, level[roots]] = local[:, level[roots]]
+            inner = level[~roots]
+            if inner.shape[0]:
+                world[:, inner] = quat.multiply(world[:, STANDARD.parents[inner]], local[:, inner])
+        heads = np.zeros((T, J, 3))
+        j = STANDARD.index(self.translation_role)
+        chain = []
+        while j >= 0:
+            chain.append(j)
+            j = STANDARD.parents[j]
+        offsets = STANDARD.offsets()
+        centre = STANDARD.index(POSE_POSITION_BONE)
+        head = None
+        for j in reversed(chain):          # MMD's rule: p_j = p_parent + R_parent (offset_j + t_j)
+            off = offsets[j] + (pose[:, :3] if j == centre else 0.0)
+            p = STANDARD.parents[j]
+            head = np.broadcast_to(off, (T, 3)).copy() if p < 0 else head + quat.rotate(world[:, p], off)
+            heads[:, j] = head
         return self.solve(world, heads)
 
     # ---- rig -> MMD
