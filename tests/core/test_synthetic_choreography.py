@@ -136,7 +136,9 @@ def test_cli_trains_and_generates_end_to_end(data, tmp_path):
     assert proc.returncode == 0, proc.stderr
     motion = vmd.read_vmd(tmp_path / "new.vmd")
     y, sr = audio.load_audio(d / "new.wav")
-    assert len(motion.bone_tracks()["左腕"]) == int(np.floor(len(y) / sr * 30)) + 1
+    arm = motion.bone_tracks()["左腕"]          # reduced keys spanning the song, frame 0 to its end
+    assert arm.frames[0] == 0 and arm.frames[-1] == int(np.floor(len(y) / sr * 30))
+    assert len(arm) < 0.3 * (arm.frames[-1] + 1)
 
 
 def test_training_from_a_folder_of_dances_and_same_named_songs(tmp_path):
