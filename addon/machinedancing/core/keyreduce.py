@@ -117,23 +117,18 @@ def _snap(split: np.ndarray, a: np.ndarray, c: np.ndarray, preferred: np.ndarray
     return out
 
 
-class _Keys:
-    """Key frames of every track (a list of sorted int arrays) and segment bookkeeping."""
-
-    def __init__(self, frames: list):
-        self.frames = frames
-
-    def segments(self):
-        bone = np.concatenate([np.full(max(f.shape[0] - 1, 0), b) for b, f in enumerate(self.frames)])
-        a = np.concatenate([f[:-1] for f in self.frames])
-        c = np.concatenate([f[1:] for f in self.frames])
-        return bone.astype(np.int64), a.astype(np.int64), c.astype(np.int64)
+def _segments_of(keys: list) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The segments ``(track, a, c)`` ``(S,)`` each between consecutive keys of every track."""
+    bone = np.concatenate([np.full(max(f.shape[0] - 1, 0), b) for b, f in enumerate(keys)])
+    a = np.concatenate([f[:-1] for f in keys])
+    c = np.concatenate([f[1:] for f in keys])
+    return bone.astype(np.int64), a.astype(np.int64), c.astype(np.int64)
 
 
 def _top_down(m: SegmentEvaluator, keys: list, preferred) -> list:
     """Split infeasible segments until all are feasible; returns the tracks' key frames."""
     done = [[] for _ in keys]
-    bone, a, c = _Keys(keys).segments()
+    bone, a, c = _segments_of(keys)
     while bone.shape[0]:
         ev = evaluate(m, bone, a, c)
         good = ev.ok
@@ -311,7 +306,7 @@ def _hold_if_still(m: SegmentEvaluator, b: int, f: np.ndarray) -> np.ndarray:
 def _finish(m, tracks, frames, fps, preferred, tolerance) -> ReducedKeys:
     curves = []
     rot_worst = loc_worst = 0.0
-    bone, a, c = _Keys(frames).segments()
+    bone, a, c = _segments_of(frames)
     seg_curves = np.zeros((0, 4, 4), dtype=np.uint8)
     if bone.shape[0]:
         seg_curves, rot_err, loc_err = m.recall(bone, a, c)
