@@ -300,29 +300,43 @@ def segment_samples(lengths: np.ndarray, steps=2) -> tuple[np.ndarray, np.ndarra
 def segment_parameters(lengths: np.ndarray, x1: np.ndarray, x2: np.ndarray, steps=2
                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """:func:`segment_samples` with the curve parameter s solving ``Bx(s) = u`` at each sample,
-    for the x controls ``x1, x2 (S,)`` of each segment.  Segments sharing their x controls, length
-    and steps (MMD curves repeat: most are the linear 20, 107) are solved once.
+    for the x controls ``x1, x2 (S,)`` of each segment.  Segments whose x controls are MMD bytes
+    (multiples of 1/127) and that share them, their length and steps (MMD curves repeat: most
+    are the linear 20, 107) are solved once.
 
     Returns ``(segment (M,), u (M,), s (M,))``.
     """
     lengths = np.asarray(lengths, dtype=np.int64)
-    S = lengths.shape[0]
-    if S == 0:
-        return np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros(0)
+    x1 = np.asarray(x1, dtype=float)
+    x2 = np.asarray(x2, dtype=float)
     steps = np.broadcast_to(np.asarray(steps, dtype=np.int64), lengths.shape)
-    keys = np.stack([np.asarray(x1, dtype=float), np.asarray(x2, dtype=float), lengths.astype(float),
-                     steps.astype(float)], axis=-1)
-    uniq, inverse = np.unique(keys, axis=0, return_inverse=True)
-    inverse = inverse.reshape(-1)
-    u_len, u_steps = uniq[:, 2].astype(np.int64), uniq[:, 3].astype(np.int64)
-    useg, uu = segment_samples(u_len, u_steps)
-    us = bezier_parameter(uu, uniq[useg, 0], uniq[useg, 1])
-    ucount = u_steps * u_len - 1
-    ufirst = np.cumsum(ucount) - ucount
     seg, u = segment_samples(lengths, steps)
+    s = np.empty_like(u)
+    b1, b2 = np.rint(x1 * 127.0), np.rint(x2 * 127.0)
+    on_grid = (b1 / 127.0 == x1) & (b2 / 127.0 == x2)
     counts = steps * lengths - 1
-    local = np.arange(seg.shape[0]) - np.repeat(np.cumsum(counts) - counts, counts)
-    return seg, u, us[ufirst[inverse[seg]] + local]
+    first = np.cumsum(counts) - counts
+    local = np.arange(seg.shape[0]) - first[seg]
+    if np.any(on_grid):
+        code = ((b1.astype(np.int64) * 128 + b2.astype(np.int64)) * 4 + steps) * (1 << 32) + lengths
+        code = np.where(on_grid, code, -1)
+        uniq, pick, inverse = np.unique(code, return_index=True, return_inverse=True)
+        keep = uniq >= 0
+        rep = pick[keep]                                          # one segment per distinct curve
+        useg, uu = segment_samples(lengths[rep], steps[rep])
+        us = bezier_parameter(uu, x1[rep][useg], x2[rep][useg])
+        ufirst = np.cumsum(counts[rep]) - counts[rep]
+        slot = np.full(uniq.shape[0], -1)
+        slot[np.flatnonzero(keep)] = np.arange(rep.shape[0])
+        row = slot[inverse.reshape(-1)][seg]
+        grid_sample = row >= 0
+        s[grid_sample] = us[ufirst[row[grid_sample]] + local[grid_sample]]
+    else:
+        grid_sample = np.zeros(seg.shape[0], dtype=bool)
+    rest = ~grid_sample
+    if np.any(rest):
+        s[rest] = bezier_parameter(u[rest], x1[seg[rest]], x2[seg[rest]])
+    return seg, u, s
 
 
 def nlerp_y_controls(lengths: np.ndarray, theta: np.ndarray, controls: np.ndarray
