@@ -85,6 +85,14 @@ def bench_keyframe_writing() -> dict[str, float]:
         keyframes.write_action(obj, "bench keys", curves)
         best_keys = min(best_keys, time.perf_counter() - t0)
     n_keys = sum(len(c.frames) for c in curves)
+    best_reduced = float("inf")
+    for _ in range(2):
+        _fresh_scene()
+        obj = create_standard_armature(with_mannequin=False)
+        t0 = time.perf_counter()
+        action = keyframes.write_pose_keyframes(obj, pose, frame_start=1, density="REDUCED", action_name="bench")
+        best_reduced = min(best_reduced, time.perf_counter() - t0)
+    reduced_keys = sum(len(fc.keyframe_points) for fc in keyframes.action_fcurves(action, obj))
     _fresh_scene()
     obj = create_standard_armature(with_mannequin=False)
     slice_channels = retarget.solve_pose(pose[:SLICE_FRAMES])
@@ -98,6 +106,8 @@ def bench_keyframe_writing() -> dict[str, float]:
         "foreach_set: key writing only (s)": best_keys,
         f"keyframe_insert: measured on {SLICE_FRAMES} frames, scaled to 3 min (s)": t_insert,
         "speed-up of foreach_set over keyframe_insert (key writing, x)": t_insert / best_keys,
+        "reduced keys: write_pose_keyframes incl. reduction + retarget (s)": best_reduced,
+        "  keys written (reduced, all curves)": float(reduced_keys),
     }
 
 
@@ -114,8 +124,8 @@ def _wavefile() -> Path | None:
 def bench_vmd_import_export() -> dict[str, float]:
     """Seconds to import wavefile_v2.vmd (2,810 frames) onto a new standard armature, and to export it.
 
-    Import = read + core bake (IK, folded bones) + retarget + keys; mmd_tools takes about 1.8 s
-    for this file.  The core's share (read + bake) is given too.
+    Import = read + core bake (IK, folded bones) + retarget + keys (against mmd_tools in the same
+    process: bench_import.py).  The core's share (read + bake) is given too.
     """
     from machinedancing.blender import vmd_io
     from machinedancing.core import bake, vmd
