@@ -83,7 +83,8 @@ def standard_model_pmx(path: Path) -> Path:
     make_active(obj)
     with quiet():
         bpy.ops.mmd_tools.convert_to_mmd_model()
-        bpy.ops.mmd_tools.export_pmx(filepath=str(path), scale=0.08)
+        # export's scale multiplies Blender's metres: 12.5 writes MMD units (import divides by 12.5 again)
+        bpy.ops.mmd_tools.export_pmx(filepath=str(path), scale=1.0 / 0.08)
     bpy.ops.wm.read_factory_settings(use_empty=True)
     return path
 

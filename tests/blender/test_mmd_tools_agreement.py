@@ -1,0 +1,53 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Our VMD import against mmd_tools (../shared/tools), onto the same mmd_tools-imported model:
+the same body where both solve the same thing (skips when mmd_tools or ../shared is absent)."""
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import bpy
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT))
+
+from benchmarks import mmd_tools_peer  # noqa: E402
+from machinedancing.blender import vmd_io  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def peer(addon, tmp_path_factory):
+    module, why = mmd_tools_peer.load()
+    if module is None:
+        pytest.skip(why)
+    return mmd_tools_peer.standard_model_pmx(tmp_path_factory.mktemp("pmx") / "standard.pmx")
+
+
+def _heads(obj, names, frames):
+    out = []
+    for f in frames:
+        bpy.context.scene.frame_set(f)
+        mw = obj.matrix_world
+        out.append([tuple(mw @ obj.pose.bones[n].head) for n in names])
+    return np.array(out)
+
+
+def test_import_agrees_with_mmd_tools_on_its_model(scene, shared_mmd, peer):
+    path = shared_mmd / "wavefile_v2.vmd"
+    frames = list(range(1, 2800, 37))
+    theirs = mmd_tools_peer.import_model(peer)
+    mmd_tools_peer.import_vmd(path)
+    names = ["首", "頭", "足首.L", "足首.R", "ひじ.L", "ひじ.R", "手首.L", "手首.R"]
+    a = _heads(theirs, names, frames)
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    ours = mmd_tools_peer.import_model(peer)
+    vmd_io.import_vmd(path, ours)
+    b = _heads(ours, names, frames)
+    d = np.linalg.norm(a - b, axis=-1)                   # metres
+    # head and ankles (the IK goals): within 1 mm at every frame
+    assert d[:, :4].max() < 1e-3, d[:, :4].max()
+    # arms: within 1 mm at most frames, 1 cm at all.  mmd_tools gives a long turn the VMD's handles
+    # on each quaternion component, which strays from MMD's slerp by millimetres at the hands; ours
+    # follows the core's bake (MMD's playback) within 1 mm (test_vmd_io)
+    assert np.median(d[:, 4:]) < 1e-3 and np.mean(d[:, 4:] < 1e-3) > 0.8 and d[:, 4:].max() < 1e-2
