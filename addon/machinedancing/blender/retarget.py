@@ -49,19 +49,6 @@ from .armature import (MMD_TO_METRES, blender_to_mmd_positions, blender_to_mmd_q
                        standard_rest_directions_blender)
 
 
-def _hierarchy_levels() -> list[np.ndarray]:
-    """The standard bones grouped by depth (roots first): each level's parents are in earlier ones."""
-    depth = np.zeros(STANDARD.num_bones, dtype=int)
-    for j in range(STANDARD.num_bones):
-        p = STANDARD.parents[j]
-        depth[j] = 0 if p < 0 else depth[p] + 1
-    return [np.flatnonzero(depth == d) for d in range(depth.max() + 1)]
-
-
-_LEVELS = _hierarchy_levels()
-_POSE_ROTATION_INDEX = np.array([STANDARD.index(n) for n in POSE_ROTATION_BONES])
-
-
 class BoneMappingError(UserInputError):
     """An armature whose bones cannot be matched to the standard MMD humanoid."""
 
@@ -422,6 +409,15 @@ class Retarget:
                 pose_head[p] + quat.rotate(rel, rig.rest_head[i] - rig.rest_head[p]))
 
     # ---- MMD -> rig
+    @staticmethod
+    def _standard_levels() -> list[np.ndarray]:
+        """The standard bones grouped by depth (roots first): each level's parents are in earlier ones."""
+        depth = np.zeros(STANDARD.num_bones, dtype=int)
+        for j in range(STANDARD.num_bones):
+            p = STANDARD.parents[j]
+            depth[j] = 0 if p < 0 else depth[p] + 1
+        return [np.flatnonzero(depth == d) for d in range(depth.max() + 1)]
+
     def _solve_plan(self):
         """Constants of :meth:`solve`, for all mapped bones at once (computed on first use).
 
@@ -519,9 +515,10 @@ class Retarget:
         T = pose.shape[0]
         J = STANDARD.num_bones
         local = quat.identity((T, J))
-        local[:, _POSE_ROTATION_INDEX] = quat.normalize(pose[:, 3:].reshape(T, len(POSE_ROTATION_BONES), 4))
+        rotated = [STANDARD.index(n) for n in POSE_ROTATION_BONES]
+        local[:, rotated] = quat.normalize(pose[:, 3:].reshape(T, len(POSE_ROTATION_BONES), 4))
         world = np.empty((T, J, 4))
-        for level in _LEVELS:
+        for level in self._standard_levels():
             parents = STANDARD.parents[level]
             roots = parents < 0
             world[:, level[roots]] = local[:, level[roots]]
