@@ -5,8 +5,7 @@
 - :func:`generate_dance` — a song → :class:`~.model.GeneratedDance` (poses at
   i / fps from the song's time 0);
 - :func:`dance_to_vmd` / :func:`write_dance_vmd` — a generated dance as a VMD
-  that plays in MMD (FK keys for the 20 pose bones, reduced to sparse bezier keys
-  unless every frame is asked for, IK off, frame 0 = song time 0);
+  that plays in MMD (FK keys for the 20 pose bones, IK off, frame 0 = song time 0);
 - :func:`write_dance_npz` — the poses and their beat grid as a ``.npz``.
 
 Nothing here prints: progress goes through ``progress(fraction 0..1, message)``.
