@@ -16,7 +16,7 @@ import time
 from pathlib import Path
 
 from benchmarks.common import shared_dance_path
-from benchmarks.mmd_tools_peer import import_model, import_vmd, load, make_active, standard_model_pmx
+from benchmarks.mmd_tools_peer import import_model, import_vmd, load, make_active, standard_model_pmx, unload
 
 DANCES = ("wavefile_v2.vmd", "suki_yuki_maji_magic.vmd")
 REPEAT = 3
@@ -77,4 +77,5 @@ def bench_vmd_import_vs_mmd_tools() -> dict[str, float]:
                 if target == "standard":
                     for phase, seconds in phases.items():
                         figures[f"  {path.stem}, ours: {phase} (s)"] = seconds
+    unload()
     return figures

@@ -29,9 +29,13 @@ def tools_dir() -> Path | None:
 
 def load():
     """``(mmd_tools module, None)`` registered in this bpy, or ``(None, reason)``."""
+    import bpy
+
     folder = tools_dir()
     if folder is None:
         return None, "mmd_tools not found (../shared/tools is absent)"
+    if bpy.app.version < (4, 4, 0):
+        return None, "mmd_tools is run on Blender 4.4+ only (registered in the bpy 4.2 module it crashes it at exit)"
     try:
         import opencc  # noqa: F401  (mmd_tools imports it at registration)
     except ImportError:
@@ -43,7 +47,21 @@ def load():
     if not _registered():
         with quiet():
             mmd_tools.register()
+        _registered_here.append(mmd_tools)
     return mmd_tools, None
+
+
+#: mmd_tools when this module registered it (bpy 4.2 crashes at exit with add-on classes still
+#: registered: call :func:`unload` when done).
+_registered_here: list = []
+
+
+def unload() -> None:
+    """Unregister mmd_tools if :func:`load` registered it."""
+    while _registered_here:
+        module = _registered_here.pop()
+        with quiet(), contextlib.suppress(Exception):
+            module.unregister()
 
 
 @contextlib.contextmanager

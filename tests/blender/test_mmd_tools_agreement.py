@@ -21,7 +21,8 @@ def peer(addon, tmp_path_factory):
     module, why = mmd_tools_peer.load()
     if module is None:
         pytest.skip(why)
-    return mmd_tools_peer.standard_model_pmx(tmp_path_factory.mktemp("pmx") / "standard.pmx")
+    yield mmd_tools_peer.standard_model_pmx(tmp_path_factory.mktemp("pmx") / "standard.pmx")
+    mmd_tools_peer.unload()
 
 
 def _heads(obj, names, frames):
