@@ -1,0 +1,372 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""MMD keys as Blender F-curves: sparse keys whose bezier handles play MMD's curves.
+
+Given a bone's dense channel values (what MMD plays, at every frame, in the
+rig's own channels) and the frames and bezier curves of its MMD track,
+:func:`sparse_keys` keeps a key on each VMD key and turns each VMD curve into
+free F-curve handles as mmd_tools makes them (``handle_right(k-1) = co(k-1) +
+(x1, y1) · Δ``, ``handle_left(k) = co(k-1) + (x2, y2) · Δ``), checked against
+the dense values at every frame:
+
+- MMD slerps a rotation with the eased parameter, Blender interpolates the four
+  quaternion components one by one (then normalises).  Both give the same
+  rotation when the components follow ``t = nlerp_parameter(e, θ)``, so the y
+  handles of each rotation segment are refitted to that
+  (:func:`.core.keyfit.nlerp_y_controls`), keeping MMD's x handles (the timing);
+- a segment one bezier still cannot follow within the tolerance (a long turn)
+  is halved at its middle frame, the easing kept exactly (de Casteljau), up to
+  :data:`MAX_SPLITS` times; motion that is not the bone's own track (folded
+  centre chain or twist bones, IK-driven legs) gets a key per frame where it
+  differs.
+
+:func:`track_fcurves` does that for every bone of a retargeted motion: VMD
+import, and Generate Dance with reduced keys (whose segments the core's key
+reduction already chose short enough for Blender, so nothing is split).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..core.curves import bezier_parameter
+from ..core.keyfit import bezier_y, nlerp_parameter, nlerp_y_controls, segment_parameters
+from ..core.skeleton import POSE_POSITION_BONE
+from . import keyframes
+from .keyframes import FCurveKeys, location_path, rotation_path
+
+#: Largest angle (degrees) between a bone's sparse F-curve rotation and the dense one.
+ROTATION_TOLERANCE_DEG = 0.005
+#: Largest location difference (Blender units) between a sparse F-curve and the dense values.
+LOCATION_TOLERANCE = 1e-5
+#: Times a segment the F-curves miss is halved (keeping its easing) before it gets a key per frame.
+MAX_SPLITS = 4
+LINEAR_CURVE = np.array([20, 20, 107, 107], dtype=np.uint8)
+LINEAR_CONTROLS = LINEAR_CURVE / 127.0
+
+
+def _segment_errors(dense, key_frames, controls, segs, is_quaternion) -> np.ndarray:
+    """Worst error (S,) of the F-curves of segments ``segs`` (segment k runs from key k-1 to key k)
+    against ``dense (T, C)`` at every frame inside: degrees for quaternions (w, x, y, z), the
+    largest component difference otherwise."""
+    out = np.zeros(segs.shape[0])
+    f0, f1 = key_frames[segs - 1], key_frames[segs]
+    c = controls[segs]
+    row, u, s = segment_parameters(f1 - f0, c[:, 0], c[:, 2], steps=1)
+    if row.shape[0] == 0:
+        return out
+    frame = f0[row] + np.rint(u * (f1 - f0)[row]).astype(np.int64)
+    t = bezier_y(s, c[row, 1], c[row, 3])
+    v0, v1 = dense[f0][row], dense[f1][row]
+    pred = v0 + t[:, None] * (v1 - v0)
+    if is_quaternion:
+        pred /= np.linalg.norm(pred, axis=-1, keepdims=True)
+        err = np.degrees(2.0 * np.arccos(np.clip(np.abs(np.sum(pred * dense[frame], axis=-1)), 0.0, 1.0)))
+    else:
+        err = np.max(np.abs(pred - dense[frame]), axis=-1)
+    np.maximum.at(out, row, err)
+    return out
+
+
+def _middle_misses(dense, key_frames, controls, segs, tolerance, is_quaternion) -> np.ndarray:
+    """(S,) whether MMD's own playback of each segment misses ``dense`` at its middle frame by
+    more than 20 tolerances (far more than Blender's interpolation can differ from it)."""
+    f0, f1 = key_frames[segs - 1], key_frames[segs]
+    mid = (f0 + f1) // 2
+    inside = mid > f0
+    u = (mid - f0) / np.maximum(f1 - f0, 1)
+    c = controls[segs]
+    e = bezier_y(bezier_parameter(u, c[:, 0], c[:, 2]), c[:, 1], c[:, 3])
+    v0, v1 = dense[f0], dense[f1]
+    if is_quaternion:
+        dot = np.sum(v0 * v1, axis=-1)
+        v1 = np.where(dot[:, None] < 0, -v1, v1)
+        theta = np.arccos(np.clip(np.abs(dot), 0.0, 1.0))
+        t = nlerp_parameter(e, theta)
+    else:
+        t = e
+    pred = v0 + t[:, None] * (v1 - v0)
+    return inside & (_distance_rows(pred, dense[mid], is_quaternion) > 20.0 * tolerance)
+
+
+def _distance_rows(a: np.ndarray, b: np.ndarray, is_quaternion: bool) -> np.ndarray:
+    if is_quaternion:
+        a = a / np.linalg.norm(a, axis=-1, keepdims=True)
+        return np.degrees(2.0 * np.arccos(np.clip(np.abs(np.sum(a * b, axis=-1)), 0.0, 1.0)))
+    return np.max(np.abs(a - b), axis=-1)
+
+
+def _blender_controls(dense, key_frames, controls, is_quaternion, segs=None, previous=None) -> np.ndarray:
+    """F-curve controls (K, 4) from MMD controls: rotation y handles refitted to Blender's nlerp.
+
+    Only segments ``segs`` are refitted when given; the others keep ``previous`` (K, 4).
+    """
+    out = np.asarray(controls, dtype=float).copy() if previous is None else previous.copy()
+    if not is_quaternion or key_frames.shape[0] < 2:
+        return out
+    segs = np.arange(1, key_frames.shape[0]) if segs is None else segs
+    q0, q1 = dense[key_frames[segs - 1]], dense[key_frames[segs]]
+    theta = np.arccos(np.clip(np.abs(np.sum(q0 * q1, axis=-1)), 0.0, 1.0))
+    c = np.asarray(controls, dtype=float)[segs]
+    y, _ = nlerp_y_controls(key_frames[segs] - key_frames[segs - 1], theta, c)
+    out[segs] = c
+    out[segs, 1], out[segs, 3] = y[:, 0], y[:, 1]
+    return out
+
+
+def _split_segments(key_frames: np.ndarray, controls: np.ndarray, segments: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """Split segments (k-1, k] at their middle frame, keeping MMD's easing exactly (de Casteljau).
+
+    Args:
+        key_frames: (K,) int key frames; controls: (K, 4) MMD-eased controls (0..1 units);
+        segments: (S,) indices k of segments at least two frames long.
+
+    Returns:
+        key frames (K + S,) and controls (K + S, 4) with a key in the middle of each segment.
+    """
+    k = segments
+    f0, f1 = key_frames[k - 1], key_frames[k]
+    fm = (f0 + f1) // 2
+    u = (fm - f0) / (f1 - f0)
+    x1, y1, x2, y2 = (controls[k, i] for i in range(4))
+    t = bezier_parameter(u.astype(float), x1, x2)[:, None]
+
+    def lerp(a, b):
+        return a + t * (b - a)
+
+    p1, p2 = np.stack([x1, y1], -1), np.stack([x2, y2], -1)
+    p0, p3 = np.zeros_like(p1), np.ones_like(p1)
+    p01, p12, p23 = lerp(p0, p1), lerp(p1, p2), lerp(p2, p3)
+    p012, p123 = lerp(p01, p12), lerp(p12, p23)
+    m = lerp(p012, p123)
+
+    def unit(a, b, lo, hi):  # control points a, b of a piece from lo to hi, in its own unit square
+        span = hi - lo                       # (S, 2); the frame span is never 0
+        safe = np.where(np.abs(span) > 1e-12, span, 1.0)
+        ca, cb = (a - lo) / safe, (b - lo) / safe
+        out = np.stack([ca[:, 0], ca[:, 1], cb[:, 0], cb[:, 1]], -1)
+        flat = np.abs(span[:, 1]) <= 1e-12   # the value does not change over this piece: take linear
+        out[flat, 1], out[flat, 3] = out[flat, 0], out[flat, 2]
+        return out
+
+    left = unit(p01, p012, p0, m)
+    right = unit(p123, p23, m, p3)
+    frames = np.concatenate([key_frames, fm])
+    ctrl = controls.copy()
+    ctrl[k] = right
+    ctrl = np.concatenate([ctrl, left])
+    order = np.argsort(frames, kind="stable")
+    return frames[order], ctrl[order]
+
+
+def merged_curves(key_frames: np.ndarray, curves: np.ndarray, out_frames: np.ndarray,
+                   linear=None) -> np.ndarray:
+    """Curves of ``out_frames`` (a superset of ``key_frames``): an original segment keeps its
+    curve, a segment cut by added keys is linear.  ``curves (K, ...)``, returns ``(N, ...)``."""
+    linear = LINEAR_CURVE if linear is None else linear
+    pos = np.searchsorted(key_frames, out_frames)
+    original = (pos < key_frames.shape[0]) & (key_frames[np.minimum(pos, key_frames.shape[0] - 1)] == out_frames)
+    out = np.empty((out_frames.shape[0],) + curves.shape[1:], dtype=curves.dtype)
+    out[...] = linear
+    i = np.flatnonzero(original)
+    k = pos[i]
+    # the segment ending on original key k survives when the previous written key is key k-1
+    keep = (i > 0) & (k > 0)
+    keep[keep] &= out_frames[i[keep] - 1] == key_frames[k[keep] - 1]
+    out[i[keep]] = curves[k[keep]]
+    return out
+
+
+def sparse_keys(dense: np.ndarray, key_frames: list, controls: list, tolerance: float,
+                *, is_quaternion: bool) -> list:
+    """Key frames and F-curve controls for G channel groups that reproduce ``dense``.
+
+    Args:
+        dense: (G, T, C) values at frames 0..T-1 of each group (quaternions w, x, y, z,
+            sign-continuous).
+        key_frames: G arrays (K_g,) of candidate key frames (the MMD track's keys) within
+            0..T-1, increasing.
+        controls: G arrays (K_g, 4): the MMD curve on each candidate key, 0..1 units (bytes / 127).
+        tolerance: degrees for quaternions (compared normalised, as Blender shows them),
+            else the largest difference per component.
+        is_quaternion: whether ``dense`` holds quaternions.
+
+    Returns:
+        G pairs ``(frames (N,) int, controls (N, 4))`` of the keys to write (row i shapes the
+        segment ending on key i; linear where keyed every frame).  The groups' segments are
+        checked in one batch; only groups with misses are worked on one by one.
+    """
+    G, T = dense.shape[:2]
+    groups = [_candidates(dense[g], key_frames[g], controls[g], tolerance, is_quaternion) for g in range(G)]
+    live = [g for g in range(G) if groups[g] is not None]
+    out: list = [(np.array([0], dtype=np.int64), LINEAR_CONTROLS[None].copy()) for _ in range(G)]
+    if not live:
+        return out
+    # every group at once, on frames numbered g * T + f (no segment crosses from one group to the next)
+    flat = dense.reshape(G * T, -1)
+    kf = np.concatenate([groups[g][0] + g * T for g in live])
+    ctrl = np.concatenate([groups[g][1] for g in live])
+    owner = np.repeat(np.array(live), [groups[g][0].shape[0] for g in live])
+    segs = np.flatnonzero(owner[1:] == owner[:-1]) + 1
+    # a group whose segments mostly miss at their middle frames plays motion that is not its
+    # track's (IK, folded bones): keyed every frame, with no further work
+    keys_of = np.bincount(owner, minlength=G)
+    middle_miss = _middle_misses(flat, kf, ctrl, segs, tolerance, is_quaternion)
+    foreign = (keys_of > 8) & (np.bincount(owner[segs[middle_miss]], minlength=G) > 0.5 * (keys_of - 1))
+    dense_segs = segs[foreign[owner[segs]]]
+    segs = segs[~foreign[owner[segs]]]
+    eff = _blender_controls(flat, kf, ctrl, is_quaternion, segs, ctrl)
+    bad = segs[_segment_errors(flat, kf, eff, segs, is_quaternion) > tolerance]
+    for _ in range(MAX_SPLITS):
+        splittable = bad[kf[bad] - kf[bad - 1] >= 2]
+        if splittable.shape[0] == 0:
+            break
+        mids = (kf[splittable - 1] + kf[splittable]) // 2
+        old_kf, old_eff = kf, eff
+        kf, ctrl = _split_segments(kf, ctrl, splittable)
+        owner = np.insert(owner, np.searchsorted(old_kf, mids), owner[splittable])
+        dense_segs = np.searchsorted(kf, old_kf[dense_segs])
+        # only the pieces of the split segments change (and can miss now)
+        segs = 1 + np.flatnonzero(np.isin(kf[1:], mids) | np.isin(kf[:-1], mids))
+        eff = ctrl.copy()
+        kept = np.flatnonzero(~np.isin(np.arange(kf.shape[0]), segs))
+        eff[kept] = old_eff[np.searchsorted(old_kf, kf[kept])]
+        eff = _blender_controls(flat, kf, ctrl, is_quaternion, segs, eff)
+        bad = segs[_segment_errors(flat, kf, eff, segs, is_quaternion) > tolerance]
+    dense_segs = np.union1d(dense_segs, bad).astype(np.int64)
+    if dense_segs.shape[0]:
+        lengths = kf[dense_segs] - kf[dense_segs - 1]
+        first = np.repeat(kf[dense_segs - 1], lengths + 1)
+        steps = np.arange(first.shape[0]) - np.repeat(np.cumsum(lengths + 1) - (lengths + 1), lengths + 1)
+        new = np.union1d(kf, first + steps).astype(np.int64)
+        eff = merged_curves(kf, eff, new, LINEAR_CONTROLS)
+        kf = new
+    group = kf // T
+    for g in live:
+        rows = group == g
+        out[g] = (kf[rows] - g * T, eff[rows])
+    return out
+
+
+def _candidates(dense, key_frames, controls, tolerance, is_quaternion):
+    """The candidate keys and MMD controls of one group ``(kf, ctrl)``, the ends added where the
+    F-curve's hold before its first / after its last key misses; None for a group that holds still."""
+    T = dense.shape[0]
+    if np.all(_distance(dense, dense[0], is_quaternion) <= tolerance):      # one key holds it
+        return None
+    kf = np.asarray(key_frames, dtype=np.int64)
+    ctrl = np.asarray(controls, dtype=float)
+    first, last = int(kf[0]), int(kf[-1])
+    ends = []
+    if first > 0 and np.any(_distance(dense[:first], dense[first], is_quaternion) > tolerance):
+        ends.append(0)
+    if last < T - 1 and np.any(_distance(dense[last + 1:], dense[last], is_quaternion) > tolerance):
+        ends.append(T - 1)
+    if ends:
+        new = np.union1d(kf, ends)
+        ctrl = merged_curves(kf, ctrl, new, LINEAR_CONTROLS)
+        kf = new
+    return kf, ctrl
+
+
+def _distance(values: np.ndarray, ref: np.ndarray, is_quaternion: bool) -> np.ndarray:
+    if is_quaternion:
+        return np.degrees(2.0 * np.arccos(np.clip(np.abs(values @ ref), 0.0, 1.0)))
+    return np.max(np.abs(values - ref), axis=-1)
+
+
+def fcurve_keys(data_path: str, index: int, group: str, frames: np.ndarray, values: np.ndarray,
+                controls: np.ndarray, frame_offset: float) -> FCurveKeys:
+    """F-curve keys on scene frames ``frame_offset + frames`` with free bezier handles from
+    ``controls (N, 4)`` (0..1 units; row i shapes the segment ending on key i), as mmd_tools turns
+    VMD curves into handles: ``handle_right(i-1) = co(i-1) + (x1, y1) · Δ``,
+    ``handle_left(i) = co(i-1) + (x2, y2) · Δ``; straight segments are linear (and a curve with
+    no bezier segment gets Blender's own handles, which it never uses)."""
+    n = frames.shape[0]
+    f = frames.astype(float) + frame_offset
+    v = values.astype(float)
+    hl = np.stack([f - 1.0, v], axis=-1)
+    hr = np.stack([f + 1.0, v], axis=-1)
+    interp = np.full(n, keyframes.INTERPOLATION["LINEAR"], dtype=np.int32)
+    if n > 1:
+        df = f[1:] - f[:-1]
+        dv = v[1:] - v[:-1]
+        c = controls[1:]
+        hr[:-1, 0] = f[:-1] + c[:, 0] * df
+        hr[:-1, 1] = v[:-1] + c[:, 1] * dv
+        hl[1:, 0] = f[:-1] + c[:, 2] * df
+        hl[1:, 1] = v[:-1] + c[:, 3] * dv
+        straight = (c[:, 0] == c[:, 1]) & (c[:, 2] == c[:, 3])
+        interp[:-1] = np.where(straight, keyframes.INTERPOLATION["LINEAR"], keyframes.INTERPOLATION["BEZIER"])
+    if np.all(interp == keyframes.INTERPOLATION["LINEAR"]):      # no handle is ever used: let Blender place them
+        return FCurveKeys(data_path, index, group, f, v, "LINEAR")
+    return FCurveKeys(data_path, index, group, f, v, interp, hl, hr)
+
+
+def track_keys(track, T: int) -> tuple[np.ndarray, np.ndarray]:
+    """Candidate key frames (K,) within 0..T-1 and their curves (K, 4, 4) of a VMD track (or [0])."""
+    if track is None or len(track) == 0:
+        return np.array([0]), np.broadcast_to(LINEAR_CURVE, (1, 4, 4)).copy()
+    frames = np.asarray(track.frames, dtype=np.int64)
+    keep = (frames >= 0) & (frames < T)
+    frames, curves = frames[keep], np.asarray(track.interpolation)[keep]
+    if frames.shape[0] == 0:
+        return np.array([0]), np.broadcast_to(LINEAR_CURVE, (1, 4, 4)).copy()
+    return frames, curves
+
+
+def matching_channels(a: np.ndarray, b: np.ndarray | None) -> list[int]:
+    """For each channel of ``a (T, 3)``, the channel of ``b (T, 3)`` that moves with it most."""
+    if b is None:
+        return [0, 1, 2]
+    a = a - a.mean(axis=0)
+    b = b - b.mean(axis=0)
+    cov = np.abs(a.T @ b)   # (3, 3)
+    return [int(np.argmax(cov[m])) if np.any(cov[m] > 0) else m for m in range(3)]
+
+
+def track_fcurves(retarget, channels: dict, tracks: dict, centre_location: np.ndarray, *,
+                  frame_offset: float) -> tuple[list, int]:
+    """F-curve keys of a retargeted motion: each bone keyed where its role's MMD track is.
+
+    Args:
+        retarget: the :class:`.retarget.Retarget` that made ``channels``.
+        channels: rig bone -> :class:`.retarget.BoneChannels` at frames 0..T-1 (what MMD plays).
+        tracks: role -> :class:`..core.vmd.BoneTrack` whose keys and curves to keep.
+        centre_location: (T, 3) the MMD centre position (which MMD channel drives which rig one).
+        frame_offset: scene frame of frame 0.
+
+    Returns:
+        (F-curve keys, number of keys written).
+    """
+    bones = list(channels)
+    if not bones:
+        return [], 0
+    T = channels[bones[0]].rotation.shape[0]
+    rot_dense = np.stack([channels[b].rotation[:, [3, 0, 1, 2]] for b in bones])
+    cand = [track_keys(tracks.get(retarget.role_of[b]), T) for b in bones]
+    rot = sparse_keys(rot_dense, [kf for kf, _ in cand], [kc[:, 3].astype(float) / 127.0 for _, kc in cand],
+                      ROTATION_TOLERANCE_DEG, is_quaternion=True)
+    curves: list[FCurveKeys] = []
+    n_keys = 0
+    for b, bone in enumerate(bones):
+        frames, controls = rot[b]
+        for c in range(4):
+            curves.append(fcurve_keys(rotation_path(bone), c, bone, frames, rot_dense[b, frames, c], controls,
+                                      frame_offset))
+        n_keys += 4 * frames.shape[0]
+    for bone in bones:
+        location = channels[bone].location
+        if location is None:
+            continue
+        role = retarget.role_of[bone]
+        lkf, lkc = track_keys(tracks.get(POSE_POSITION_BONE) if role == POSE_POSITION_BONE else None, T)
+        source = matching_channels(location, centre_location)
+        loc = sparse_keys(location.T[:, :, None], [lkf] * 3, [lkc[:, source[c]].astype(float) / 127.0
+                                                              for c in range(3)],
+                          LOCATION_TOLERANCE, is_quaternion=False)
+        for c in range(3):
+            frames, controls = loc[c]
+            curves.append(fcurve_keys(location_path(bone), c, bone, frames, location[frames, c], controls,
+                                      frame_offset))
+            n_keys += frames.shape[0]
+    return curves, n_keys
