@@ -219,9 +219,16 @@ permission. The terms are also stored in the model file (`python -m machinedanci
 
 > {model.data_terms}
 
-The CMU salsa captures (`../shared/data/mocap`, free for research and commercial use) are
-**not** in this model: see *Motion capture* in `docs/ARCHITECTURE.md` for the figures with and
-without them.
+The CMU salsa captures (`../shared/data/mocap`, 28 takes, free for research and commercial
+use) are **not** in this model. Trained with them (this manifest plus the 28 takes of
+`training/manifest_salsa.toml`, measured 2026-12-17): 843 windows, K = 590 (117 generated),
+**129 s** of training (the target is < 60 s); energy kept by the vocabularies of two or more
+0.60 (without: 0.63), by the generated ones 0.58; on the whole songs above the dance moves at
+1.32 / 1.30 / 1.43 / 1.35 / 1.00 / 1.03 / 1.06× the six MMD dances' mean (armygeddon, chaos_god,
+internal_degeneration, mutilated_mime, WAVEFILE, 100 and 150 BPM; three outside 0.7–1.3×: salsa
+is danced faster, and raises the speed the dance is kept to), beat ratios 0.82–2.07 (without:
+0.75–1.62), no copies. More material, but a slower, less coherent model that strays from MMD
+dances' speed: salsa stays out until its windows can be weighed against the MMD ones.
 
 ## Limitations
 

@@ -20,9 +20,24 @@ def _max_rotation_error_deg(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.degrees(np.max(errs)))
 
 
-def test_convert_writes_fk_keys_with_ik_off_that_play_back_as_the_capture(capture_file, tmp_path, capsys):
-    out = tmp_path / "take.vmd"
+def test_convert_writes_reduced_fk_keys_with_ik_off_that_play_back_as_the_capture(capture_file, tmp_path, capsys):
+    out = tmp_path / "reduced.vmd"
     assert cli.main(["convert", str(capture_file), "-o", str(out)]) == 0
+    assert "reduced within 1° and 0.02 units" in capsys.readouterr().out
+    motion = vmd.read_vmd(out)
+    duration = 74 / 60
+    frames = np.arange(int(np.floor(duration * 30 + 1e-9)) + 1)
+    assert sum(len(t.frames) for t in motion.bone_tracks().values()) < 20 * len(frames)
+    baked = bake.bake_motion(motion, frames=frames.astype(float))
+    expected = load_capture(capture_file).poses_at(frames / 30.0)
+    assert _max_rotation_error_deg(np.asarray(baked.pose, float), expected) < 1.0 + 1e-3
+    assert np.max(np.abs(baked.pose[:, :3] - expected[:, :3])) < 0.02 + 1e-4
+
+
+def test_convert_every_frame_writes_fk_keys_with_ik_off_that_play_back_as_the_capture(capture_file, tmp_path,
+                                                                                       capsys):
+    out = tmp_path / "take.vmd"
+    assert cli.main(["convert", str(capture_file), "-o", str(out), "--every-frame"]) == 0
     assert "wrote" in capsys.readouterr().out
     motion = vmd.read_vmd(out)
     tracks = motion.bone_tracks()
@@ -40,7 +55,7 @@ def test_convert_writes_fk_keys_with_ik_off_that_play_back_as_the_capture(captur
 
 def test_convert_at_another_rate_and_bake_of_a_bvh(capture_file, tmp_path):
     out = tmp_path / "take15.vmd"
-    assert cli.main(["convert", str(capture_file), "-o", str(out), "--fps", "15"]) == 0
+    assert cli.main(["convert", str(capture_file), "-o", str(out), "--fps", "15", "--every-frame"]) == 0
     assert vmd.read_vmd(out).bone_tracks()["頭"].frames.shape[0] == 38   # resampled to VMD frames 0..37
     npz = tmp_path / "take.npz"
     assert cli.main(["bake", str(capture_file), "-o", str(npz), "--fps", "24"]) == 0

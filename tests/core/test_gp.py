@@ -21,11 +21,7 @@ THETAS = [
 ]
 
 
-@pytest.fixture(autouse=True)
-def _one_blas_thread():
-    """Small matrices: one BLAS thread (much faster when other work shares the 2 cores)."""
-    with gp.single_threaded_blas():
-        yield
+pytestmark = pytest.mark.usefixtures("one_blas_thread")
 
 
 def _cluster(rng, m, d, noise=0.3):

@@ -11,11 +11,7 @@ S = 48
 GRID = -0.5 + (np.arange(S) + 0.5) / 32.0      # windows.GRID_T
 
 
-@pytest.fixture(autouse=True)
-def _one_blas_thread():
-    """Small matrices: one BLAS thread (much faster when other work shares the 2 cores)."""
-    with gp.single_threaded_blas():
-        yield
+pytestmark = pytest.mark.usefixtures("one_blas_thread")
 
 
 def ari(a, b) -> float:

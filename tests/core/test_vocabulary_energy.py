@@ -4,18 +4,16 @@ import numpy as np
 import pytest
 
 from machinedancing.core import energy, gp, vocabulary
+from machinedancing.core.windows import GRID_T
 from machinedancing.core.vocabulary_energy import (MIN_ENERGY_KEPT, enforce_energy_kept, mean_energy_kept,
                                                    posterior_energy_kept, register_members, shift_windows,
                                                    split_by_motion)
 
-S = 48
-GRID = -0.5 + (np.arange(S) + 0.5) / 32.0      # windows.GRID_T
+GRID = GRID_T
+S = GRID.size
 
 
-@pytest.fixture(autouse=True)
-def _one_blas_thread():
-    with gp.single_threaded_blas():
-        yield
+pytestmark = pytest.mark.usefixtures("one_blas_thread")
 
 
 def _move(rng, d, accents=3.0, offset=None):
@@ -72,7 +70,7 @@ def test_enforce_splits_until_every_cluster_keeps_its_energy():
     for k in np.unique(new):
         members = shift_windows(windows[new == k], shifts[new == k])
         assert np.unique(truth[new == k]).size == 1                  # every part is one move
-        assert posterior_energy_kept(members, GRID, thetas[k]) >= MIN_ENERGY_KEPT
+        assert posterior_energy_kept(members, GRID, thetas[k], danced=windows[new == k]) >= MIN_ENERGY_KEPT
 
 
 def test_a_window_that_fits_no_vocabulary_does_not_fall_into_a_noise_cluster():
@@ -95,7 +93,7 @@ def test_a_window_that_fits_no_vocabulary_does_not_fall_into_a_noise_cluster():
         idx = np.flatnonzero(vocab.labels == k)
         if idx.size >= 2:
             members = shift_windows(windows[idx], vocab.shifts[idx])
-            assert posterior_energy_kept(members, GRID, vocab.thetas[k]) >= MIN_ENERGY_KEPT
+            assert posterior_energy_kept(members, GRID, vocab.thetas[k], danced=windows[idx]) >= MIN_ENERGY_KEPT
 
 
 def test_without_the_bound_a_noise_cluster_would_take_them():

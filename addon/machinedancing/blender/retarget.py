@@ -47,7 +47,7 @@ from ..core.bone_map import (FAMILIES, FAMILY_LABELS, OPTIONAL_ROLES, REQUIRED_R
                              BoneMappingError, auto_map)
 from ..core.retarget import (BODY_FRAME_ROLES, body_rotation, pose_from_world_rotations, pose_to_world,
                              rest_alignment, standard_leg_length)
-from ..core.skeleton import POSE_POSITION_BONE, STANDARD
+from ..core.skeleton import POSE_POSITION_BONE, POSE_ROTATION_BONES, STANDARD
 from .armature import (MMD_TO_METRES, blender_to_mmd_positions, blender_to_mmd_quaternions,
                        mmd_to_blender_positions, mmd_to_blender_quaternions,
                        standard_rest_directions_blender)

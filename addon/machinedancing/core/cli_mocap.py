@@ -2,6 +2,7 @@
 """Motion capture commands: ``convert`` (BVH -> VMD) and the BVH side of ``bake``.
 
     python -m machinedancing convert IN.bvh -o OUT.vmd [--fps 30] [--map MAP.toml]
+                                     [--every-frame | --rotation-tolerance DEG --position-tolerance UNITS]
 
 Bad input is one line on stderr and exit code 2 (the dispatcher in :mod:`.cli`);
 outputs are written through a temporary file and a rename.
@@ -29,6 +30,9 @@ def add_commands(subparsers) -> None:
     convert.add_argument("--fps", type=float, default=30.0,
                          help="samples per second taken from the capture (default 30: one per VMD frame)")
     convert.add_argument("--map", default=None, metavar="MAP.toml", help=JOINT_MAP_HELP)
+    from .cli_model import add_key_arguments
+    add_key_arguments(convert, "By default the VMD has sparse bezier keys that play back within the "
+                               "tolerances below at every frame.")
     convert.set_defaults(run=run_convert)
 
 
@@ -62,12 +66,17 @@ def run_convert(args) -> int:
     from .fileio import check_output_path
     from .pipeline import capture_dance, write_dance_vmd
 
+    from .cli_model import key_tolerance
+
     check_fps(args.fps)
+    tolerance = key_tolerance(args.rotation_tolerance, args.position_tolerance)
     check_output_path(args.output, option="-o", example="dance.vmd")
     dance = capture_dance(args.input, fps=args.fps, joint_map=args.map)
-    write_dance_vmd(dance, args.output)
+    write_dance_vmd(dance, args.output, every_frame=args.every_frame, tolerance=tolerance)
+    keys = ("every frame" if args.every_frame else
+            f"reduced within {tolerance.rotation_deg:g}° and {tolerance.position:g} units")
     print(f"wrote {args.output}: {dance.pose.shape[0]} poses at {args.fps:g} fps "
-          f"({dance.duration:.1f} s), FK keys for 20 bones, IK off")
+          f"({dance.duration:.1f} s), FK keys for 20 bones ({keys}), IK off")
     return 0
 
 

@@ -52,15 +52,9 @@ def add_commands(subparsers) -> None:
     gen.add_argument("--variation", type=float, default=0.0, metavar="F",
                      help="0 = the most likely motion (default); > 0 adds F x a random posterior "
                           "deviation (try 0.5-1)")
-    keys = gen.add_argument_group("keys", "By default the VMD has sparse bezier keys (like a hand-made "
-                                           "dance; keys prefer beats and half-beats) that play back within "
-                                           "the tolerances below at every frame.")
-    keys.add_argument("--every-frame", action="store_true",
-                      help="key every frame on every bone instead (linear, 30 keys per bone per second)")
-    keys.add_argument("--rotation-tolerance", type=float, default=1.0, metavar="DEG",
-                      help="largest rotation error of any bone, degrees (default 1; larger: sparser keys)")
-    keys.add_argument("--position-tolerance", type=float, default=0.02, metavar="UNITS",
-                      help="largest error of the centre's position, MMD units (default 0.02, 1.6 mm)")
+    add_key_arguments(gen, "By default the VMD has sparse bezier keys (like a hand-made dance; keys "
+                           "prefer beats and half-beats) that play back within the tolerances below at "
+                           "every frame.")
     gen.add_argument("--npz", default=None, metavar="OUT.npz",
                      help="also write the poses (T x 79), times, bars, vocabularies and beats as .npz")
     gen.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
@@ -166,6 +160,17 @@ def run_generate(args) -> int:
           + (", every frame)" if args.every_frame else
              f", within {tolerance.rotation_deg:g}° and {tolerance.position:g} units)"))
     return 0
+
+
+def add_key_arguments(parser, description: str) -> None:
+    """The ``keys`` options of a command that writes a dance as a VMD (``generate``, ``convert``)."""
+    keys = parser.add_argument_group("keys", description)
+    keys.add_argument("--every-frame", action="store_true",
+                      help="key every frame on every bone instead (linear, 30 keys per bone per second)")
+    keys.add_argument("--rotation-tolerance", type=float, default=1.0, metavar="DEG",
+                      help="largest rotation error of any bone, degrees (default 1; larger: sparser keys)")
+    keys.add_argument("--position-tolerance", type=float, default=0.02, metavar="UNITS",
+                      help="largest error of the centre's position, MMD units (default 0.02, 1.6 mm)")
 
 
 def key_tolerance(rotation_deg: float, position: float):

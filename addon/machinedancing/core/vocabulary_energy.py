@@ -88,10 +88,13 @@ def register_members(members, *, max_shift: int = MAX_SHIFT_SAMPLES) -> tuple[np
     return moved[shifts + max_shift, np.arange(m)], shifts
 
 
-def posterior_energy_kept(members, t, theta) -> float:
-    """Energy of the posterior-mean window of ``members (M,S,d)`` at θ over their mean energy."""
+def posterior_energy_kept(members, t, theta, *, danced=None) -> float:
+    """Energy of the posterior-mean window of ``members (M,S,d)`` at θ over the mean energy of
+    ``danced (M,S,d)`` (default the members themselves): the windows as danced, before
+    registration shifted them (a shift holds an edge sample, which does not move)."""
     post = gp.GridPosterior.from_windows(members, t, theta)
-    return float(window_energy(post.mean_window_posterior()) / max(float(np.mean(window_energy(members))), 1e-12))
+    reference = members if danced is None else danced
+    return float(window_energy(post.mean_window_posterior()) / max(float(np.mean(window_energy(reference))), 1e-12))
 
 
 def mean_energy_kept(members) -> float:
@@ -128,8 +131,9 @@ def split_by_motion(members) -> np.ndarray:
 
 def enforce_energy_kept(windows, t, labels, fit_theta, *, min_kept: float = MIN_ENERGY_KEPT):
     """Register every cluster's members and split clusters until the posterior-mean
-    window of every cluster of ≥ 2 keeps ``min_kept`` of its registered members' mean
-    energy (:func:`register_members`, :func:`posterior_energy_kept`).
+    window of every cluster of ≥ 2 (fitted to the registered members) keeps ``min_kept``
+    of its members' mean energy as danced (:func:`register_members`,
+    :func:`posterior_energy_kept`).
 
     Args:
         windows: (N, S, d) standardised windows.
@@ -158,7 +162,7 @@ def enforce_energy_kept(windows, t, labels, fit_theta, *, min_kept: float = MIN_
             continue
         registered, shifts[idx] = register_members(y[idx])
         thetas[k] = np.asarray(fit_theta(registered), dtype=float)
-        if posterior_energy_kept(registered, t, thetas[k]) >= min_kept:
+        if posterior_energy_kept(registered, t, thetas[k], danced=y[idx]) >= min_kept:
             continue
         side = split_by_motion(y[idx])
         labels[idx[side]] = len(thetas)
