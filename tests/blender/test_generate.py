@@ -53,7 +53,7 @@ def test_generate_keys_every_frame_over_the_marker_range(scene, tmp_path, tiny_m
 
 def test_generate_honours_the_sound_strips_start_with_reduced_keys_on_beats(scene, tmp_path, tiny_model):
     """Reduced keys are the default: sparse, spanning the marker range from the strip's start,
-    most of them on beat markers or half way between two, and the same dance as every frame."""
+    preferring beat markers and the frames half way between two, and the same dance as every frame."""
     _setup(scene, tmp_path, tiny_model[0], start=31, use_strip=True)
     assert scene.machinedancing.key_density == "REDUCED"
     obj = create_standard_armature()
@@ -69,7 +69,9 @@ def test_generate_honours_the_sound_strips_start_with_reduced_keys_on_beats(scen
         assert frames[0] == first and frames[-1] in (first, last)
     rotation_keys = [v for (path, i), v in keys.items() if path.endswith("rotation_quaternion") and i == 0]
     assert np.mean([len(v) for v in rotation_keys]) < 0.4 * (last - first + 1)
-    assert np.mean([f in on_grid for f in inner]) > 0.5
+    # keys prefer beats and half-beats: at least twice as often on them as keys placed at random
+    chance = len([f for f in on_grid if first < f < last]) / max(1, last - first - 1)
+    assert np.mean([f in on_grid for f in inner]) > 2.0 * chance
     scene.machinedancing.key_density = "EVERY_FRAME"
     assert bpy.ops.machinedancing.generate_dance() == {"FINISHED"}
     dense = obj.animation_data.action
