@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from machinedancing.core import evaluation, quat
+from machinedancing.core import evaluation, metrics, quat
 from machinedancing.core.beats import BeatGrid
 from machinedancing.core.skeleton import POSE_DIM, POSE_ROTATION_BONES, pose_rotation_slice
 from machinedancing.core.windows import GRID_T, window_times
@@ -279,7 +279,7 @@ def test_wavefile_time_split_on_the_shared_data(shared_mmd, tmp_path):
     # the real dance keeps time with its song: better aligned with its beats than, on average,
     # with the same beats moved by a fraction of a beat
     ft = evaluation.frame_times_of(dance, 30.0)
-    joints = evaluation.body_joints(dance.pose_at(ft))
+    joints = metrics.pose_body_joints(dance.pose_at(ft))
     beat = 60.0 / dance.grid.tempo_bpm()
     on = evaluation.metrics.beat_alignment(joints, 30.0, dance.grid.times, start_time=ft[0])
     shifted = [evaluation.metrics.beat_alignment(joints, 30.0, dance.grid.times + f * beat, start_time=ft[0])

@@ -59,17 +59,14 @@ def import_bvh(path, armature_obj=None, *, context=None, bone_map=None, joint_ma
             a capture too long (nothing in the scene changed).
     """
     from ..core.bvh_retarget import load_capture, sample_times
-    from .properties import bone_map_for
+    from .properties import bone_map_for, checked_bone_map
 
     context = context or bpy.context
     progress = progress or (lambda f, m: None)
     path = Path(path)
     progress(0.0, f"reading {path.name}")
     capture = load_capture(path, joint_map)
-    rig_map = None
-    if armature_obj is not None:
-        rig_map = bone_map or bone_map_for(armature_obj)
-        rig_map.check(armature_obj.name)
+    rig_map = checked_bone_map(armature_obj, bone_map)
     fps = scene_fps(context.scene)
     progress(0.3, "retargeting onto the standard skeleton")
     pose = capture.poses_at(sample_times(capture, fps))

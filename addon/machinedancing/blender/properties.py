@@ -104,6 +104,17 @@ def bone_map_for(obj) -> BoneMap:
     return stored_bone_map(obj) or auto_map(obj.data.bones.keys())
 
 
+def checked_bone_map(obj, bone_map: BoneMap | None = None) -> BoneMap | None:
+    """The mapping a motion goes onto ``obj`` through (``bone_map``, else :func:`bone_map_for`),
+    checked: a missing required bone raises the user error naming it.  None for no armature
+    (the import makes a standard one)."""
+    if obj is None:
+        return None
+    rig_map = bone_map or bone_map_for(obj)
+    rig_map.check(obj.name)
+    return rig_map
+
+
 def store_bone_map(obj, bone_map: BoneMap) -> None:
     """Write a mapping into the object's panel settings (one row per role)."""
     from ..core.skeleton import STANDARD

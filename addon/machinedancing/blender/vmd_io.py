@@ -162,7 +162,7 @@ def import_vmd(path, armature_obj=None, *, context=None, bone_map: BoneMap | Non
     """
     from ..core import vmd
     from ..core.model import Laps
-    from .properties import bone_map_for
+    from .properties import bone_map_for, checked_bone_map
 
     context = context or bpy.context
     progress = progress or (lambda f, m: None)
@@ -170,10 +170,7 @@ def import_vmd(path, armature_obj=None, *, context=None, bone_map: BoneMap | Non
     path = Path(path)
     progress(0.0, f"reading {path.name}")
     motion = vmd.read_vmd(path)
-    rig_map = None
-    if armature_obj is not None:
-        rig_map = bone_map or bone_map_for(armature_obj)
-        rig_map.check(armature_obj.name)
+    rig_map = checked_bone_map(armature_obj, bone_map)
     lap("read")
     progress(0.1, "baking the motion (IK, folded bones)")
     tracks, pose = _bake_all_frames(motion, path)

@@ -29,11 +29,17 @@ from . import quat
 from .skeleton import POSE_DIM, POSE_ROTATION_BONES
 from .windows import WINDOW_END, WINDOW_START
 
-__all__ = ["WINDOW_START", "WINDOW_END", "SOLO_SPAN", "window_frames", "crossfade_weight", "blend_windows"]
+__all__ = ["WINDOW_START", "WINDOW_END", "SOLO_SPAN", "solo_mask", "window_frames", "crossfade_weight", "blend_windows"]
 #: The part of a window (normalised time) that no neighbour blends into: beats 1–2.
 SOLO_SPAN = (0.0, 0.5)
 #: Weight floor so a frame covered by a single window at its very edge still takes it.
 _WEIGHT_FLOOR = 1e-9
+
+
+def solo_mask(t) -> np.ndarray:
+    """(S,) bool: which of the normalised times ``t (S,)`` lie in :data:`SOLO_SPAN`."""
+    t = np.asarray(t, dtype=float)
+    return (t >= SOLO_SPAN[0]) & (t < SOLO_SPAN[1])
 
 
 def window_frames(frame_positions: np.ndarray, bars: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:

@@ -42,7 +42,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from . import baselines, blend, metrics
-from .skeleton import POSE_DIM, STANDARD
+from .skeleton import STANDARD
 
 __all__ = [
     "EVAL_FPS", "DEFAULT_SEEDS", "DEFAULT_VARIATION", "TIME_SPLIT_FRACTION", "NOVELTY_CORE",
@@ -370,13 +370,6 @@ _SOLE_REST = [h for _, h in metrics.SOLE_JOINTS]
 _ROOT = _BODY_NAMES.index("センター")
 
 
-def body_joints(pose) -> np.ndarray:
-    """(..., 22, 3) FK joints of the body bones of poses (..., 79)."""
-    pose = np.asarray(pose, dtype=float)
-    flat = pose.reshape(-1, POSE_DIM)
-    return STANDARD.joints_from_pose(flat)[:, BODY].reshape(pose.shape[:-1] + (BODY.size, 3))
-
-
 def frame_times_of(target: EvalDance, fps: float) -> np.ndarray:
     """(T,) frame times k / fps covering the target's windows (first window start .. last window end)."""
     t0 = float(target.grid.position_to_time(float(target.bars[0]) - 0.5))
@@ -396,8 +389,7 @@ def _window_sample_layout(target: EvalDance) -> tuple[np.ndarray, np.ndarray]:
 
 def core_mask() -> np.ndarray:
     """(S,) the window samples of its unblended half bar (t ∈ [0, 0.5))."""
-    t = _grid_t()
-    return (t >= NOVELTY_CORE[0]) & (t < NOVELTY_CORE[1])
+    return blend.solo_mask(_grid_t())
 
 
 def window_features(joints, frame_times, grid, bars, fps: float) -> tuple[np.ndarray, np.ndarray]:
@@ -427,7 +419,8 @@ class Rendered:
 def render_method(method, frame_times, sample_times, sample_index) -> Rendered:
     pose = method.render(frame_times)
     samples = method.render(sample_times)
-    return Rendered(joints=body_joints(pose), window_joints=body_joints(samples[sample_index]),
+    return Rendered(joints=metrics.pose_body_joints(pose),
+                    window_joints=metrics.pose_body_joints(samples[sample_index]),
                     labels=method.labels, pose=pose)
 
 
@@ -514,7 +507,7 @@ def _fold_context(fold: Fold, fps: float, train_cache: dict) -> dict:
 
 
 def _training_cache(d: EvalDance) -> dict:
-    wj = body_joints(d.pose_windows)
+    wj = metrics.pose_body_joints(d.pose_windows)
     return {"core": wj[:, core_mask()]}
 
 
@@ -646,7 +639,7 @@ def _source_features(d: EvalDance, fps: float, cache: dict) -> tuple[np.ndarray,
     """Per-window features of a (training) dance at ``fps``, cached per dance part (in ``cache``)."""
     if id(d) not in cache:
         times = frame_times_of(d, fps)
-        joints = body_joints(d.pose_at(times))
+        joints = metrics.pose_body_joints(d.pose_at(times))
         cache[id(d)] = window_features(joints, times, d.grid, d.bars, fps)
     return cache[id(d)]
 

@@ -64,7 +64,7 @@ import numpy as np
 __all__ = [
     "BEAT_SIGMA_S", "COPY_DISTANCE", "FACT_ORDER_S", "BAILANDO_SMOOTH_S", "CONTACT_HEIGHT", "CONTACT_SPEED",
     "KINETIC_JOINTS", "GEOMETRIC_FEATURES", "SOLE_JOINTS",
-    "body_joint_indices", "joint_speed", "speed_times",
+    "body_joint_indices", "pose_body_joints", "joint_speed", "speed_times",
     "motion_beats_fact", "motion_beats_bailando", "alignment_over", "beat_alignment_fact",
     "beat_alignment_bailando", "BeatAlignment", "beat_alignment",
     "FootSkating", "foot_skating",
@@ -106,6 +106,17 @@ def body_joint_indices(skeleton=None) -> np.ndarray:
     ik = {c.ik_bone for c in skeleton.ik_chains}
     ik |= {n for n in skeleton.names if "ＩＫ" in n or n.upper().endswith("IK")}
     return np.array([j for j, n in enumerate(skeleton.names) if n not in ik], dtype=int)
+
+
+def pose_body_joints(pose, skeleton=None) -> np.ndarray:
+    """FK joints of the body bones (:func:`body_joint_indices`) of poses ``(..., 79)`` ->
+    ``(..., J_body, 3)`` (``skeleton`` default STANDARD)."""
+    if skeleton is None:
+        from .skeleton import STANDARD as skeleton
+    body = body_joint_indices(skeleton)
+    pose = np.asarray(pose, dtype=float)
+    flat = pose.reshape(-1, pose.shape[-1])
+    return skeleton.joints_from_pose(flat)[:, body].reshape(pose.shape[:-1] + (body.size, 3))
 
 
 def _check_joints(joints) -> np.ndarray:

@@ -411,6 +411,7 @@ def fit_model(dances: Sequence[TrainingDance], grid_t: np.ndarray, *, n_vocab: i
     music_z = np.concatenate([normalise_music(d.music_windows, music_std, music_normalisation)
                               for d in with_music])
 
+    from .gp import NOISE_VAR_MAX, NOISE_VAR_MIN
     from .vocabulary_energy import MIN_ENERGY_KEPT
 
     min_kept = MIN_ENERGY_KEPT if min_energy_kept is None else float(min_energy_kept)
@@ -492,7 +493,7 @@ def fit_model(dances: Sequence[TrainingDance], grid_t: np.ndarray, *, n_vocab: i
             "std_floor_music": STD_FLOOR_MUSIC},
         "smoothing": {"initial": smoothing[0], "transition": smoothing[1], "music_given_vocab": smoothing[2]},
         "music_normalisation": music_normalisation,
-        "vocabularies": {"noise_var_bounds": [gp_bounds_noise()[0], gp_bounds_noise()[1]],
+        "vocabularies": {"noise_var_bounds": [NOISE_VAR_MIN, NOISE_VAR_MAX],
                          "min_energy_kept": min_kept, "duplicate_mse": DUPLICATE_MSE},
         "generation": {"min_members": MIN_GENERATED_MEMBERS, "no_repeat_bars": NO_REPEAT_BARS,
                        "repeat_cost": REPEAT_COST, "horizon_bars": VITERBI_HORIZON},
@@ -521,31 +522,17 @@ def copy_free_vocabularies(model: "Model", member_windows: np.ndarray, labels: n
     the part no neighbour blends into (``blend.SOLO_SPAN``).  ``member_windows (N, S, 79)``
     are the raw training windows the vocabularies were fitted on, ``labels (N,)`` theirs.
     """
-    from .metrics import COPY_DISTANCE, body_joint_indices, window_distances
-    from .skeleton import STANDARD
+    from .metrics import COPY_DISTANCE, pose_body_joints, window_distances
 
-    body = body_joint_indices(STANDARD)
     out = model.vocab.count >= MIN_GENERATED_MEMBERS
-    s = model.grid_t.size
-
-    def joints(windows):
-        w = np.asarray(windows, dtype=float)
-        return STANDARD.joints_from_pose(w.reshape(-1, POSE_DIM)).reshape(w.shape[0], s, -1, 3)[:, :, body]
-
-    solo = (model.grid_t >= blend.SOLO_SPAN[0]) & (model.grid_t < blend.SOLO_SPAN[1])
+    solo = blend.solo_mask(model.grid_t)
     for k in np.flatnonzero(out & (model.vocab.count <= COPY_CHECK_MAX_MEMBERS)):
-        mean = joints(model.window_poses(int(k), model.grid_t)[None])
-        members = joints(member_windows[labels == k])
+        mean = pose_body_joints(model.window_poses(int(k), model.grid_t)[None])
+        members = pose_body_joints(member_windows[labels == k])
         nearest = min(window_distances(mean, members).min(),          # the whole window, and the
                       window_distances(mean[:, solo], members[:, solo]).min())   # part played alone
         out[k] = bool(nearest >= COPY_DISTANCE)
     return out
-
-
-def gp_bounds_noise() -> tuple[float, float]:
-    """(σ²_min, σ²_max) of every GP fit (``gp.THETA_BOUNDS``)."""
-    from .gp import NOISE_VAR_MAX, NOISE_VAR_MIN
-    return NOISE_VAR_MIN, NOISE_VAR_MAX
 
 
 def first_copies(windows: np.ndarray, tol: float) -> np.ndarray:
@@ -889,7 +876,7 @@ class Model:
                                   progress=progress or _no_progress, lap=Laps(timings))
 
     def _generate(self, features, grid, duration, *, fps, seed, variation, progress, lap) -> GeneratedDance:
-        from .windows import feature_windows, window_times
+        from .windows import bar_durations, feature_windows, window_times
 
         bars = song_bars(grid, duration)
         progress(0.0, f"music windows of {bars.size} bars")
@@ -897,7 +884,6 @@ class Model:
         sample_times = window_times(grid, bars)
         inside = (sample_times >= 0.0) & (sample_times <= duration)
         lap("music windows")
-        from .windows import bar_durations
         bar_seconds = bar_durations(grid, bars)
         path = self.choose_vocabularies(music, inside, bar_seconds)
         lap("emissions + viterbi")

@@ -74,13 +74,9 @@ def synthesised_cases(directory, tempos=(100.0, 150.0), *, bars: int = 48) -> li
     return out
 
 
-def _body_joints(pose) -> np.ndarray:
-    return STANDARD.joints_from_pose(np.asarray(pose, dtype=float))
-
-
 def dance_speed(pose, fps: float = FPS) -> float:
     """Upper-body speed (units / s) of poses ``(T, 79)`` at ``fps``."""
-    return upper_body_speed(_body_joints(pose), fps)
+    return upper_body_speed(STANDARD.joints_from_pose(np.asarray(pose, dtype=float)), fps)
 
 
 def training_dance_speeds(dances, fps: float = FPS) -> dict:
@@ -105,18 +101,14 @@ def half_beat_shifted(beat_times) -> np.ndarray:
 
 def _copies(model, vocab, training_solo_joints) -> float:
     """Share of the dance's windows whose solo part is a copy of a training window's."""
-    solo = (model.grid_t >= blend.SOLO_SPAN[0]) & (model.grid_t < blend.SOLO_SPAN[1])
-    body = metrics.body_joint_indices(STANDARD)
-    gen = np.stack([_body_joints(model.window_poses(int(v), model.grid_t[solo])) for v in vocab])[:, :, body]
+    t = model.grid_t[blend.solo_mask(model.grid_t)]
+    gen = np.stack([metrics.pose_body_joints(model.window_poses(int(v), t)) for v in vocab])
     return float(np.mean(metrics.novelty(gen, training_solo_joints) < metrics.COPY_DISTANCE))
 
 
 def training_solo_joints(model, pose_windows) -> np.ndarray:
     """Joints ``(N, S_solo, J_body, 3)`` of training windows ``(N, S, 79)`` on the solo part."""
-    solo = (model.grid_t >= blend.SOLO_SPAN[0]) & (model.grid_t < blend.SOLO_SPAN[1])
-    w = np.asarray(pose_windows, dtype=float)[:, solo]
-    body = metrics.body_joint_indices(STANDARD)
-    return _body_joints(w.reshape(-1, w.shape[-1])).reshape(w.shape[0], w.shape[1], -1, 3)[:, :, body]
+    return metrics.pose_body_joints(np.asarray(pose_windows, dtype=float)[:, blend.solo_mask(model.grid_t)])
 
 
 def check_song(model, case: SongCase, reference_speed: float, training_joints: np.ndarray) -> dict:
@@ -126,7 +118,7 @@ def check_song(model, case: SongCase, reference_speed: float, training_joints: n
     dance = generate_dance(case.audio, beats=case.beats, model=model)
     pose = np.asarray(dance.pose, dtype=float)
     speed = dance_speed(pose, dance.fps)
-    body = _body_joints(pose)[:, metrics.body_joint_indices(STANDARD)]
+    body = metrics.pose_body_joints(pose)
     beat_times = dance.grid.times
     at = metrics.beat_alignment(body, dance.fps, beat_times)
     off = metrics.beat_alignment(body, dance.fps, half_beat_shifted(beat_times))

@@ -61,7 +61,7 @@ dimension over the training set.  Shapes: N windows, S grid samples, d dims, K c
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -193,30 +193,25 @@ def fit_vocabulary(windows, t, n_clusters: int | None = None, *, seed: int = 0, 
 
 def _split_still_vocabularies(vocab: Vocabulary, y: np.ndarray, min_kept: float) -> Vocabulary:
     """``vocab`` with every cluster that keeps too little energy split (θ refitted)."""
-    from .vocabulary_energy import enforce_energy_kept
+    from .vocabulary_energy import enforce_energy_kept, shift_windows
 
     def fit_theta(members):
         stats = gp.GridStatistics.from_windows(members, vocab.t)
         return gp.fit_theta_grid(stats, starts=(_data_start(stats),)).theta
-
-    from .vocabulary_energy import shift_windows
 
     labels, judged, shifts = enforce_energy_kept(y, vocab.t, vocab.labels, fit_theta, min_kept=min_kept)
     k = int(labels.max()) + 1
     # every cluster fits its own θ now, pairs and single windows too: a vocabulary of a
     # move is as smooth as its own mean, not as the median cluster (σ² stays bounded);
     # clusters of two or more keep the θ they were judged at, on their registered members
-    registered = shift_windows(y, shifts)
-    state = _ClusterState(registered, vocab.t, labels, k, judged, min_fit=1)
-    return Vocabulary(
-        t=vocab.t, labels=labels, thetas=state.thetas.copy(),
+    state = _ClusterState(shift_windows(y, shifts), vocab.t, labels, k, judged, min_fit=1)
+    return replace(
+        vocab, labels=labels, thetas=state.thetas.copy(),
         counts=np.array([st.count for st in state.stats], dtype=np.int64),
         mean_windows=np.stack([st.mean_window for st in state.stats]),
         residual_ss=np.array([st.residual_ss for st in state.stats]),
-        log_likelihood=float(np.sum(state.log_likelihoods)), iterations=vocab.iterations,
-        converged=vocab.converged, criterion=vocab.criterion, candidates=vocab.candidates,
-        candidate_scores=vocab.candidate_scores, requested_clusters=vocab.requested_clusters,
-        split_merge_moves=vocab.split_merge_moves, energy_splits=k - vocab.n_clusters, shifts=shifts)
+        log_likelihood=float(np.sum(state.log_likelihoods)), energy_splits=k - vocab.n_clusters, shifts=shifts,
+        _posteriors={})
 
 
 def _fit_vocabulary(windows, t, n_clusters, *, seed, max_iter, candidates, progress) -> Vocabulary:
