@@ -96,11 +96,11 @@ def whole_songs(model, manifest_path: Path, music_dir: Path | None, work: Path) 
     """``song_checks`` of the model on the songs of ``music_dir`` (if any), the manifest's and two
     synthesised songs."""
     from machinedancing.core import evaluation
-    from machinedancing.core.cli_evaluate import whole_song_checks
+    from machinedancing.core.song_checks import whole_song_checks
 
     dances = evaluation.load_dances(manifest_path)
     dirs = [music_dir] if music_dir is not None and music_dir.is_dir() else []
-    return whole_song_checks(dances, manifest_path, dirs, work, model.path, lambda f, m="": None)
+    return whole_song_checks(dances, manifest_path, dirs, work, model, lambda f, m="": None)
 
 
 def card_text(model, rows, summary, comparison, songs, folds, seconds) -> str:

@@ -67,7 +67,7 @@ def _bundled_sizes() -> tuple[int | None, int | None]:
 
 
 def run_evaluate(args) -> int:
-    from . import evaluation
+    from . import evaluation, song_checks
     from .cli_model import ProgressBar
     from .errors import UserInputError
 
@@ -98,7 +98,8 @@ def run_evaluate(args) -> int:
     songs = None
     if args.songs:
         with ProgressBar("whole songs", enabled=not args.quiet) as bar:
-            songs = whole_song_checks(dances, args.source, args.songs, args.output, args.model, bar)
+            songs = song_checks.whole_song_checks(dances, args.source, args.songs, args.output, args.model,
+                                                  bar)
     command = "python -m machinedancing evaluate " + " ".join(sys.argv[2:] if sys.argv[1:2] == ["evaluate"]
                                                             else [str(args.source), "-o", str(args.output)])
     report = evaluation.write_report(result, args.output, command=command, songs=songs)
@@ -108,32 +109,3 @@ def run_evaluate(args) -> int:
         print(f"  [{'ok' if t['holds'] else 'MISSED'}] {t['target']}: {t['detail']}")
     return 0
 
-
-def whole_song_checks(dances, source, song_dirs, output, model_path, progress) -> dict:
-    """``song_checks`` rows for the songs of ``song_dirs``, the manifest's and two synthesised
-    ones: ``{"rows": [...], "speeds": {dance: u/s}, "model": path}``."""
-    from pathlib import Path
-
-    from . import manifest as manifest_mod, pipeline, song_checks
-    from .errors import UserInputError
-
-    cases = []
-    for d in song_dirs:
-        if not Path(d).is_dir():
-            raise UserInputError(f"--songs {d}: no such folder; give folders of songs with NAME.beats.txt beside them")
-        cases += song_checks.song_cases(d)
-    if Path(source).is_file():
-        for spec in manifest_mod.read_manifest(source).dances:
-            if spec.audio is not None and spec.beats_file is not None:
-                cases.append(song_checks.SongCase(spec.audio.stem, spec.audio, spec.beats_file))
-    cases += song_checks.synthesised_cases(Path(output) / "songs")
-    model = pipeline.resolve_model(model_path)
-    speeds = song_checks.training_dance_speeds(dances)
-    reference = sum(speeds.values()) / len(speeds)
-    joints = song_checks.training_solo_joints(model, __import__("numpy").concatenate([d.pose_windows for d in dances]))
-    rows = []
-    for i, case in enumerate(cases):
-        progress(i / len(cases), case.name)
-        rows.append(song_checks.check_song(model, case, reference, joints))
-    progress(1.0, "done")
-    return {"rows": rows, "speeds": speeds, "model": str(model.path or "the given model")}

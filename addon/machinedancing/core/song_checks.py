@@ -28,7 +28,7 @@ from .energy import upper_body_speed
 from .skeleton import STANDARD
 
 __all__ = ["SongCase", "AUDIO_SUFFIXES", "song_cases", "synthesised_cases", "dance_speed",
-           "training_dance_speeds", "half_beat_shifted", "check_song", "markdown_section"]
+           "training_dance_speeds", "half_beat_shifted", "check_song", "whole_song_checks", "markdown_section"]
 
 AUDIO_SUFFIXES = (".ogg", ".wav", ".flac", ".mp3")
 FPS = 30.0
@@ -81,13 +81,9 @@ def dance_speed(pose, fps: float = FPS) -> float:
 
 def training_dance_speeds(dances, fps: float = FPS) -> dict:
     """{name: upper-body speed} of evaluation dances (``evaluation.EvalDance``) over their windows' span."""
-    out = {}
-    for d in dances:
-        t0 = float(d.grid.position_to_time(float(d.bars[0]) - 0.5))
-        t1 = float(d.grid.position_to_time(float(d.bars[-1]) + 1.0))
-        times = t0 + np.arange(int((t1 - t0) * fps)) / fps
-        out[d.name] = dance_speed(d.pose_at(times), fps)
-    return out
+    from .evaluation import frame_times_of
+
+    return {d.name: dance_speed(d.pose_at(frame_times_of(d, fps)), fps) for d in dances}
 
 
 def half_beat_shifted(beat_times) -> np.ndarray:
@@ -150,3 +146,33 @@ def markdown_section(rows: list[dict], speeds: dict, *, credit: str = "") -> lis
                      f"{r['bailando_shifted']:.3f} | {r['beat_ratio']:.2f} | {r['distinct_vocabularies']} | "
                      f"{r['copies']:.0%} |")
     return lines + [""]
+
+
+def whole_song_checks(dances, source, song_dirs, output, model, progress) -> dict:
+    """:func:`check_song` rows of ``model`` (a Model, a model file, or None for the bundled one)
+    for the songs of ``song_dirs``, the songs of the manifest ``source`` with beats files, and two
+    synthesised songs written into ``output/songs``; the training dances' speeds from ``dances``
+    (``evaluation.EvalDance``): ``{"rows": [...], "speeds": {dance: u/s}, "model": path}``."""
+    from . import manifest as manifest_mod, pipeline
+    from .errors import UserInputError
+
+    cases = []
+    for d in song_dirs:
+        if not Path(d).is_dir():
+            raise UserInputError(f"--songs {d}: no such folder; give folders of songs with NAME.beats.txt beside them")
+        cases += song_cases(d)
+    if Path(source).is_file():
+        for spec in manifest_mod.read_manifest(source).dances:
+            if spec.audio is not None and spec.beats_file is not None:
+                cases.append(SongCase(spec.audio.stem, spec.audio, spec.beats_file))
+    cases += synthesised_cases(Path(output) / "songs")
+    model = pipeline.resolve_model(model)
+    speeds = training_dance_speeds(dances)
+    reference = sum(speeds.values()) / len(speeds)
+    joints = training_solo_joints(model, np.concatenate([d.pose_windows for d in dances]))
+    rows = []
+    for i, case in enumerate(cases):
+        progress(i / len(cases), case.name)
+        rows.append(check_song(model, case, reference, joints))
+    progress(1.0, "done")
+    return {"rows": rows, "speeds": speeds, "model": str(model.path or "the given model")}
