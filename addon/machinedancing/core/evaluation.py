@@ -723,7 +723,7 @@ def check_targets(result: EvaluationResult, songs: dict | None = None) -> list[d
 
     A target is judged on the mean over the folds where both methods exist;
     the detail also says in how many single folds it holds.  ``songs`` (the
-    ``whole_song_checks`` of ``cli_evaluate``) adds the whole-song targets.
+    ``song_checks.whole_song_checks``) adds the whole-song targets.
     """
     out = []
     for metric, name in (("ba_fact", "FACT"), ("ba_bailando", "Bailando")):
@@ -996,7 +996,7 @@ def _close_text(result: EvaluationResult, target: str) -> str:
 def write_report(result: EvaluationResult, outdir, *, command: str = "", songs: dict | None = None) -> Path:
     """Write ``outdir/report.md``, ``outdir/results.json`` and the PNG figures; return the report's path.
 
-    ``songs`` (``cli_evaluate.whole_song_checks``) adds the whole-song section, with the
+    ``songs`` (``song_checks.whole_song_checks``) adds the whole-song section, with the
     contact sheets ``outdir/sheets/NAME.png`` that ``blender_scripts/report_sheets.py`` renders
     (linked when present)."""
     from .fileio import atomic_output
