@@ -146,25 +146,23 @@ def test_real_songs_beats_at_the_charts_level_or_half(tracked, name):
 
 
 @pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.xfail(
-    strict=True, reason="from about 25 s on the chart's measure lines sit one beat before every bar cue "
-                        "of the audio (see test_mutilated_mime_bars_leave_the_chart_after_25_s)"))
+    strict=True, reason="the chart's measure lines sit one beat before every bar cue of the audio "
+                        "(see test_mutilated_mime_has_one_bar_phase_one_beat_after_the_chart)"))
     if n == "mutilated_mime" else n for n in MUSIC])
 def test_real_songs_bar_starts(tracked, name):
     _, _, reference, tracking = tracked[name]
     assert _scores(tracking, reference).downbeat_f >= 0.7
 
 
-def test_mutilated_mime_bars_leave_the_chart_after_25_s(tracked):
-    """The chart is one 4/4 grid; the tracker follows the chart's bars for the first 24 s, then
-    (a 3-beat bar at ~24.7 s, a 2-beat bar at ~33.7 s) puts them one beat later for the rest of
-    the song, where kick and bass onsets, timbre changes and section entries peak on the
-    chart's second beat."""
+def test_mutilated_mime_has_one_bar_phase_one_beat_after_the_chart(tracked):
+    """The chart is one 4/4 grid, and the song's repeated passages come back whole bars of it later (no odd
+    bar); held to one bar phase by them, the tracker puts every bar start on the chart's second beat, where
+    kick and bass onsets, cymbals, timbre change and section boundaries peak (without the repetition check
+    it followed the chart for 24 s, then moved by a 3- and a 2-beat bar)."""
     _, _, reference, tracking = tracked["mutilated_mime"]
-    found = tracking.grid.bar_starts()
-    chart = reference.bar_starts()
+    assert np.all(np.diff(np.flatnonzero(tracking.grid.is_bar_start())) == 4)
     later = BeatGrid.from_beats(reference.times, np.roll(reference.is_bar_start(), 1)).bar_starts()
-    assert beat_evaluation.f_measure(found[found < 24], chart[chart < 24], skip=0) >= 0.9
-    assert beat_evaluation.f_measure(found[found > 40], later[later > 40]) >= 0.9
+    assert beat_evaluation.f_measure(tracking.grid.bar_starts(), later) >= 0.9
 
 
 @pytest.mark.parametrize("name", MUSIC)

@@ -31,6 +31,13 @@ near those the first used, pays up to w per beat for leaving the grid.  A real
 change of tempo ends a stretch; a real shift of phase shows as a skip in the
 first pass and is kept.
 
+**Holding the bar phase** (:mod:`.bar_repetition`): a second-pass path that
+changes the bar phase (a 2- or 3-beat bar, a half-beat skip) is decoded once
+more without such changes, and of the two the one whose bar positions agree
+better with the song's repetitions is kept (music that comes back a whole
+number of bars later is on the same bar position; a real odd bar shows as
+repeats a number of beats apart that is not a multiple of four).
+
 **Dancing tempo**: over 60-240 BPM the level that wins is the one with the most
 beats on onsets (the evidence is centred, so a level gains only from beats that
 fall on onsets; 2/3 or 4/3 of the beat put every other beat between two onsets
@@ -45,6 +52,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .bar_repetition import prefer_repeating
 from .beat_evidence import EvidenceWeights, SongFeatures, bar_evidence, beat_evidence, rough_period
 
 BEATS_PER_BAR = 4
@@ -243,6 +251,11 @@ def halve_tempo(path: BeatPath, bar_score: np.ndarray) -> BeatPath:
     return BeatPath(frames, positions, path.tempo_states[keep], path.score)
 
 
+def changes_bar_phase(path: BeatPath) -> bool:
+    """Whether the path has a bar of two or three beats or a half-beat skip."""
+    return bool(np.any(np.diff(path.bar_positions) % BEATS_PER_BAR != 1) or len(half_beat_skips(path.frames)))
+
+
 def half_beat_skips(frames: np.ndarray) -> np.ndarray:
     """Indices i of the beats followed by an interval over 1.3 × the local median (a half-beat skip)."""
     intervals = np.diff(frames).astype(float)
@@ -391,6 +404,10 @@ def track(features: SongFeatures, settings: TrackerSettings = TrackerSettings(),
                          tempo_change_cost=settings.tempo_change_cost * settings.fine_tempo_step / 0.02, **decode)
     if len(path.frames) < 2:
         return None
+    if changes_bar_phase(path):
+        steady = viterbi_beats(evidence + prior[:, None], near, tempo_change_cost=settings.tempo_change_cost
+                               * settings.fine_tempo_step / 0.02, **dict(decode, skip_cost=None, short_bar_cost=None))
+        path = prefer_repeating(features.timbre, rate, path, steady)
     halved = False
     tempo = steady_tempo_bpm(refine_subframe(beat, path.frames) / rate)
     if bpm is None and tempo > HALF_TEMPO_ABOVE_BPM:
