@@ -78,22 +78,25 @@ def bench_shared_song():
 
 
 def bench_real_3min_song():
-    """A real 3-minute song: armygeddon.ogg (198 s, Muldjord, CC BY-SA 3.0) from ../shared/data/music."""
+    """Real 3-minute songs from ../shared/data/music (Muldjord, CC BY-SA 3.0): armygeddon.ogg (198 s), and
+    mutilated_mime.ogg (194 s), whose second-pass path changes the bar phase, so it is decoded a third time."""
     data = shared_data_dir()
-    path = data / "music" / "armygeddon.ogg" if data is not None else None
-    if path is None or not path.is_file():
+    if data is None or not (data / "music" / "armygeddon.ogg").is_file():
         print("    ../shared/data/music is absent: skipped")
         return {}
     from machinedancing.core import audio, beats
 
-    _analyse(path)
-    y, sr = audio.load_audio(path)
-    mel = audio.mel_power_spectrogram(y, sr)
-    seconds = len(y) / sr
-    return {
-        f"armygeddon {seconds:.0f} s: beats + bars (s, warm)": best_of(lambda: beats.detect_beats(y, sr, mel_power=mel)),
-        f"armygeddon {seconds:.0f} s: load+features+beats (s, warm)": best_of(lambda: _analyse(path)),
-    }
+    figures = {}
+    for name in ("armygeddon", "mutilated_mime"):
+        path = data / "music" / f"{name}.ogg"
+        _analyse(path)
+        y, sr = audio.load_audio(path)
+        mel = audio.mel_power_spectrogram(y, sr)
+        seconds = len(y) / sr
+        figures[f"{name} {seconds:.0f} s: beats + bars (s, warm)"] = best_of(
+            lambda: beats.detect_beats(y, sr, mel_power=mel))
+        figures[f"{name} {seconds:.0f} s: load+features+beats (s, warm)"] = best_of(lambda: _analyse(path))
+    return figures
 
 
 def bench_synthetic_3min():
