@@ -148,11 +148,14 @@ def _top_down(m: SegmentEvaluator, keys: list, preferred) -> list:
     return out
 
 
-def _merge(m: SegmentEvaluator, keys: list) -> tuple[list, int]:
+def _merge(m: SegmentEvaluator, keys: list, tried: np.ndarray | None = None) -> tuple[list, np.ndarray]:
     """Remove keys whose two neighbours can make one segment, until none can (every other key
-    in turn, so that the removals of one batch are independent)."""
-    tried = np.zeros(0, dtype=np.int64)
-    removed_total = 0
+    in turn, so that the removals of one batch are independent).
+
+    ``tried`` holds the codes (:meth:`SegmentEvaluator.code`) of the merges tried before (an
+    earlier call's result): they are not tried again (the same segment fails again).
+    Returns the keys and the codes tried so far."""
+    tried = np.zeros(0, dtype=np.int64) if tried is None else tried
     for _ in range(_MAX_MERGE_ROUNDS):
         removed = 0
         for phase in (1, 0):
@@ -177,10 +180,9 @@ def _merge(m: SegmentEvaluator, keys: list) -> tuple[list, int]:
             for b in np.unique(gone_b):
                 keys[b] = np.delete(keys[b], gone_i[gone_b == b])
             removed += int(gone_b.shape[0])
-        removed_total += removed
         if removed == 0:
             break
-    return keys, removed_total
+    return keys, tried
 
 
 def _free_start_keys(m: SegmentEvaluator, keys: list, grid: np.ndarray) -> list:
@@ -280,11 +282,11 @@ def reduce_tracks(tracks: list[TrackSamples], *, fps: float, preferred: np.ndarr
             grid = np.unique(np.concatenate([[0, T - 1], _snap(grid[1:-1], grid[1:-1] - INITIAL_STEP // 2,
                                                                grid[1:-1] + INITIAL_STEP // 2, preferred)]))
         frames = _top_down(m, [grid.copy() for _ in range(B)], preferred)
-        frames, _ = _merge(m, frames)
+        frames, tried = _merge(m, frames)
         frames = _free_start_keys(m, frames, grid)
         if preferred is not None and np.any(preferred):
             frames = _slide_to_beats(m, frames, preferred)
-            frames, _ = _merge(m, frames)
+            frames, _ = _merge(m, frames, tried)
         frames = [_hold_if_still(m, b, f) for b, f in enumerate(frames)]
     return _finish(m, tracks, frames, fps, preferred, tolerance)
 
