@@ -211,6 +211,42 @@ def test_ik_property_frames_switch_between_ik_and_keyed_fk():
     assert toe_r.max() < 1e-4 and toe_l.min() > 0.1
 
 
+def _bake_one_at_a_time(monkeypatch, motion, frames):
+    """The bake with every IK chain solved on its own and FK one bone at a time (the way the
+    bake worked before chains and hierarchy levels were batched)."""
+    with monkeypatch.context() as m:
+        m.setattr(bake, "_chain_groups", lambda skel: [[c] for c in skel.ik_chains])
+        m.setattr(bake, "_levels", lambda skel, bones: [np.array([j]) for j in bones])
+        return bake.bake_motion(motion, frames=frames)
+
+
+def test_batched_ik_and_fk_equal_one_chain_and_one_bone_at_a_time(monkeypatch):
+    """Left and right chains solved together, FK a level at a time: the same bake, with IK on
+    and off on different frames per side (the partial-frame path)."""
+    rng = np.random.default_rng(5)
+    frames = np.arange(0, 60, 3)
+    n = frames.shape[0]
+    keys = {name: (frames, None, random_rotations(rng, n, 40.0))
+            for name in ("下半身", "上半身", "左足", "右足", "左ひざ", "右足首", "左腕", "右ひじ")}
+    keys["センター"] = (frames, rng.normal(scale=0.5, size=(n, 3)), None)
+    keys["左足ＩＫ"] = (frames, np.array([1.0, 2.0, -1.0]) + rng.normal(scale=0.8, size=(n, 3)), None)
+    keys["右足ＩＫ"] = (frames, np.array([-1.0, 1.5, 0.5]) + rng.normal(scale=0.8, size=(n, 3)), None)
+    keys["右つま先ＩＫ"] = (frames, rng.normal(scale=0.5, size=(n, 3)), None)
+    motion = make_motion(keys)
+    motion.properties = [vmd.PropertyFrame.make(0, True, {"左足ＩＫ": False}),
+                         vmd.PropertyFrame.make(20, True, {"左足ＩＫ": True, "右つま先ＩＫ": False}),
+                         vmd.PropertyFrame.make(41, True, {"右足ＩＫ": False, "右つま先ＩＫ": True})]
+    at = np.arange(0.0, 57.5, 0.5)
+    groups = bake._chain_groups(bake._rig_for(STANDARD).rig)
+    assert [len(g) for g in groups] == [2, 2]              # the legs together, the toes together
+    batched = bake.bake_motion(motion, frames=at)
+    single = _bake_one_at_a_time(monkeypatch, motion, at)
+    np.testing.assert_allclose(batched.pose, single.pose, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(batched.joints, single.joints, rtol=0, atol=1e-12)
+    ankle = batched.joints[:, S.index("左足首")] - batched.joints[:, S.index("左足ＩＫ")]
+    assert np.linalg.norm(ankle[at < 20], axis=1).min() > 1e-3       # IK off there: the test sees both paths
+
+
 def test_knees_of_a_crouch_bend_forward_only():
     frames = np.arange(0, 31)
     centre = np.zeros((31, 3))
@@ -461,6 +497,15 @@ def shared_bakes(shared_mmd):
         motion = vmd.read_vmd(shared_mmd / name)
         out[name] = (motion, bake.bake_motion(motion))
     return out
+
+
+def test_shared_dances_batched_bake_equals_one_chain_and_one_bone_at_a_time(shared_mmd, monkeypatch):
+    motion = vmd.read_vmd(shared_mmd / "wavefile_v2.vmd")
+    frames = np.arange(0.0, 1200.0)
+    batched = bake.bake_motion(motion, frames=frames)
+    single = _bake_one_at_a_time(monkeypatch, motion, frames)
+    np.testing.assert_allclose(batched.pose, single.pose, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(batched.joints, single.joints, rtol=0, atol=1e-9)
 
 
 def test_shared_dances_ankles_reach_their_ik_goals(shared_bakes):

@@ -401,12 +401,16 @@ def _bake_chunk(rig: SourceRig, rig_tracks, frames: np.ndarray, ik_on: dict) -> 
     pos = np.empty_like(loc)
     wrot = np.empty_like(rot)
     _forward(src, rot, loc, pos, wrot, range(src.num_bones), slice(None))
-    for chain in src.ik_chains:
-        on = ik_on[chain.ik_bone]
-        if on.all():
-            _solve_chain(src, chain, slice(None), rot, loc, pos, wrot)
-        elif on.any():
-            _solve_chain(src, chain, np.flatnonzero(on), rot, loc, pos, wrot)
+    for group in _chain_groups(src):
+        work = []
+        for chain in group:
+            on = ik_on[chain.ik_bone]
+            if on.all():
+                work.append((chain, slice(None)))
+            elif on.any():
+                work.append((chain, np.flatnonzero(on)))
+        if work:
+            _solve_chains(src, work, rot, loc, pos, wrot)
     skel = rig.pose_skeleton
     out = np.empty((frames.shape[0], POSE_DIM))
     anchor = "下半身" if skel.has("下半身") else POSE_POSITION_BONE
@@ -428,16 +432,37 @@ def _forward(skel: Skeleton, rot, loc, pos, wrot, bones, sel) -> None:
 
     ``rot (Jr, t, 4)`` and ``loc (Jr, t, 3)`` local transforms; ``pos``, ``wrot`` the
     world heads and rotations (MMD's rule, as :meth:`.skeleton.Skeleton.forward_kinematics`).
+    The bones are composed a hierarchy level at a time (every bone of a level in one step).
     """
     heads = skel.rest_heads
-    for j in bones:
-        p = skel.parents[j]
-        if p < 0:
-            pos[j, sel] = heads[j] + loc[j, sel]
-            wrot[j, sel] = rot[j, sel]
+    for level in _levels(skel, bones):
+        p = skel.parents[level]
+        if p[0] < 0:                                   # roots (a level holds roots only or none)
+            pos[level, sel] = heads[level][:, None] + loc[level, sel]
+            wrot[level, sel] = rot[level, sel]
+            continue
+        if isinstance(sel, slice):
+            pos[level, sel] = pos[p, sel] + quat.rotate(wrot[p, sel], (heads[level] - heads[p])[:, None]
+                                                        + loc[level, sel])
+            wrot[level, sel] = quat.multiply(wrot[p, sel], rot[level, sel])
         else:
-            pos[j, sel] = pos[p, sel] + quat.rotate(wrot[p, sel], heads[j] - heads[p] + loc[j, sel])
-            wrot[j, sel] = quat.multiply(wrot[p, sel], rot[j, sel])
+            at, pat = np.ix_(level, sel), np.ix_(p, sel)
+            pos[at] = pos[pat] + quat.rotate(wrot[pat], (heads[level] - heads[p])[:, None] + loc[at])
+            wrot[at] = quat.multiply(wrot[pat], rot[at])
+
+
+def _levels(skel: Skeleton, bones) -> list:
+    """``bones`` (parents first) as arrays of bones at the same depth below the roots or the
+    first bones given, shallowest first; roots are a level of their own."""
+    bones = [int(j) for j in bones]
+    depth: dict = {}
+    for j in bones:
+        p = int(skel.parents[j])
+        depth[j] = -1 if p < 0 else depth.get(p, -1) + 1
+    by_depth: dict = {}
+    for j in bones:
+        by_depth.setdefault(depth[j], []).append(j)
+    return [np.array(by_depth[d], dtype=np.int64) for d in sorted(by_depth)]
 
 
 def _twist_about(q: np.ndarray, axis: np.ndarray) -> np.ndarray:
@@ -457,28 +482,69 @@ def _descendants(skel: Skeleton, root: int) -> np.ndarray:
     return np.flatnonzero(inside)
 
 
-def _solve_chain(skel: Skeleton, chain, sel, rot, loc, pos, wrot) -> None:
-    """Run one IK chain on frames ``sel`` (slice or indices); update the bone-major arrays in place."""
-    links = [skel.index(n) for n in reversed(chain.chain)]          # root first
-    effector = skel.index(chain.target)
-    goal_bone = skel.index(chain.ik_bone)
-    for a, b in zip(links, links[1:] + [effector]):
-        if skel.parents[b] != a:
-            raise ValueError(f"IK chain of {chain.ik_bone}: {skel.names[b]} does not hang from "
-                             f"{skel.names[a]}; only serial chains are supported")
+def _chain_groups(skel: Skeleton) -> list:
+    """The IK chains in order, grouped so that each group's chains can be solved together: the
+    same number of links, knees in the same places, loop count and angle limit, and no chain's
+    bones below another's root (the left and right legs; the left and right toes)."""
+    groups: list = []
+    for chain in skel.ik_chains:
+        last = groups[-1] if groups else None
+        if last is not None and all(_can_share(skel, other, chain) for other in last):
+            last.append(chain)
+        else:
+            groups.append([chain])
+    return groups
+
+
+def _chain_bones(skel: Skeleton, chain) -> tuple[list, int, int]:
+    """(links root first, effector, goal bone) indices of an IK chain."""
+    links = [skel.index(n) for n in reversed(chain.chain)]
+    return links, skel.index(chain.target), skel.index(chain.ik_bone)
+
+
+def _can_share(skel: Skeleton, a, b) -> bool:
+    la, ea, ga = _chain_bones(skel, a)
+    lb, eb, gb = _chain_bones(skel, b)
+    if (len(la) != len(lb) or a.iterations != b.iterations or a.max_angle_per_step_rad != b.max_angle_per_step_rad
+            or [n in a.knee_links for n in reversed(a.chain)] != [n in b.knee_links for n in reversed(b.chain)]):
+        return False
+    used_a = set(la) | {ea, ga, int(skel.parents[la[0]])}
+    used_b = set(lb) | {eb, gb, int(skel.parents[lb[0]])}
+    return not (used_b & set(_descendants(skel, la[0]).tolist()) or used_a & set(_descendants(skel, lb[0]).tolist()))
+
+
+def _solve_chains(skel: Skeleton, work, rot, loc, pos, wrot) -> None:
+    """Run IK chains of one :func:`_chain_groups` group, each on its frames ``sel`` (``work``: pairs
+    (chain, slice or indices)), in one solve over all their frames; update the bone-major arrays
+    in place."""
     heads = skel.rest_heads
-    offsets = np.array([heads[b] - heads[a] for a, b in zip(links, links[1:] + [effector])])
-    root = links[0]
-    parent = skel.parents[root]
-    hinge = tuple(skel.names[j] in chain.knee_links for j in links)
-    n = pos[root, sel].shape[0]
-    result = ik.solve_ccd(pos[root, sel], wrot[parent, sel] if parent >= 0 else quat.identity(n),
-                          np.stack([rot[j, sel] for j in links], axis=1), offsets, pos[goal_bone, sel],
-                          iterations=chain.iterations, unit_angle=chain.max_angle_per_step_rad,
-                          hinge=hinge)
-    for i, j in enumerate(links):
-        rot[j, sel] = result.rotations[:, i]
-    _forward(skel, rot, loc, pos, wrot, _descendants(skel, root), sel)
+    inputs = []
+    for chain, sel in work:
+        links, effector, goal_bone = _chain_bones(skel, chain)
+        for a, b in zip(links, links[1:] + [effector]):
+            if skel.parents[b] != a:
+                raise ValueError(f"IK chain of {chain.ik_bone}: {skel.names[b]} does not hang from "
+                                 f"{skel.names[a]}; only serial chains are supported")
+        offsets = np.array([heads[b] - heads[a] for a, b in zip(links, links[1:] + [effector])])
+        root = links[0]
+        parent = skel.parents[root]
+        n = pos[root, sel].shape[0]
+        inputs.append((links, pos[root, sel], wrot[parent, sel] if parent >= 0 else quat.identity(n),
+                       rot[links][:, sel].transpose(1, 0, 2), np.broadcast_to(offsets, (n,) + offsets.shape),
+                       pos[goal_bone, sel]))
+    chain = work[0][0]
+    hinge = tuple(n in chain.knee_links for n in reversed(chain.chain))
+    result = ik.solve_ccd(np.concatenate([x[1] for x in inputs]), np.concatenate([x[2] for x in inputs]),
+                          np.concatenate([x[3] for x in inputs]), np.concatenate([x[4] for x in inputs]),
+                          np.concatenate([x[5] for x in inputs]), iterations=chain.iterations,
+                          unit_angle=chain.max_angle_per_step_rad, hinge=hinge)
+    start = 0
+    for (_, sel), (links, root_head, *_) in zip(work, inputs):
+        n = root_head.shape[0]
+        for i, j in enumerate(links):
+            rot[j, sel] = result.rotations[start:start + n, i]
+        start += n
+        _forward(skel, rot, loc, pos, wrot, _descendants(skel, links[0]), sel)
 
 
 class _SignContinuity:
