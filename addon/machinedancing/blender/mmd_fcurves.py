@@ -39,6 +39,10 @@ ROTATION_TOLERANCE_DEG = 0.005
 LOCATION_TOLERANCE = 1e-5
 #: Times a segment the F-curves miss is halved (keeping its easing) before it gets a key per frame.
 MAX_SPLITS = 4
+#: Rotation segments turning less than this (degrees) keep MMD's own y handles: Blender's
+#: component-wise playback of them differs from MMD's slerp by well under
+#: :data:`ROTATION_TOLERANCE_DEG` (the difference grows as the turn cubed; checked anyway).
+UNFITTED_TURN_DEG = 4.0
 LINEAR_CURVE = np.array([20, 20, 107, 107], dtype=np.uint8)
 LINEAR_CONTROLS = LINEAR_CURVE / 127.0
 
@@ -95,7 +99,8 @@ def _distance_rows(a: np.ndarray, b: np.ndarray, is_quaternion: bool) -> np.ndar
 
 
 def _blender_controls(dense, key_frames, controls, is_quaternion, segs=None, previous=None) -> np.ndarray:
-    """F-curve controls (K, 4) from MMD controls: rotation y handles refitted to Blender's nlerp.
+    """F-curve controls (K, 4) from MMD controls: rotation y handles refitted to Blender's nlerp
+    (segments turning more than :data:`UNFITTED_TURN_DEG`).
 
     Only segments ``segs`` are refitted when given; the others keep ``previous`` (K, 4).
     """
@@ -105,9 +110,10 @@ def _blender_controls(dense, key_frames, controls, is_quaternion, segs=None, pre
     segs = np.arange(1, key_frames.shape[0]) if segs is None else segs
     q0, q1 = dense[key_frames[segs - 1]], dense[key_frames[segs]]
     theta = np.arccos(np.clip(np.abs(np.sum(q0 * q1, axis=-1)), 0.0, 1.0))
-    c = np.asarray(controls, dtype=float)[segs]
-    y, _ = nlerp_y_controls(key_frames[segs] - key_frames[segs - 1], theta, c)
-    out[segs] = c
+    out[segs] = np.asarray(controls, dtype=float)[segs]
+    turning = theta > 0.5 * np.radians(UNFITTED_TURN_DEG)
+    segs, theta = segs[turning], theta[turning]
+    y, _ = nlerp_y_controls(key_frames[segs] - key_frames[segs - 1], theta, out[segs])
     out[segs, 1], out[segs, 3] = y[:, 0], y[:, 1]
     return out
 
@@ -270,7 +276,8 @@ def _candidates(dense, key_frames, controls, tolerance, is_quaternion):
 
 def _distance(values: np.ndarray, ref: np.ndarray, is_quaternion: bool) -> np.ndarray:
     if is_quaternion:
-        return np.degrees(2.0 * np.arccos(np.clip(np.abs(values @ ref), 0.0, 1.0)))
+        # not values @ ref: BLAS' threads cost milliseconds per call on a busy machine
+        return np.degrees(2.0 * np.arccos(np.clip(np.abs(np.einsum("ij,j->i", values, ref)), 0.0, 1.0)))
     return np.max(np.abs(values - ref), axis=-1)
 
 

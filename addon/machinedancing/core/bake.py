@@ -467,7 +467,7 @@ def _levels(skel: Skeleton, bones) -> list:
 
 def _twist_about(q: np.ndarray, axis: np.ndarray) -> np.ndarray:
     """The twist about unit ``axis (3,)`` of rotations ``q (t, 4)`` (swing-twist decomposition)."""
-    along = (q[:, :3] @ axis)[:, None] * axis
+    along = np.einsum("ij,j->i", q[:, :3], axis)[:, None] * axis      # (not @: BLAS threads, slow when busy)
     return quat.normalize(np.concatenate([along, q[:, 3:]], axis=-1))
 
 
