@@ -20,10 +20,10 @@ def _played(reduced, tracks):
     """What MMD plays from the reduced keys of ``tracks`` (TrackSamples with the dense values)."""
     out = []
     T = reduced.n_frames
-    for t, frames, cv in zip(tracks, reduced.frames, reduced.curves):
+    for t, frames, cv, rot in zip(tracks, reduced.frames, reduced.curves, reduced.rotations):
+        assert (rot is None) == (t.rotations is None)
         track = vmd.BoneTrack.linear(t.name, frames,
-                                     None if t.locations is None else t.locations[frames],
-                                     None if t.rotations is None else t.rotations[frames])
+                                     None if t.locations is None else t.locations[frames], rot)
         track.interpolation = cv
         out.append(curves.sample_track(track, np.arange(T, dtype=float)))
     return out

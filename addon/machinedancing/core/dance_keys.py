@@ -4,8 +4,9 @@
 :func:`reduce_pose` runs :func:`.keyreduce.reduce_tracks` on the pose's
 tracks (センター's position, the 19 rotations) with the dance's beats and
 half-beats as preferred key frames; :func:`reduced_bone_tracks` turns the result
-into :class:`.vmd.BoneTrack` objects (key values are the dense poses at the key
-frames, curves the fitted bytes), :func:`every_frame_bone_tracks` keys every
+into :class:`.vmd.BoneTrack` objects (key values the reduction's: rotations
+moved off a bending path within the tolerance, the centre's the dense positions;
+curves the fitted bytes), :func:`every_frame_bone_tracks` keys every
 frame with linear curves.  :func:`playback_pose` is what MMD plays from such
 tracks, sampled back into poses (the test of every reduction).
 
@@ -47,18 +48,22 @@ def reduce_pose(pose, *, fps: float = 30.0, grid=None, time_offset: float = 0.0,
 
 
 def reduced_bone_tracks(reduced: ReducedKeys, pose, *, frame_offset: int = 0) -> list:
-    """:class:`.vmd.BoneTrack` per reduced track: keys at ``frame_offset + key index``, values from
-    ``pose (T, 79)`` at the key frames, the fitted curves."""
+    """:class:`.vmd.BoneTrack` per reduced track: keys at ``frame_offset + key index``, the key
+    values the reduction chose (rotations; locations from ``pose (T, 79)`` at the key frames), the
+    fitted curves."""
     from .vmd import BoneTrack
 
     pose = _check_pose(pose)
     out = []
-    for name, frames, curves in zip(reduced.names, reduced.frames, reduced.curves):
+    values = reduced.rotations or [None] * len(reduced.names)
+    for name, frames, curves, rotations in zip(reduced.names, reduced.frames, reduced.curves, values):
         if name == POSE_POSITION_BONE:
             track = BoneTrack.linear(name, frames + frame_offset, locations=pose[frames, :3])
         else:
             k = POSE_ROTATION_BONES.index(name)
-            track = BoneTrack.linear(name, frames + frame_offset, rotations=pose[frames][:, pose_rotation_slice(k)])
+            if rotations is None:
+                rotations = pose[frames][:, pose_rotation_slice(k)]
+            track = BoneTrack.linear(name, frames + frame_offset, rotations=rotations)
         track.interpolation = np.asarray(curves, dtype=np.uint8).copy()
         out.append(track)
     return out

@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import quat
 from .keysegments import LINEAR_CURVE_BYTES as _LINEAR
 from .keysegments import SegmentEvaluator, Tolerance, TrackSamples, evaluate
 
@@ -57,6 +58,10 @@ class ReducedKeys:
         frames: B arrays (K_b,) int of key indices into the dense samples, increasing.
         curves: B arrays (K_b, 4, 4) uint8 ``[channel X, Y, Z, R][x1, y1, x2, y2]``: row k shapes
             the segment ending on key k (row 0 is linear).
+        rotations: B arrays (K_b, 4) of the rotation keys' values (None for a track without
+            rotations): the dense rotation moved off a bending path
+            (:func:`.keysegments.offset_key_rotations`, within the tolerance); locations are
+            keyed at their dense values.
         n_frames: T; fps: samples per second.
         max_rotation_error_deg, max_position_error: worst error of MMD's playback over all tracks.
         preferred_fraction: share of keys (frames 0 and T-1 left out) on preferred frames
@@ -72,6 +77,7 @@ class ReducedKeys:
     max_position_error: float = 0.0
     preferred_fraction: float = float("nan")
     tolerance: Tolerance = field(default_factory=Tolerance)
+    rotations: list = field(default_factory=list)
 
     @property
     def key_count(self) -> int:
@@ -314,6 +320,12 @@ def _finish(m, tracks, frames, fps, preferred, tolerance) -> ReducedKeys:
         seg_curves, rot_err, loc_err = m.recall(bone, a, c)
         rot_worst = float(rot_err.max())
         loc_worst = float(loc_err.max())
+    rotations = []
+    for b, f in enumerate(frames):
+        r = m.rot_of[b]
+        rotations.append(None if r < 0 else m.key_rot[r, f].copy())
+        if r >= 0:            # the key frames themselves play the key values
+            rot_worst = max(rot_worst, float(np.max(quat.angle_between(m.key_rot[r, f], m.rot[r, f]))))
     pos = 0
     for f in frames:
         k = f.shape[0]
@@ -327,5 +339,5 @@ def _finish(m, tracks, frames, fps, preferred, tolerance) -> ReducedKeys:
         share = float(np.mean(preferred[inner])) if inner.shape[0] else float("nan")
     return ReducedKeys(names=[t.name for t in tracks], frames=frames, curves=curves, n_frames=m.T, fps=float(fps),
                        max_rotation_error_deg=float(np.degrees(rot_worst)), max_position_error=loc_worst,
-                       preferred_fraction=share, tolerance=tolerance)
+                       preferred_fraction=share, tolerance=tolerance, rotations=rotations)
 

@@ -33,7 +33,7 @@ from . import quat
 from .keyfit import chord_start, fit_ease, fit_y_only, nlerp_y_controls
 
 __all__ = ["Tolerance", "TrackSamples", "SegmentEvaluator", "Evaluation", "LINEAR_CURVE_BYTES",
-           "BLENDER_SAFE_TURN_DEG"]
+           "BLENDER_SAFE_TURN_DEG", "offset_key_rotations", "KEY_OFFSET"]
 
 LINEAR_CURVE_BYTES = np.array([20, 20, 107, 107], dtype=np.uint8)
 _LINEAR = LINEAR_CURVE_BYTES
@@ -43,6 +43,11 @@ BLENDER_SAFE_TURN_DEG = 10.0
 #: Fits missing their tolerance by less than this factor (least squares over the samples) get
 #: more Levenberg-Marquardt steps; farther misses are split anyway.
 NEAR_MISS = 2.0
+#: A rotation key may sit this share of the rotation tolerance off the dense rotation (see
+#: :func:`offset_key_rotations`).
+KEY_OFFSET = 0.9
+#: Frames either side over which :func:`offset_key_rotations` measures how a bone's path bends.
+BEND_LAG = 2
 
 
 @dataclass(frozen=True)
@@ -103,6 +108,8 @@ class SegmentEvaluator:
                     if rot_list else np.zeros((0, self.T, 4)))
         self.loc = np.stack(loc_list) if loc_list else np.zeros((0, self.T, 3))
         self.rot_flat = self.rot.reshape(-1, 4)           # track r's frame f at r * T + f
+        # the value a rotation key on each frame takes (the dense one, moved off a bending path)
+        self.key_rot = offset_key_rotations(self.rot, KEY_OFFSET * np.radians(tolerance.rotation_deg))
         self.tol = tolerance
         self.feasible: list = []          # (codes, curves, rot_err, loc_err) of every feasible segment met
         self.cos_half = float(np.cos(np.radians(tolerance.rotation_deg) / 2.0))
@@ -130,6 +137,42 @@ class SegmentEvaluator:
         i = first[pos]
         return (np.concatenate([f[1] for f in self.feasible])[i], np.concatenate([f[2] for f in self.feasible])[i],
                 np.concatenate([f[3] for f in self.feasible])[i])
+
+
+def offset_key_rotations(rot: np.ndarray, limit_rad: float, lag: int = BEND_LAG) -> np.ndarray:
+    """Key values ``(R, T, 4)`` for dense rotations ``rot (R, T, 4)`` (sign-continuous, unit).
+
+    A slerp between two keys on a bending path cuts the bend: the frames between lie outside
+    the great circle, most of all in the middle.  A key moved outwards (against the bend, by
+    half the bend's sagitta over ``lag`` frames either side, at most ``limit_rad`` of rotation)
+    takes the circle through the middle of the bend, so the segments either side of it may be
+    longer within the same tolerance (the key frame itself is then ``limit_rad`` off at most).
+    Only smooth bends move a key: the sagitta of a smooth bend grows as the square of the span
+    (4 times from ``lag / 2`` frames to ``lag``), that of a corner (two straight moves meeting,
+    as between an MMD motion's keys) only in proportion (2 times), and keys on corners stay.
+    The first and last ``lag`` frames keep their dense values.
+    """
+    out = rot.copy()
+    T = rot.shape[1]
+    if T <= 2 * lag or limit_rad <= 0.0:
+        return out
+    q = rot[:, lag:T - lag]
+    along = rot[:, 2 * lag:] - rot[:, :T - 2 * lag]
+    along -= np.sum(along * q, axis=-1, keepdims=True) * q
+    along /= np.maximum(np.linalg.norm(along, axis=-1, keepdims=True), 1e-12)
+
+    def bend(k):              # (R, T - 2 lag, 4) from q towards the middle of the chord over ±k frames
+        b = quat.normalize(rot[:, lag - k:T - lag - k] + rot[:, lag + k:T - lag + k]) - q
+        return b - np.sum(b * q, axis=-1, keepdims=True) * q - np.sum(b * along, axis=-1, keepdims=True) * along
+
+    full = bend(lag)
+    size = np.linalg.norm(full, axis=-1, keepdims=True)     # about half the sagitta's rotation angle
+    half_size = np.linalg.norm(bend(max(lag // 2, 1)), axis=-1, keepdims=True)
+    growth = size / np.maximum(half_size, 1e-12) * (max(lag // 2, 1) / lag) ** 2 * 4.0   # 4 smooth, 2 corner
+    smooth = np.clip(growth - 2.5, 0.0, 1.0)
+    half_shift = 0.5 * smooth * np.minimum(limit_rad, size)   # half of the shift's rotation angle
+    out[:, lag:T - lag] = quat.normalize(np.cos(half_shift) * q - np.sin(half_shift) * full / np.maximum(size, 1e-12))
+    return out
 
 
 class Evaluation:
@@ -235,8 +278,8 @@ def _rotation_part(m, bone, a, c, seg, frame, u, out, badness) -> None:
     segs = np.flatnonzero(has & (c - a >= 2))
     if segs.shape[0] == 0:
         return
-    qa = m.rot[rb[segs], a[segs]]
-    qc = m.rot[rb[segs], c[segs]]
+    qa = m.key_rot[rb[segs], a[segs]]
+    qc = m.key_rot[rb[segs], c[segs]]
     d = np.sum(qa * qc, axis=-1)
     qc = np.where(d[:, None] < 0.0, -qc, qc)
     d = np.clip(np.abs(d), 0.0, 1.0)
