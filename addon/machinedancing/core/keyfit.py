@@ -224,10 +224,13 @@ def _levenberg_marquardt(problem, u, target, weight, n, starts, c, near):
     return c, s
 
 
+_EYE4 = np.eye(4)
+_UPPER4 = np.triu_indices(4)      # (built once: np.triu_indices costs ~0.1 ms a call)
+
+
 def _lm_step(problem, u, target, weight, n, starts, c, s, r, jac, cost, lam):
     """One projected Levenberg-Marquardt step of every problem; a step is kept where it lowers the cost."""
-    eye = np.eye(4)
-    upper = np.triu_indices(4)
+    eye, upper = _EYE4, _UPPER4
     wj = weight[:, None] * jac
     cols = [wj[:, i] * jac[:, j] for i, j in zip(*upper)] + [wj[:, i] * r for i in range(4)]
     sums = _problem_sums(np.stack(cols, axis=-1), starts)

@@ -162,7 +162,9 @@ def offset_key_rotations(rot: np.ndarray, limit_rad: float, lag: int = BEND_LAG)
     along /= np.maximum(np.linalg.norm(along, axis=-1, keepdims=True), 1e-12)
 
     def bend(k):              # (R, T - 2 lag, 4) from q towards the middle of the chord over ±k frames
-        b = quat.normalize(rot[:, lag - k:T - lag - k] + rot[:, lag + k:T - lag + k]) - q
+        b = rot[:, lag - k:T - lag - k] + rot[:, lag + k:T - lag + k]      # never 0: signs are continuous
+        b /= np.sqrt(np.einsum("rti,rti->rt", b, b))[..., None]
+        b -= q
         return b - np.sum(b * q, axis=-1, keepdims=True) * q - np.sum(b * along, axis=-1, keepdims=True) * along
 
     full = bend(lag)
@@ -171,7 +173,7 @@ def offset_key_rotations(rot: np.ndarray, limit_rad: float, lag: int = BEND_LAG)
     growth = size / np.maximum(half_size, 1e-12) * (max(lag // 2, 1) / lag) ** 2 * 4.0   # 4 smooth, 2 corner
     smooth = np.clip(growth - 2.5, 0.0, 1.0)
     half_shift = 0.5 * smooth * np.minimum(limit_rad, size)   # half of the shift's rotation angle
-    out[:, lag:T - lag] = quat.normalize(np.cos(half_shift) * q - np.sin(half_shift) * full / np.maximum(size, 1e-12))
+    out[:, lag:T - lag] = np.cos(half_shift) * q - np.sin(half_shift) * full / np.maximum(size, 1e-12)  # unit: full ⊥ q
     return out
 
 
