@@ -15,7 +15,8 @@ segments:
    nearby preferred frame (beats and half-beats) when there is one, until every
    segment is feasible (a one-frame segment always is);
 3. remove every key whose two segments can be one (alternating keys, so that
-   removals are independent), until none can;
+   removals are independent), until none can; then each remaining key of the
+   starting grid together with a neighbour where the two can go;
 4. move keys onto preferred frames within :data:`BEAT_REACH` frames where both
    segments stay feasible, then remove keys again.
 
@@ -190,6 +191,45 @@ def _merge(m: SegmentEvaluator, keys: list, tried: np.ndarray | None = None) -> 
     return keys, tried
 
 
+def _free_start_keys(m: SegmentEvaluator, keys: list, grid: np.ndarray) -> list:
+    """Try removing each remaining key of the starting grid together with a neighbour.
+
+    A starting key and a key a split put beside it can both be needless while neither can go
+    alone (each single merge misses); removing the pair tests the segment from the key before
+    to the key after.  Non-overlapping candidates are applied, the first ones first.
+    """
+    for side in (-1, 1):
+        bone, a, c, gone = [], [], [], []
+        for b, f in enumerate(keys):
+            i = np.flatnonzero(np.isin(f, grid[1:-1]))
+            lo, hi = (i - 1, i) if side < 0 else (i, i + 1)        # the two keys to remove
+            ok = (lo >= 1) & (hi <= f.shape[0] - 2)
+            lo, hi = lo[ok], hi[ok]
+            bone.append(np.full(lo.shape[0], b))
+            a.append(f[lo - 1])
+            c.append(f[hi + 1])
+            gone.append(np.stack([f[lo], f[hi]], axis=-1))
+        bone = np.concatenate(bone).astype(np.int64)
+        if bone.shape[0] == 0:
+            continue
+        a = np.concatenate(a).astype(np.int64)
+        c = np.concatenate(c).astype(np.int64)
+        gone = np.concatenate(gone).astype(np.int64)
+        near = c - a <= MAX_SEGMENT
+        ev = evaluate(m, bone[near], a[near], c[near])
+        touched: set = set()
+        removals: dict = {}
+        for b, x, y, (g0, g1) in zip(bone[near][ev.ok].tolist(), a[near][ev.ok].tolist(), c[near][ev.ok].tolist(),
+                                     gone[near][ev.ok].tolist()):
+            if {(b, x), (b, g0), (b, g1), (b, y)} & touched:
+                continue
+            touched |= {(b, x), (b, g0), (b, g1), (b, y)}
+            removals.setdefault(b, []).extend([g0, g1])
+        for b, frames in removals.items():
+            keys[b] = keys[b][~np.isin(keys[b], frames)]
+    return keys
+
+
 def _slide_to_beats(m: SegmentEvaluator, keys: list, preferred: np.ndarray) -> list:
     """Move keys onto preferred frames within reach where both segments stay feasible."""
     for parity in (1, 0):
@@ -249,6 +289,7 @@ def reduce_tracks(tracks: list[TrackSamples], *, fps: float, preferred: np.ndarr
                                                                grid[1:-1] + INITIAL_STEP // 2, preferred)]))
         frames = _top_down(m, [grid.copy() for _ in range(B)], preferred)
         frames, tried = _merge(m, frames)
+        frames = _free_start_keys(m, frames, grid)
         if preferred is not None and np.any(preferred):
             frames = _slide_to_beats(m, frames, preferred)
             frames, _ = _merge(m, frames, tried)
