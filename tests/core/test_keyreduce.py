@@ -185,6 +185,43 @@ def test_reduced_vmd_written_and_read_back_plays_the_dense_dance(tmp_path):
     assert set(motion.bone_names()) == set(POSE_BONES)
 
 
+def _cone(T=240, opening_deg=40.0, turns=5.0):
+    """(T, 4) a bone sweeping a cone: turned ``opening_deg`` about a horizontal axis that goes round
+    (on the rotation sphere, a circle about the identity: it bends evenly, never straight)."""
+    phase = 2.0 * np.pi * turns * np.arange(T) / T
+    axis = np.stack([np.cos(phase), np.sin(phase), np.zeros(T)], axis=-1)
+    return quat.from_axis_angle(axis, np.full(T, np.radians(opening_deg)))
+
+
+def test_keys_move_off_a_bending_path_within_the_tolerance_and_save_keys(monkeypatch):
+    """Rotation keys sit outside a smooth bend (not on it), never farther than the tolerance
+    allows, so fewer keys hold the same tolerance; corners between straight turns stay put."""
+    from machinedancing.core import keysegments
+
+    q = _cone()
+    tracks = [TrackSamples("左腕", rotations=q)]
+    tol = Tolerance()
+    reduced = keyreduce.reduce_tracks(tracks, fps=30.0, tolerance=tol)
+    _check_within(reduced, tracks, tol)
+    frames, keys = reduced.frames[0], reduced.rotations[0]
+    off = _angles_deg(keys, q[frames])
+    inner = (frames >= keysegments.BEND_LAG) & (frames < q.shape[0] - keysegments.BEND_LAG)
+    assert off[inner].min() > 0.1 and off.max() <= keysegments.KEY_OFFSET * tol.rotation_deg + 1e-9
+    # outwards: farther from the bend's centre (the identity) than the dense rotations' 40°
+    assert np.all(np.degrees(quat.angle(keys[inner])) > 40.0 + 0.1)
+    monkeypatch.setattr(keysegments, "KEY_OFFSET", 0.0)
+    on_path = keyreduce.reduce_tracks(tracks, fps=30.0, tolerance=tol)
+    np.testing.assert_allclose(on_path.rotations[0], q[on_path.frames[0]], atol=1e-12)
+    assert reduced.key_count < 0.9 * on_path.key_count
+    # corners: straight turns about one axis, then another; the keys on the corners stay
+    T = 61
+    a = quat.from_axis_angle(np.array([1.0, 0.0, 0.0]), np.radians(np.minimum(np.arange(T), 30) * 2.0))
+    b = quat.from_axis_angle(np.array([0.0, 1.0, 0.0]), np.radians(np.maximum(np.arange(T) - 30, 0) * 2.0))
+    corner = quat.multiply(b, a)
+    moved = keysegments.offset_key_rotations(corner[None], np.radians(0.9))[0]
+    assert _angles_deg(moved[30], corner[30]) < 1e-6
+
+
 def test_every_frame_tracks_key_every_frame():
     pose = _awkward_pose()[:40]
     tracks = dance_keys.every_frame_bone_tracks(pose)
