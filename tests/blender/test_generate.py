@@ -1,6 +1,7 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """The Generate dance operator: markers + a synthesised song + a model -> a new action."""
 import numpy as np
+import pytest
 
 import bpy
 
@@ -307,3 +308,27 @@ def test_generate_reports_its_progress(scene, tmp_path, tiny_model, capsys, monk
     assert any("writing keys" in ln for ln in lines)
     shares = [int(ln.split()[1].rstrip("%")) for ln in lines]
     assert shares == sorted(shares) and len(shares) >= 3
+
+
+def test_beat_accent_changes_timing_between_beats_not_the_poses_on_them(scene, tmp_path, tiny_model):
+    from machinedancing.core.beat_accent import DEFAULT_BEAT_ACCENT
+
+    _setup(scene, tmp_path, tiny_model[0], start=1)
+    settings = scene.machinedancing
+    assert settings.beat_accent == pytest.approx(DEFAULT_BEAT_ACCENT)
+    settings.key_density = "EVERY_FRAME"
+    obj = create_standard_armature()
+    first, last = markers.marker_frame_range(scene)
+    frames = np.arange(first, last + 1)
+    curves = []
+    for accent in (0.0, 1.0):
+        settings.beat_accent = accent
+        assert bpy.ops.machinedancing.generate_dance() == {"FINISHED"}
+        fcs = keyframes.action_fcurves(obj.animation_data.action, obj)
+        curves.append({(fc.data_path, fc.array_index): np.array([fc.evaluate(float(f)) for f in frames])
+                       for fc in fcs})
+    beat = np.isin(frames, [m.frame for m in scene.timeline_markers])
+    assert beat.sum() >= 8
+    diff = np.max([np.abs(curves[0][k] - curves[1][k]) for k in curves[0]], axis=0)   # (frames,)
+    assert diff[beat].max() < 1e-4                   # beats map to beats: the same poses there
+    assert diff[~beat].max() > 1e-3                  # the timing between them changed

@@ -43,7 +43,7 @@ def test_draw_on_an_empty_scene(scene):
     assert main.calls("operator")[0]["text"] == "Generate dance"
     assert {"machinedancing.create_armature", "machinedancing.detect_beats"} <= set(ops)
     props = {c["property"] for c in main.calls("prop")}
-    assert {"target", "music_source", "model_source", "seed", "variation", "use_marker_range", "key_density",
+    assert {"target", "music_source", "model_source", "seed", "variation", "beat_accent", "use_marker_range", "key_density",
             "key_rotation_tolerance", "key_position_tolerance"} <= props
     assert any("No sound strip" in t for t in main.texts())
     bones = _draw("VIEW3D_PT_machinedancing_bones")

@@ -155,6 +155,7 @@ def test_info(files):
     ("model with tampered shapes", ["song.wav", "-m", "tampered.npz"], ["vocab_theta"]),
     ("not a model", ["song.wav", "-m", "garbage.txt"], ["not a MachineDancing model"]),
     ("bpm without downbeat", ["song.wav", "--bpm", "120"], ["--downbeat"]),
+    ("beat accent out of range", ["song.wav", "--beat-accent", "1.5"], ["beat accent", "from 0", "to 1"]),
 ])
 def test_generate_bad_input(files, tmp_path, case, args, words):
     d, _ = files

@@ -462,6 +462,7 @@ class MACHINEDANCING_OT_generate_dance(bpy.types.Operator):
                 with progress_reporter(context) as progress:
                     dance = pipeline.generate_dance(path, beats=grid, model=model, fps=fps, seed=settings.seed,
                                                     variation=settings.variation,
+                                                    beat_accent=settings.beat_accent,
                                                     progress=lambda f, m="": progress(0.9 * f, m))
                     pose = np.asarray(dance.pose, dtype=float)
                     i0 = max(0, int(round(first - zero_frame)))

@@ -89,6 +89,7 @@ class VIEW3D_PT_machinedancing(_Sidebar, bpy.types.Panel):
         row = box.row(align=True)
         row.prop(settings, "seed")
         row.prop(settings, "variation", slider=True)
+        box.prop(settings, "beat_accent", slider=True)
 
         box = layout.box()
         box.label(text="Frames and keys", icon="KEYINGSET")

@@ -6,6 +6,7 @@ import bpy
 from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProperty, IntProperty,
                        PointerProperty, StringProperty)
 
+from ..core.beat_accent import DEFAULT_BEAT_ACCENT
 from .retarget import FAMILY_LABELS, ROLES, BoneMap, auto_map
 
 
@@ -71,6 +72,10 @@ class MACHINEDANCING_PG_scene(bpy.types.PropertyGroup):
     variation: FloatProperty(
         name="Variation", default=0.0, min=0.0, max=1.0, subtype="FACTOR",
         description="0 = each vocabulary's mean motion; more adds seeded samples from its Gaussian process")
+    beat_accent: FloatProperty(
+        name="Beat accent", default=DEFAULT_BEAT_ACCENT, min=0.0, max=1.0, subtype="FACTOR",
+        description="How much the motion slows into each beat and hurries between beats (poses kept, "
+                    "only their timing within the beat; 0 = off, 1 = a stop on every beat)")
     use_marker_range: BoolProperty(
         name="Range from markers", default=True,
         description="Dance from the first beat marker to the last one")

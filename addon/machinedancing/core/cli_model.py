@@ -3,7 +3,7 @@
 
     python -m machinedancing train MANIFEST_OR_DIR -o model.npz [--vocab K] [--music K] [--seed N]
     python -m machinedancing generate AUDIO -o OUT.vmd [-m MODEL] [--beats FILE | --bpm X --downbeat T]
-                                        [--seed N] [--variation F] [--npz OUT.npz]
+                                        [--seed N] [--variation F] [--beat-accent A] [--npz OUT.npz]
     python -m machinedancing info [MODEL] [--json]
 
 Bad input is one line on stderr and exit code 2 (the dispatcher in :mod:`.cli`);
@@ -18,6 +18,8 @@ import time
 
 def add_commands(subparsers) -> None:
     """Add ``train``, ``generate`` and ``info`` to the top-level ``subparsers``."""
+    from .beat_accent import DEFAULT_BEAT_ACCENT
+
     train = subparsers.add_parser(
         "train", help="train a model from MMD dances paired with songs",
         description="Train a MachineDancing model from a training manifest (TOML: dances, songs, "
@@ -52,6 +54,10 @@ def add_commands(subparsers) -> None:
     gen.add_argument("--variation", type=float, default=0.0, metavar="F",
                      help="0 = the most likely motion (default); > 0 adds F x a random posterior "
                           "deviation (try 0.5-1)")
+    gen.add_argument("--beat-accent", type=float, default=None, metavar="A",
+                     help="0-1: how much the motion slows into each beat and hurries between beats "
+                          f"(a warp of time within each beat; 0 = off, 1 = a stop on every beat; "
+                          f"default {DEFAULT_BEAT_ACCENT:g})")
     add_key_arguments(gen, "By default the VMD has sparse bezier keys (like a hand-made dance; keys "
                            "prefer beats and half-beats) that play back within the tolerances below at "
                            "every frame.")
@@ -144,6 +150,7 @@ def run_generate(args) -> int:
     with ProgressBar("generate", enabled=not args.quiet) as bar:
         dance = generate_dance(args.audio, beats=args.beats, bpm=args.bpm, downbeat=args.downbeat,
                                model=args.model, fps=30.0, seed=args.seed, variation=args.variation,
+                               beat_accent=args.beat_accent,
                                progress=lambda f, m="": bar(0.9 * f, m))
         bar(0.9, "every frame's keys" if args.every_frame else "reducing keys")
         write_dance_vmd(dance, args.output, every_frame=args.every_frame, tolerance=tolerance)

@@ -42,6 +42,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from . import baselines, blend, metrics
+from .beat_accent import accented_positions
 from .skeleton import STANDARD
 
 __all__ = [
@@ -328,7 +329,7 @@ class ModelMethod:
 
     def render(self, times) -> np.ndarray:
         times = np.asarray(times, dtype=float)
-        positions = np.asarray(self.target.grid.time_to_position(times), dtype=float)
+        positions = accented_positions(self.target.grid, times, getattr(self.model, "beat_accent", 0.0))
         frames = blend.window_frames(positions, self.target.bars)
         rng = np.random.default_rng(self.seed)
         poses = [self.model.window_poses(int(v), t, variation=self.variation, rng=rng)

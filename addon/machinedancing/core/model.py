@@ -49,7 +49,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from . import blend, hmm, quat
+from . import beat_accent as beat_accent_mod, blend, hmm, quat
 from .errors import ModelFileError, TrainingDataError
 from .fileio import atomic_output
 from .skeleton import POSE_BONES, POSE_DIM, POSE_ROTATION_BONES, pose_rotation_slice
@@ -716,6 +716,9 @@ class Model:
         self.no_repeat_bars = int(generation.get("no_repeat_bars", NO_REPEAT_BARS))
         self.viterbi_horizon = int(generation.get("horizon_bars", VITERBI_HORIZON))
         self.repeat_cost = float(generation.get("repeat_cost", REPEAT_COST))
+        #: α of the beat accent warp generation uses unless told (``beat_accent.accented_positions``)
+        self.beat_accent = beat_accent_mod.check_beat_accent(
+            generation.get("beat_accent", beat_accent_mod.DEFAULT_BEAT_ACCENT))
         self._tables: hmm.HmmTables | None = None
         self._vocab_speed: np.ndarray | None = None
 
@@ -851,7 +854,7 @@ class Model:
         return pose
 
     def generate(self, features, grid, duration: float, *, fps: float = 30.0, seed: int = 0,
-                 variation: float = 0.0, progress: Progress | None = None,
+                 variation: float = 0.0, beat_accent: float | None = None, progress: Progress | None = None,
                  timings: dict | None = None) -> GeneratedDance:
         """A dance for a song given its feature frames and beat grid.
 
@@ -862,6 +865,8 @@ class Model:
             fps: output frame rate; frames are at i / fps, i = 0 .. floor(duration·fps).
             seed: seeds the posterior samples (used only when ``variation`` > 0).
             variation: ≥ 0; 0 gives the posterior mean (the same dance every run).
+            beat_accent: α in [0, 1] of the beat accent warp (``beat_accent``: the motion slows
+                on each beat and hurries between; 0 = off); None = :attr:`beat_accent`.
             timings: if a dict, the seconds of each stage are added to it.
 
         Returns:
@@ -871,11 +876,12 @@ class Model:
             raise ValueError("variation must be a finite number >= 0")
         if not (np.isfinite(fps) and fps > 0):
             raise ValueError("fps must be positive")
+        accent = self.beat_accent if beat_accent is None else beat_accent_mod.check_beat_accent(beat_accent)
         with single_threaded_blas():
             return self._generate(features, grid, duration, fps=fps, seed=seed, variation=variation,
-                                  progress=progress or _no_progress, lap=Laps(timings))
+                                  accent=accent, progress=progress or _no_progress, lap=Laps(timings))
 
-    def _generate(self, features, grid, duration, *, fps, seed, variation, progress, lap) -> GeneratedDance:
+    def _generate(self, features, grid, duration, *, fps, seed, variation, accent, progress, lap) -> GeneratedDance:
         from .windows import bar_durations, feature_windows, window_times
 
         bars = song_bars(grid, duration)
@@ -890,7 +896,7 @@ class Model:
         progress(0.4, "dance windows")
         num_frames = int(math.floor(duration * fps + 1e-9)) + 1
         times = np.arange(num_frames) / fps
-        positions = grid.time_to_position(times)
+        positions = beat_accent_mod.accented_positions(grid, times, accent)
         frames = blend.window_frames(positions, bars)
         rng = np.random.default_rng(seed)
         poses = [self.window_poses(v, t, variation=variation, rng=rng) for v, (_, t) in zip(path, frames)]

@@ -114,7 +114,7 @@ def song_beat_grid(y: np.ndarray, sr: int, *, beats=None, bpm: float | None = No
 
 def generate_dance(audio_path, *, beats=None, bpm: float | None = None, downbeat: float | None = None,
                    model=None, fps: float = 30.0, seed: int = 0, variation: float = 0.0,
-                   progress: Progress | None = None, timings: dict | None = None) -> GeneratedDance:
+                   beat_accent: float | None = None, progress: Progress | None = None, timings: dict | None = None) -> GeneratedDance:
     """Generate a dance for a song.
 
     Args:
@@ -125,6 +125,8 @@ def generate_dance(audio_path, *, beats=None, bpm: float | None = None, downbeat
         fps: output frame rate (frames at i / fps, i = 0 .. floor(duration · fps)).
         seed: seeds the posterior samples (only used when ``variation`` > 0).
         variation: ≥ 0; 0 is the posterior mean, the same dance every run.
+        beat_accent: α in [0, 1] of the beat accent warp (:mod:`.beat_accent`; 0 = off);
+            None = the model's (``beat_accent.DEFAULT_BEAT_ACCENT``).
         progress: ``progress(fraction, message)``.
         timings: if a dict, the seconds of each stage are added to it (profiling).
 
@@ -138,16 +140,24 @@ def generate_dance(audio_path, *, beats=None, bpm: float | None = None, downbeat
     """
     with single_threaded_blas():
         return _generate_dance(audio_path, beats=beats, bpm=bpm, downbeat=downbeat, model=model, fps=fps,
-                               seed=seed, variation=variation, progress=progress, timings=timings)
+                               seed=seed, variation=variation, beat_accent=beat_accent, progress=progress,
+                               timings=timings)
 
 
-def _generate_dance(audio_path, *, beats, bpm, downbeat, model, fps, seed, variation, progress, timings):
+def _generate_dance(audio_path, *, beats, bpm, downbeat, model, fps, seed, variation, beat_accent, progress,
+                    timings):
     from . import audio
+    from .beat_accent import check_beat_accent
 
     progress = progress or _no_progress
     lap = Laps(timings)
     if not (np.isfinite(variation) and variation >= 0.0):
         raise UserInputError(f"variation must be a number >= 0, got {variation}")
+    if beat_accent is not None:
+        try:
+            beat_accent = check_beat_accent(beat_accent)
+        except (TypeError, ValueError) as exc:
+            raise UserInputError(str(exc)) from None
     if not (np.isfinite(fps) and 1.0 <= fps <= 1000.0):
         raise UserInputError(f"fps must be between 1 and 1000, got {fps}")
     progress(0.0, "loading the model")
@@ -171,6 +181,7 @@ def _generate_dance(audio_path, *, beats, bpm, downbeat, model, fps, seed, varia
     audio.check_covers_two_bars(duration, grid, path=audio_path)
     lap("beats")
     return the_model.generate(features, grid, duration, fps=fps, seed=seed, variation=variation,
+                              beat_accent=beat_accent,
                               progress=_sub(progress, 0.5, 1.0), timings=timings)
 
 
