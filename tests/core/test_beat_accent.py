@@ -100,20 +100,14 @@ def test_the_warp_moves_off_beat_speed_minima_onto_the_beats(alpha):
 
 
 @pytest.fixture(scope="module")
-def trained():
-    return choreography.trained()
+def model_and_song():
+    """The synthetic choreography's model and a new 124 BPM song: (model, features, grid, duration)."""
+    y, sr, grid = choreography.song(choreography.arrangement(12, seed=51), 124.0, seed=51)
+    return choreography.trained()[0], audio.compute_features(y, sr), grid, len(y) / sr
 
 
-@pytest.fixture(scope="module")
-def song():
-    arr = choreography.arrangement(12, seed=51)
-    y, sr, grid = choreography.song(arr, 124.0, seed=51)
-    return audio.compute_features(y, sr), grid, len(y) / sr
-
-
-def test_generation_accents_the_beat_by_default_and_keeps_the_choreography(trained, song):
-    model = trained[0]
-    feats, grid, duration = song
+def test_generation_accents_the_beat_by_default_and_keeps_the_choreography(model_and_song):
+    model, feats, grid, duration = model_and_song
     assert model.beat_accent == beat_accent.DEFAULT_BEAT_ACCENT > 0
     plain = model.generate(feats, grid, duration, beat_accent=0.0)
     default = model.generate(feats, grid, duration)
