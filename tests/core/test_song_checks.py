@@ -40,3 +40,4 @@ def test_a_still_dance_has_no_speed_and_one_song_is_checked(tmp_path):
                                               / (row["fact_shifted"] + row["bailando_shifted"]))
     text = "\n".join(song_checks.markdown_section([row], {"a": 4.0, "b": 6.0}))
     assert "synthesised_126bpm" in text and "5.00 u/s" in text
+    assert row["beat_accent"] == model.beat_accent and f"beat accent (α = {model.beat_accent:g})" in text

@@ -10,7 +10,8 @@ Protocol (``python -m machinedancing evaluate MANIFEST -o OUTDIR``):
   between the two, so no training window overlaps a test window).
 * **Methods**, all cross-faded by :mod:`.blend` over beats 3–4 exactly as
   generation does: the model (posterior means, ``variation`` 0), the model with
-  seeded posterior samples (``variation`` > 0), random cut-and-paste of
+  seeded posterior samples (``variation`` > 0), both timed within each beat by
+  the model's beat accent (:mod:`.beat_accent`) as generation times them, random cut-and-paste of
   training windows, music-similarity retrieval (when the training set and the
   target both have music) and the real dance.
 * **Seeds.**  Run s trains the model with clustering seed s and generates with
@@ -42,7 +43,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from . import baselines, blend, metrics
-from .beat_accent import accented_positions
+from .beat_accent import DEFAULT_BEAT_ACCENT, accented_positions
 from .skeleton import STANDARD
 
 __all__ = [
@@ -287,7 +288,9 @@ class ModelMethod:
     vocabularies are chosen from the target's music windows and tempo exactly as
     :meth:`.model.Model.generate` does (:meth:`~.model.Model.choose_vocabularies`:
     Viterbi with no vocabulary recurring within a few bars, the speed prior at the
-    target's tempo).  Without music (a music-free model or target) the music
+    target's tempo), and its windows are sampled at the beat-accented positions
+    (:func:`.beat_accent.accented_positions` with the model's ``beat_accent``).
+    Without music (a music-free model or target) the music
     emission is the same for every vocabulary and the tempo and the HMM decide.
     ``sequence="prior sample"`` draws the sequence from the HMM prior (initial and
     transition probabilities) with the run's seed instead.  Each
@@ -625,7 +628,8 @@ def evaluate(dances: Sequence[EvalDance], *, seeds: int = DEFAULT_SEEDS, fps: fl
         "beat_sigma_s": metrics.BEAT_SIGMA_S, "fact_order_s": metrics.FACT_ORDER_S,
         "bailando_smooth_s": metrics.BAILANDO_SMOOTH_S, "contact_height": metrics.CONTACT_HEIGHT,
         "contact_speed": metrics.CONTACT_SPEED, "copy_threshold": COPY_THRESHOLD,
-        "novelty_core": list(NOVELTY_CORE), "time_split_fraction": TIME_SPLIT_FRACTION,
+        "novelty_core": list(NOVELTY_CORE), "beat_accent": DEFAULT_BEAT_ACCENT,
+        "time_split_fraction": TIME_SPLIT_FRACTION,
         "kinetic_joints": list(metrics.KINETIC_JOINTS), "geometric_features": list(metrics.GEOMETRIC_FEATURES),
     }
     dance_facts = [dict({"name": d.name, "windows": int(d.bars.size), "music": d.has_music}, **d.info)
@@ -1086,7 +1090,9 @@ def write_report(result: EvaluationResult, outdir, *, command: str = "", songs: 
               "± is the standard deviation over seeds. Seed diversity: mean per-frame joint distance between "
               "the dances of different seeds.",
               f"- Model rows: posterior means (variation 0), and posterior means + {s['variation']:g} × (a seeded "
-              "posterior sample − the mean). K = " + (str(s['n_vocab']) if s['n_vocab'] else "chosen by BIC") +
+              "posterior sample − the mean), timed within each beat by the beat accent α = "
+              f"{s.get('beat_accent', 0.0):g} (beat_accent.py: slow on the beat, quick between). K = "
+              + (str(s['n_vocab']) if s['n_vocab'] else "chosen by BIC") +
               " dance vocabularies per fold. A fold whose training set has no song trains a music-free model.",
               "- Baselines paste real training windows (exact bake of the VMD at the mapped frames) bar by bar in "
               "normalised bar time and cross-fade them with the model's own `blend.py`.",

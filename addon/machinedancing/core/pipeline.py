@@ -114,7 +114,8 @@ def song_beat_grid(y: np.ndarray, sr: int, *, beats=None, bpm: float | None = No
 
 def generate_dance(audio_path, *, beats=None, bpm: float | None = None, downbeat: float | None = None,
                    model=None, fps: float = 30.0, seed: int = 0, variation: float = 0.0,
-                   beat_accent: float | None = None, progress: Progress | None = None, timings: dict | None = None) -> GeneratedDance:
+                   beat_accent: float | None = None, progress: Progress | None = None,
+                   timings: dict | None = None) -> GeneratedDance:
     """Generate a dance for a song.
 
     Args:

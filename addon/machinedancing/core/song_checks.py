@@ -108,7 +108,8 @@ def training_solo_joints(model, pose_windows) -> np.ndarray:
 
 
 def check_song(model, case: SongCase, reference_speed: float, training_joints: np.ndarray) -> dict:
-    """The measures of the module docstring for one song (the dance generated at variation 0)."""
+    """The measures of the module docstring for one song (the dance generated at variation 0 and the
+    model's beat accent, ``model.beat_accent``)."""
     from .pipeline import generate_dance
 
     dance = generate_dance(case.audio, beats=case.beats, model=model)
@@ -119,6 +120,7 @@ def check_song(model, case: SongCase, reference_speed: float, training_joints: n
     at = metrics.beat_alignment(body, dance.fps, beat_times)
     off = metrics.beat_alignment(body, dance.fps, half_beat_shifted(beat_times))
     return {"song": case.name, "tempo_bpm": float(dance.grid.tempo_bpm()), "bars": int(dance.bars.size),
+            "beat_accent": float(model.beat_accent),
             "speed": speed, "speed_ratio": speed / reference_speed,
             "fact": at.fact, "bailando": at.bailando, "fact_shifted": off.fact, "bailando_shifted": off.bailando,
             "beat_ratio": (at.fact + at.bailando) / max(off.fact + off.bailando, 1e-9),
@@ -128,10 +130,14 @@ def check_song(model, case: SongCase, reference_speed: float, training_joints: n
 
 def markdown_section(rows: list[dict], speeds: dict, *, credit: str = "") -> list[str]:
     """The report's section on whole songs: a table of :func:`check_song` rows and the reference."""
+    from .beat_accent import DEFAULT_BEAT_ACCENT
+
+    model_beat_accent = rows[0].get("beat_accent", DEFAULT_BEAT_ACCENT) if rows else DEFAULT_BEAT_ACCENT
     reference = float(np.mean(list(speeds.values())))
     lines = ["## Whole songs: speed, beat and copies", "",
              "The dance the model trained on every dance of the manifest generates for each song on the "
-             "song's own beats (its beats file), at variation 0. Speed: upper-body joints relative to "
+             "song's own beats (its beats file), at variation 0 and the model's beat accent "
+             f"(α = {model_beat_accent:g}). Speed: upper-body joints relative to "
              f"センター, units / s; the training dances' mean is {reference:.2f} u/s "
              f"({', '.join(f'{k} {v:.2f}' for k, v in speeds.items())}). Beat: FACT and Bailando alignment at "
              "the song's beats and at the beats moved half a beat (ratio: (FACT + Bailando) at the beats over "
