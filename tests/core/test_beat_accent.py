@@ -31,7 +31,7 @@ def test_warp_keeps_beats_and_half_beats_is_monotone_and_bounded(alpha):
     assert slope[one_beat].mean() == pytest.approx(1.0, abs=1e-3)
 
 
-@pytest.mark.parametrize("alpha", [-0.1, 1.01, float("nan"), float("inf")])
+@pytest.mark.parametrize("alpha", [-0.1, 1.01, float("nan"), float("inf"), "strong", None])
 def test_out_of_range_accents_are_refused(alpha):
     with pytest.raises(ValueError, match="from 0"):
         beat_accent.check_beat_accent(alpha)

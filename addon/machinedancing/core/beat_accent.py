@@ -24,9 +24,8 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
-from .beats import _extrapolating_interp
+# numpy and .beats are imported where used: the CLI reads DEFAULT_BEAT_ACCENT for its help,
+# and a bad input is refused before numpy loads
 
 __all__ = ["DEFAULT_BEAT_ACCENT", "check_beat_accent", "warp_beat_phase", "accented_positions"]
 
@@ -37,14 +36,19 @@ DEFAULT_BEAT_ACCENT = 0.2
 
 def check_beat_accent(alpha) -> float:
     """``alpha`` as a float in [0, 1]; ValueError naming the range otherwise."""
-    a = float(alpha)
+    try:
+        a = float(alpha)
+    except (TypeError, ValueError):
+        a = float("nan")
     if not (math.isfinite(a) and 0.0 <= a <= 1.0):
-        raise ValueError(f"beat accent must be a number from 0 (off) to 1 (a stop on every beat), got {alpha}")
+        raise ValueError(f"beat accent must be a number from 0 (off) to 1 (a stop on every beat), got {alpha!r}")
     return a
 
 
-def warp_beat_phase(u, alpha: float) -> np.ndarray:
+def warp_beat_phase(u, alpha: float):
     """φ(u) = u − (α / 2π) sin(2π u) of beat coordinates ``u`` (any shape): see the module docstring."""
+    import numpy as np
+
     u = np.asarray(u, dtype=float)
     a = check_beat_accent(alpha)
     if a == 0.0:
@@ -52,7 +56,7 @@ def warp_beat_phase(u, alpha: float) -> np.ndarray:
     return u - (a / (2.0 * math.pi)) * np.sin(2.0 * math.pi * u)
 
 
-def accented_positions(grid, times, alpha: float) -> np.ndarray:
+def accented_positions(grid, times, alpha: float):
     """Bar positions ``(T,)`` at which the dance is evaluated at song ``times (T,)`` seconds.
 
     ``grid`` is a ``beats.BeatGrid`` (``times (B,)``, ``positions (B,)``).  At α = 0
@@ -60,6 +64,10 @@ def accented_positions(grid, times, alpha: float) -> np.ndarray:
     is warped by :func:`warp_beat_phase` and mapped to its bar position, so beats stay
     beats, bar lines stay bar lines, and the result is non-decreasing in time.
     """
+    import numpy as np
+
+    from .beats import _extrapolating_interp
+
     times = np.asarray(times, dtype=float)
     a = check_beat_accent(alpha)
     if a == 0.0:
