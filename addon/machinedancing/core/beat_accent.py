@@ -30,7 +30,7 @@ import math
 __all__ = ["DEFAULT_BEAT_ACCENT", "check_beat_accent", "warp_beat_phase", "accented_positions"]
 
 #: α of generation unless told otherwise (``generate --beat-accent``, the panel's "Beat accent"),
-#: chosen by the measured comparison in docs/ARCHITECTURE.md ("Beat accent").
+#: chosen by the measured comparison in docs/ARCHITECTURE.md ("On the beat: the beat accent").
 DEFAULT_BEAT_ACCENT = 0.2
 
 
