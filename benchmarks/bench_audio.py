@@ -14,7 +14,7 @@ from benchmarks.common import ROOT, best_of, shared_data_dir
 _COLD = r"""
 import json, sys, time
 t0 = time.perf_counter()
-from machinedancing.core import audio, beats
+from machinedancing.core.music import audio, beats
 y, sr = audio.load_audio(sys.argv[1])
 t1 = time.perf_counter()
 mel = audio.mel_power_spectrogram(y, sr)
@@ -26,7 +26,7 @@ print(json.dumps({"load": t1 - t0, "features_beats": t2 - t1, "total": t2 - t0})
 
 
 def _analyse(path):
-    from machinedancing.core import audio, beats
+    from machinedancing.core.music import audio, beats
 
     y, sr = audio.load_audio(path)
     mel = audio.mel_power_spectrogram(y, sr)
@@ -46,7 +46,7 @@ def _synth_file(folder, minutes=3.0):
     import numpy as np
     import soundfile
 
-    from machinedancing.core import synth
+    from machinedancing.core.music import synth
 
     bpm = 132.0
     bars = int(minutes * 60 / (4 * 60 / bpm))
@@ -63,7 +63,7 @@ def bench_shared_song():
         return {}
     path = data / "mmd" / "wavefile_short.mp3"
     _analyse(path)
-    from machinedancing.core import audio, beats
+    from machinedancing.core.music import audio, beats
 
     y, sr = audio.load_audio(path)
     mel = audio.mel_power_spectrogram(y, sr)
@@ -84,7 +84,7 @@ def bench_real_3min_song():
     if data is None or not (data / "music" / "armygeddon.ogg").is_file():
         print("    ../shared/data/music is absent: skipped")
         return {}
-    from machinedancing.core import audio, beats
+    from machinedancing.core.music import audio, beats
 
     figures = {}
     for name in ("armygeddon", "mutilated_mime"):

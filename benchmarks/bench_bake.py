@@ -16,7 +16,7 @@ DANCE = "suki_yuki_maji_magic.vmd"
 
 def bench_bake_suki_yuki() -> dict[str, float]:
     """Seconds to bake the longest shared dance at 30 fps (read excluded), and its parts."""
-    from machinedancing.core import bake, vmd
+    from machinedancing.core.motion import bake, vmd
 
     path = shared_dance_path(DANCE)
     if path is None:
@@ -47,8 +47,8 @@ def bench_ik_knee_step_modes() -> dict[str, float]:
     against the reference players' "aim" step, both with MMD's 40 sweeps (why "reach" is default)."""
     import functools
 
-    from machinedancing.core import bake, ik, vmd
-    from machinedancing.core.skeleton import STANDARD as S
+    from machinedancing.core.motion import bake, ik, vmd
+    from machinedancing.core.motion.skeleton import STANDARD as S
 
     data = shared_data_dir()
     if data is None:

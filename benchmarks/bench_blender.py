@@ -32,7 +32,7 @@ def _fresh_scene():
 
 def _dance_pose(T: int, seed: int = 0) -> np.ndarray:
     """(T, 79) a smooth synthetic dance in core conventions."""
-    from machinedancing.core import quat
+    from machinedancing.core.motion import quat
 
     rng = np.random.default_rng(seed)
     t = np.arange(T) / FPS
@@ -128,7 +128,7 @@ def bench_vmd_import_export() -> dict[str, float]:
     process: bench_import.py).  The core's share (read + bake) is given too.
     """
     from machinedancing.blender import vmd_io
-    from machinedancing.core import bake, vmd
+    from machinedancing.core.motion import bake, vmd
 
     path = _wavefile()
     if path is None:

@@ -36,8 +36,8 @@ def _salsa() -> Path | None:
 
 def bench_convert_20s_take() -> dict[str, float]:
     """Seconds to convert the shared 21.4 s take to a VMD, and its parts."""
-    from machinedancing.core.bvh import read_bvh
-    from machinedancing.core.bvh_retarget import CaptureRetarget, map_capture_joints, sample_times
+    from machinedancing.core.motion.bvh import read_bvh
+    from machinedancing.core.motion.bvh_retarget import CaptureRetarget, map_capture_joints, sample_times
     from machinedancing.core.pipeline import capture_dance, write_dance_vmd
 
     folder = _salsa()

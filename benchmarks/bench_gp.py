@@ -15,7 +15,7 @@ import time
 import numpy as np
 
 from benchmarks.common import best_of
-from machinedancing.core import gp, vocabulary
+from machinedancing.core.model import gp, vocabulary
 
 S = 48
 GRID = -0.5 + (np.arange(S) + 0.5) / 32.0      # windows.GRID_T

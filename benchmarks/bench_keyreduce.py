@@ -35,7 +35,7 @@ def _bundled_dance(song: Path, beats: Path):
 
 def _synthetic_pose(T: int, seed: int = 0) -> np.ndarray:
     """(T, 79) moves held, eased and reversed on a 120 BPM beat, as hand-made dances do."""
-    from machinedancing.core import quat
+    from machinedancing.core.motion import quat
 
     rng = np.random.default_rng(seed)
     beat = 15                                        # frames per beat at 120 BPM
@@ -54,7 +54,7 @@ def _synthetic_pose(T: int, seed: int = 0) -> np.ndarray:
 
 
 def bench_reduce_three_minutes() -> dict[str, float]:
-    from machinedancing.core import dance_keys
+    from machinedancing.core.motion import dance_keys
 
     data = shared_data_dir()
     song = data / "music" / "chaos_god.ogg" if data is not None else None
@@ -63,7 +63,7 @@ def bench_reduce_three_minutes() -> dict[str, float]:
         pose, grid, what = np.asarray(dance.pose, dtype=float)[:THREE_MINUTES], dance.grid, "bundled model, chaos_god"
     else:
         print("    ../shared/data/music is absent: a synthetic 3-minute dance instead of the bundled model's")
-        from machinedancing.core.beats import BeatGrid
+        from machinedancing.core.music.beats import BeatGrid
 
         pose = _synthetic_pose(THREE_MINUTES)
         grid, what = BeatGrid.from_bpm(120.0, 0.0, THREE_MINUTES / 30.0), "synthetic"
@@ -82,13 +82,13 @@ def bench_reduce_three_minutes() -> dict[str, float]:
 
 
 def _vmd_bytes(tracks) -> int:
-    from machinedancing.core import vmd
+    from machinedancing.core.motion import vmd
 
     return len(vmd.serialize_vmd(vmd.VmdMotion.from_bone_tracks(tracks)))
 
 
 def _figures(name: str, pose: np.ndarray, grid, figures: dict, authored: float | None = None) -> None:
-    from machinedancing.core import dance_keys
+    from machinedancing.core.motion import dance_keys
 
     t0 = time.perf_counter()
     reduced = dance_keys.reduce_pose(pose, fps=30.0, grid=grid)
@@ -107,8 +107,8 @@ def _figures(name: str, pose: np.ndarray, grid, figures: dict, authored: float |
 
 
 def bench_reduced_dances() -> dict[str, float]:
-    from machinedancing.core import bake, vmd
-    from machinedancing.core.skeleton import POSE_BONES
+    from machinedancing.core.motion import bake, vmd
+    from machinedancing.core.motion.skeleton import POSE_BONES
 
     data = shared_data_dir()
     if data is None:

@@ -8,9 +8,9 @@ import numpy as np
 
 
 def bench_metrics_three_minute_dance() -> dict:
-    from machinedancing.core import evaluation, metrics
-    from machinedancing.core.beats import BeatGrid
-    from machinedancing.core.skeleton import STANDARD
+    from machinedancing.core.evaluation import evaluation, metrics
+    from machinedancing.core.music.beats import BeatGrid
+    from machinedancing.core.motion.skeleton import STANDARD
 
     fps, seconds = 30.0, 180.0
     T = int(fps * seconds)

@@ -29,7 +29,7 @@ _WORK = Path(tempfile.gettempdir()) / "machinedancing-bench-model"
 def _song_3min() -> Path:
     import soundfile
 
-    from machinedancing.core import audio, synth
+    from machinedancing.core.music import audio, synth
 
     _WORK.mkdir(parents=True, exist_ok=True)
     path = _WORK / "song_3min.wav"
@@ -123,8 +123,8 @@ def bench_generate_cold() -> dict:
         cold = _cli_generate(env, _WORK / "cold.vmd", song, model)
         cached = _cli_generate(env, _WORK / "cached.vmd", song, model)
     t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-c", "import machinedancing.core.pipeline, machinedancing.core.audio, "
-                    "machinedancing.core.beats, machinedancing.core.gp, scipy.fft"], env=env, check=True)
+    subprocess.run([sys.executable, "-c", "import machinedancing.core.pipeline, machinedancing.core.music.audio, "
+                    "machinedancing.core.music.beats, machinedancing.core.model.gp, scipy.fft"], env=env, check=True)
     imports = time.perf_counter() - t0
     return {"generate 3-min song, cold subprocess, empty NUMBA_CACHE_DIR (s)": cold,
             "generate 3-min song, new subprocess, cache filled (s)": cached,

@@ -14,7 +14,7 @@ DANCE = "suki_yuki_maji_magic.vmd"
 
 def bench_read_write() -> dict[str, float]:
     """Seconds to read (parse) and to write (serialise + atomic write) the dance; bytes identical."""
-    from machinedancing.core import vmd
+    from machinedancing.core.motion import vmd
 
     path = shared_dance_path(DANCE)
     if path is None:
@@ -39,7 +39,7 @@ def bench_read_write() -> dict[str, float]:
 
 def bench_sample_tracks() -> dict[str, float]:
     """Seconds to sample its bone tracks at every frame (30 fps): 60 bones, and all of them."""
-    from machinedancing.core import curves, vmd
+    from machinedancing.core.motion import curves, vmd
 
     path = shared_dance_path(DANCE)
     if path is None:
@@ -62,13 +62,13 @@ def bench_bad_file_refusal() -> dict[str, float]:
     """Seconds until a bad VMD is refused: in-process, and as a whole CLI process (exit code 2).
 
     The CLI figure includes starting Python; the structure check runs before
-    numpy is imported (core/vmd_layout.py), so numpy's import time is not in it.
+    numpy is imported (core/motion/vmd_layout.py), so numpy's import time is not in it.
     """
     import struct
     import subprocess
     import sys
 
-    from machinedancing.core import vmd
+    from machinedancing.core.motion import vmd
     from machinedancing.core.errors import VmdFormatError
 
     truncated = vmd.SIGNATURE_V2.ljust(30, b"\0") + b"m".ljust(20, b"\0") + struct.pack("<I", 0xFFFFFFF0)

@@ -77,7 +77,7 @@ def blender_joint_tracks(bvh_path, frames: np.ndarray, names) -> dict[str, np.nd
 def converted_vmd_joints(bvh_path, folder) -> tuple[np.ndarray, np.ndarray]:
     """Our ``convert`` of the take, read back and baked (FK, IK off): joints (F, 26, 3) MMD units
     at VMD frames 0..F-1, and the centre's pose offset (F, 3)."""
-    from machinedancing.core import bake, vmd
+    from machinedancing.core.motion import bake, vmd
     from machinedancing.core.pipeline import capture_dance, write_dance_vmd
 
     out = Path(folder) / (Path(bvh_path).stem + ".vmd")
@@ -117,8 +117,8 @@ def _angle_deg(u: np.ndarray, v: np.ndarray) -> np.ndarray:
 def compare_take(bvh_path, joint_names: dict = POSER_JOINTS) -> dict:
     """Figures for one take (see the module docstring): per limb median / p95 (degrees) and the
     left/right, feet and centre checks."""
-    from machinedancing.core.bvh import read_bvh
-    from machinedancing.core.skeleton import STANDARD
+    from machinedancing.core.motion.bvh import read_bvh
+    from machinedancing.core.motion.skeleton import STANDARD
 
     motion = read_bvh(bvh_path)
     with tempfile.TemporaryDirectory(prefix="md-bvh-ref-") as folder:
@@ -177,7 +177,7 @@ def compare_take(bvh_path, joint_names: dict = POSER_JOINTS) -> dict:
 
 def _leg_length_ratio(ref_points: dict) -> float:
     """Standard leg length / the capture's (measured on its first sampled frame)."""
-    from machinedancing.core.retarget import standard_leg_length
+    from machinedancing.core.motion.retarget import standard_leg_length
 
     hip, knee, ankle = (ref_points[k][0] for k in ("leg.L", "knee.L", "ankle.L"))
     return standard_leg_length() / float(np.linalg.norm(knee - hip) + np.linalg.norm(ankle - knee))

@@ -65,8 +65,8 @@ def _fewest_keys(q: np.ndarray, cos_half: float) -> int:
 def song_estimate(pose: np.ndarray, grid, rotation_deg: float = 1.0) -> dict[str, float]:
     """Keys per second per bone: the relaxed bound (rotations but the knees), the key
     reduction's (centre, knees), and under "estimate" / "reduction" the averages."""
-    from machinedancing.core import dance_keys, quat
-    from machinedancing.core.skeleton import POSE_ROTATION_BONES, pose_rotation_slice
+    from machinedancing.core.motion import dance_keys, quat
+    from machinedancing.core.motion.skeleton import POSE_ROTATION_BONES, pose_rotation_slice
 
     seconds = (pose.shape[0] - 1) / 30.0
     reduced = dance_keys.reduce_pose(pose, fps=30.0, grid=grid)

@@ -6,7 +6,7 @@ and a contact sheet.
     python blender_scripts/demo.py [AUDIO] [-o out/demo] [options]
     blender -b --python blender_scripts/demo.py -- [AUDIO] [-o out/demo] [options]
 
-Without AUDIO the song is one the project synthesises itself (core/synth.py:
+Without AUDIO the song is one the project synthesises itself (core/music/synth.py:
 8 bars at 120 BPM, four timbres, about 18 s) with its true beats, written as
 demo_song.wav + demo_song.beats.txt beside the results.  With AUDIO, its
 beats come from --beats, "<AUDIO stem>.beats.txt" beside it, or are detected.
@@ -62,8 +62,8 @@ def synthesised_song(addon, directory: Path, *, bpm: float, bars: int, seed: int
         raise md_common.ScriptError(f"--bpm {bpm}: give a tempo between 40 and 240")
     if not (2 <= bars <= 64):
         raise md_common.ScriptError(f"--bars {bars}: give 2 to 64 bars (the dance needs at least two)")
-    synth = addon.module("core.synth")
-    beats = addon.module("core.beats")
+    synth = addon.module("core.music.synth")
+    beats = addon.module("core.music.beats")
     sections = [i % len(synth.TIMBRES) for i in range(4)] if bars % 4 == 0 else [0]
     y, sr, grid = synth.synthesize_song(bpm=bpm, bars=bars, sections=sections, seed=seed)
     wav, beats_file = directory / f"{STEM}_song.wav", directory / f"{STEM}_song.beats.txt"

@@ -200,7 +200,7 @@ def load_addon() -> Addon:
         if cache is None:
             with contextlib.suppress(Exception):
                 cache = Path(bpy.utils.extension_path_user(package.__name__, path="numba", create=True))
-        addon.module("core.audio").ensure_numba_cache(cache)
+        addon.module("core.music.audio").ensure_numba_cache(cache)
     return addon
 
 
@@ -422,7 +422,7 @@ def build_dance_scene(addon: Addon, song: Path, *, beats_file: Path | None = Non
         settings.audio_file = str(song.resolve())
         settings.audio_start_frame = 1
     if beats_file is not None:
-        grid = addon.module("core.beats").read_beats_file(beats_file)
+        grid = addon.module("core.music.beats").read_beats_file(beats_file)
         markers.grid_to_markers(scene, grid, 1.0)
     else:
         call_operator("machinedancing.detect_beats")

@@ -50,7 +50,8 @@ def beat_frames(grid, bars: int, first_scene_frame: float) -> list[int]:
 
 def nearest_dance(manifest, tempo: float):
     """(spec, grid in the dance's own seconds) of the manifest dance whose tempo is nearest ``tempo``."""
-    from machinedancing.core import beats as beats_mod, vmd
+    from machinedancing.core.music import beats as beats_mod
+    from machinedancing.core.motion import vmd
 
     best = None
     for spec in manifest.dances:
@@ -94,10 +95,10 @@ def main(argv):
         raise md_common.ScriptError(f"--bars {args.bars}: give at least 1")
     addon = md_common.load_addon()
     manifest = addon.module("core.manifest").read_manifest(args.manifest)
-    beats_mod = addon.module("core.beats")
+    beats_mod = addon.module("core.music.beats")
     preview = addon.module("blender.preview")
     vmd_io = addon.module("blender.vmd_io")
-    cases = addon.module("core.song_checks").song_cases(args.songs)
+    cases = addon.module("core.evaluation.song_checks").song_cases(args.songs)
     if not cases:
         raise md_common.ScriptError(f"{args.songs}: no song with a NAME.beats.txt beside it")
     args.output_dir.mkdir(parents=True, exist_ok=True)

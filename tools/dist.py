@@ -295,7 +295,7 @@ for banned in ("librosa", "numba", "sklearn"):
     except ImportError:
         continue
     raise SystemExit(f"{{banned}} is installed in the smoke environment: the bundle must not need it")
-from machinedancing.core import audio, beats, synth
+from machinedancing.core.music import audio, beats, synth
 y, sr, truth = synth.synthesize_song(bpm=124.0, bars=12, sections=[0, 1, 2, 3], seed=3)
 soundfile.write("song.flac", y, sr)
 y44 = soxr.resample(y, sr, 44100)

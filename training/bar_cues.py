@@ -26,8 +26,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "addon"))
 
-from machinedancing.core import audio, bar_repetition, beats  # noqa: E402
-from machinedancing.core.beat_evidence import (SongFeatures, bar_evidence, compressed_z,  # noqa: E402
+from machinedancing.core.music import audio, bar_repetition, beats  # noqa: E402
+from machinedancing.core.music.beat_evidence import (SongFeatures, bar_evidence, compressed_z,  # noqa: E402
                                                onset_envelope_from_mel, rough_period, smooth3, standardised,
                                                timbre_change)
 

@@ -6,7 +6,7 @@
 import json
 import sys
 
-from machinedancing.core import evaluation
+from machinedancing.core.evaluation import evaluation
 
 seeds = int(sys.argv[1])
 alphas = [float(a) for a in sys.argv[2:]]

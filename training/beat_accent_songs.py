@@ -12,8 +12,10 @@ from pathlib import Path
 
 import numpy as np
 
-from machinedancing.core import audio, beats, metrics, pipeline, song_checks
-from machinedancing.core.beat_accent import DEFAULT_BEAT_ACCENT
+from machinedancing.core.music import audio, beats
+from machinedancing.core.evaluation import metrics, song_checks
+from machinedancing.core import pipeline
+from machinedancing.core.model.beat_accent import DEFAULT_BEAT_ACCENT
 
 HERE = Path(__file__).resolve().parent
 SHARED = HERE.parent.parent / "shared" / "data"

@@ -8,7 +8,10 @@ from pathlib import Path
 
 import numpy as np
 
-from machinedancing.core import audio, beats, hmm, metrics, pipeline, song_checks
+from machinedancing.core.music import audio, beats
+from machinedancing.core.model import hmm
+from machinedancing.core.evaluation import metrics, song_checks
+from machinedancing.core import pipeline
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 weights = [float(a) for a in sys.argv[1:]] or [0.0, 1.0, 3.0, 10.0]

@@ -22,7 +22,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "addon"))
 
-from machinedancing.core import audio, beats, motion_beats as mb, vmd  # noqa: E402
+from machinedancing.core.music import audio, beats, motion_beats as mb  # noqa: E402
+from machinedancing.core.motion import vmd
 
 SHIFTS_BEATS = (-0.5, -0.375, -0.25, -0.125, 0.125, 0.25, 0.375)
 
@@ -210,7 +211,7 @@ def wavefile_song_grid(ev, w, *, offset, out=None):
     song_bar_cues(w, grid)
     if out:
         beats.write_beats_file(out, grid, header=(
-            "WAVEFILE (short ver., LamazeP): beats tracked by machinedancing (core/beats.py),\n"
+            "WAVEFILE (short ver., LamazeP): beats tracked by machinedancing (core/music/beats.py),\n"
             "bar starts by its 4/4 bar-phase estimate; checked against the dance wavefile_v2.vmd at\n"
             "audio_offset_frames = 155 and the song's onsets: see training/GRIDS.md.\n"
             "Times are the song's seconds; derived data, not the song."))

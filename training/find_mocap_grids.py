@@ -5,7 +5,7 @@
 
     .venv/bin/python training/find_mocap_grids.py [--json out/salsa_grids.json] [--manifest-entries]
 
-Each take is retargeted onto the standard skeleton (core/bvh_retarget.py) and its
+Each take is retargeted onto the standard skeleton (core/motion/bvh_retarget.py) and its
 beat evidence taken as training takes it (core/motion_beats.pose_evidence: the
 body's speed minima + the feet's steps).  The two partners of a take (60_NN lead,
 61_NN follow) were captured together to one song, so their evidence is pooled:
@@ -31,8 +31,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "addon"))
 
-from machinedancing.core import motion_beats as mb  # noqa: E402
-from machinedancing.core.bvh_retarget import load_capture  # noqa: E402
+from machinedancing.core.music import motion_beats as mb  # noqa: E402
+from machinedancing.core.motion.bvh_retarget import load_capture  # noqa: E402
 
 FPS = 30.0
 
@@ -53,8 +53,8 @@ def evidence(path: Path) -> tuple[mb.MotionBeatEvidence, np.ndarray]:
 def repetition_deg(pose: np.ndarray, bpm: float, beats: int) -> float:
     """Mean angle (degrees) between each limb's local rotation now and ``beats`` beats later
     (上半身 and 下半身 left out: they carry the dancer's turning): low = the motion repeats."""
-    from machinedancing.core import quat
-    from machinedancing.core.skeleton import POSE_ROTATION_BONES, pose_rotation_slice
+    from machinedancing.core.motion import quat
+    from machinedancing.core.motion.skeleton import POSE_ROTATION_BONES, pose_rotation_slice
 
     lag = int(round(beats * 60.0 * FPS / bpm))
     limbs = [k for k, n in enumerate(POSE_ROTATION_BONES) if n not in ("上半身", "下半身")]

@@ -40,7 +40,7 @@ STILL_ENERGY = 0.05
 
 def vocabulary_rows(model, dances) -> list[dict]:
     """Per vocabulary of a freshly fitted ``model``: size, θ, energy kept, generated."""
-    from machinedancing.core import energy, model as model_mod
+    from machinedancing.core.model import energy, model as model_mod
 
     poses = np.concatenate([d.pose_windows for d in dances]).astype(float)
     z = model.pose_standardizer.transform(model_mod.align_pose_windows(poses, model.quat_reference))
@@ -77,8 +77,9 @@ def energy_summary(rows) -> dict:
 
 def k_comparison(dances, k_values, n_music, seed, folds, say) -> dict:
     """{K0: held-out figures + energy summary of the model fitted on everything at K0}."""
-    from machinedancing.core import model as model_mod, pipeline
-    from machinedancing.core.windows import GRID_T
+    from machinedancing.core.model import model as model_mod
+    from machinedancing.core import pipeline
+    from machinedancing.core.model.windows import GRID_T
 
     out = {}
     for i, k in enumerate(k_values):
@@ -95,8 +96,8 @@ def k_comparison(dances, k_values, n_music, seed, folds, say) -> dict:
 def whole_songs(model, manifest_path: Path, music_dir: Path | None, work: Path) -> dict:
     """``song_checks`` of the model on the songs of ``music_dir`` (if any), the manifest's and two
     synthesised songs."""
-    from machinedancing.core import evaluation
-    from machinedancing.core.song_checks import whole_song_checks
+    from machinedancing.core.evaluation import evaluation
+    from machinedancing.core.evaluation.song_checks import whole_song_checks
 
     dances = evaluation.load_dances(manifest_path)
     dirs = [music_dir] if music_dir is not None and music_dir.is_dir() else []
@@ -120,7 +121,7 @@ def card_text(model, rows, summary, comparison, songs, folds, seconds) -> str:
         + ("still |" if r["still"] else f"{r['kept']:.2f} |") for r in rows)
     song_lines = ""
     if songs:
-        from machinedancing.core.song_checks import markdown_section
+        from machinedancing.core.evaluation.song_checks import markdown_section
         song_lines = "\n".join(markdown_section(songs["rows"], songs["speeds"],
                                                 credit="The four songs of ../shared/data/music are by Muldjord "
                                                        "(CC BY-SA 3.0), not part of this repository."))
@@ -263,8 +264,9 @@ def main() -> int:
     ap.add_argument("-o", "--output", default=str(ROOT / "addon" / "machinedancing" / "models" / "MODEL_CARD.md"))
     args = ap.parse_args()
 
-    from machinedancing.core import fileio, model as model_mod, pipeline
-    from machinedancing.core.windows import GRID_T
+    from machinedancing.core import fileio, pipeline
+    from machinedancing.core.model import model as model_mod
+    from machinedancing.core.model.windows import GRID_T
 
     t0 = time.perf_counter()
     model = model_mod.load_model(args.model)

@@ -2,6 +2,6 @@
 """``python -m machinedancing …`` (with ``addon/`` on ``sys.path``)."""
 import sys
 
-from .core.cli import main
+from .core.cli.dispatch import main
 
 sys.exit(main())

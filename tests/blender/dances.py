@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from machinedancing.core import quat
-from machinedancing.core.skeleton import POSE_ROTATION_BONES
+from machinedancing.core.motion import quat
+from machinedancing.core.motion.skeleton import POSE_ROTATION_BONES
 
 
 def synthetic_pose(T: int = 90, seed: int = 0, amplitude: float = 0.6) -> np.ndarray:

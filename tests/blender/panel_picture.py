@@ -211,7 +211,7 @@ def _wide(ch: str) -> bool:
 
 
 def _english_names() -> dict[str, str]:
-    from machinedancing.core.skeleton import STANDARD
+    from machinedancing.core.motion.skeleton import STANDARD
 
     return dict(zip(STANDARD.names, STANDARD.names_en))
 

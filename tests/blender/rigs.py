@@ -7,7 +7,7 @@ import numpy as np
 import bpy
 
 from machinedancing.blender.armature import STANDARD_TAILS_MMD, mmd_to_blender_positions
-from machinedancing.core.skeleton import STANDARD
+from machinedancing.core.motion.skeleton import STANDARD
 
 
 def build_armature(name: str, bones, *, location=(0.0, 0.0, 0.0), rotation_euler=(0.0, 0.0, 0.0), scale=1.0):

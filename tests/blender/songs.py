@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Synthesised songs (core.synth) written as wav files, and sound strips holding them."""
+"""Synthesised songs (core.music.synth) written as wav files, and sound strips holding them."""
 from __future__ import annotations
 
 import wave
@@ -10,7 +10,7 @@ import numpy as np
 
 def write_song(path: Path, *, bpm: float = 120.0, bars: int = 8, seed: int = 0, lead_in: float = 0.5):
     """Write a synthesised 4/4 song as 16-bit wav; return its true BeatGrid."""
-    from machinedancing.core.synth import synthesize_song
+    from machinedancing.core.music.synth import synthesize_song
 
     y, sr, grid = synthesize_song(bpm=bpm, bars=bars, sections=[0, 1], sr=22050, seed=seed, lead_in=lead_in)
     pcm = np.clip(np.round(y * 32767), -32768, 32767).astype("<i2")

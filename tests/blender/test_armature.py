@@ -5,8 +5,8 @@ import numpy as np
 import bpy
 
 from machinedancing.blender.armature import (IK_BONES, mmd_to_blender_positions, mmd_to_blender_quaternions)
-from machinedancing.core import quat
-from machinedancing.core.skeleton import STANDARD
+from machinedancing.core.motion import quat
+from machinedancing.core.motion.skeleton import STANDARD
 
 
 def test_create_armature_operator_builds_the_standard_rig(scene):

@@ -18,8 +18,8 @@ sys.path.insert(0, str(HERE.parent.parent))            # benchmarks.bvh_referenc
 from bvh_builders import small_bvh, write_capture  # noqa: E402
 from machinedancing.blender import operators  # noqa: E402
 from machinedancing.blender.armature import create_standard_armature, mmd_to_blender_positions  # noqa: E402
-from machinedancing.core.bvh_retarget import load_capture  # noqa: E402
-from machinedancing.core.skeleton import STANDARD  # noqa: E402
+from machinedancing.core.motion.bvh_retarget import load_capture  # noqa: E402
+from machinedancing.core.motion.skeleton import STANDARD  # noqa: E402
 from rigs import mixamo_tpose, world_directions  # noqa: E402
 from test_vmd_io import BODY, _worst_joint_error  # noqa: E402  (VMD frame f = scene frame f + 1, as here)
 

@@ -8,8 +8,8 @@ import bpy
 from machinedancing.blender import keyframes, markers
 from machinedancing.blender.armature import create_standard_armature
 from machinedancing.blender.properties import sound_strips
-from machinedancing.core import quat
-from machinedancing.core.skeleton import POSE_BONES
+from machinedancing.core.motion import quat
+from machinedancing.core.motion.skeleton import POSE_BONES
 from rigs import MIXAMO_ROLES, mixamo_tpose, world_delta_rotations, world_directions
 from songs import add_sound_strip, write_song
 
@@ -199,7 +199,7 @@ def test_train_model_operator_trains_saves_and_selects_the_model(scene, tiny_mod
     assert out.is_file()
     st = scene.machinedancing
     assert st.model_source == "FILE" and st.model_file == str(out)
-    from machinedancing.core.model import load_model
+    from machinedancing.core.model.model import load_model
     load_model(out)   # a model this add-on reads
 
 
@@ -211,7 +211,7 @@ def _manifest(path, data_dir, name="from the manifest"):
 
 
 def _trained_from(model_path):
-    from machinedancing.core.model import load_model
+    from machinedancing.core.model.model import load_model
 
     training = load_model(model_path).metadata["training"]
     return training["source"], [d["name"] for d in training["dances"]]
@@ -311,7 +311,7 @@ def test_generate_reports_its_progress(scene, tmp_path, tiny_model, capsys, monk
 
 
 def test_beat_accent_changes_timing_between_beats_not_the_poses_on_them(scene, tmp_path, tiny_model):
-    from machinedancing.core.beat_accent import DEFAULT_BEAT_ACCENT
+    from machinedancing.core.model.beat_accent import DEFAULT_BEAT_ACCENT
 
     _setup(scene, tmp_path, tiny_model[0], start=1)
     settings = scene.machinedancing

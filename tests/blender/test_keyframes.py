@@ -8,7 +8,7 @@ import bpy
 from dances import synthetic_pose
 from machinedancing.blender import keyframes
 from machinedancing.blender.armature import create_standard_armature, mmd_to_blender_positions
-from machinedancing.core.skeleton import POSE_BONES, STANDARD
+from machinedancing.core.motion.skeleton import POSE_BONES, STANDARD
 from rigs import standard_with_rolls, world_heads
 
 FK_JOINTS = [n for n in STANDARD.names if "ＩＫ" not in n]

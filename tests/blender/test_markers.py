@@ -6,7 +6,7 @@ import pytest
 import bpy
 
 from machinedancing.blender import markers
-from machinedancing.core.beats import BeatGrid
+from machinedancing.core.music.beats import BeatGrid
 from machinedancing.core.errors import BeatGridError
 from songs import add_sound_strip, write_song
 
@@ -217,7 +217,7 @@ def test_detect_beats_reads_a_song_libsndfile_cannot_without_librosa(scene, tmp_
     import sys
 
     aud = pytest.importorskip("aud")
-    from machinedancing.core.synth import synthesize_song
+    from machinedancing.core.music.synth import synthesize_song
 
     y, sr, true = synthesize_song(bpm=120.0, bars=8, sections=[0, 1], seed=0)
     path = tmp_path / "song.mka"

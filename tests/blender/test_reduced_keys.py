@@ -10,8 +10,8 @@ from dances import synthetic_pose
 from machinedancing.blender import keyframes, vmd_io
 from machinedancing.blender.armature import create_standard_armature
 from machinedancing.blender.retarget import Retarget, RigRest, auto_map
-from machinedancing.core import bake, vmd
-from machinedancing.core.skeleton import POSE_BONES
+from machinedancing.core.motion import bake, vmd
+from machinedancing.core.motion.skeleton import POSE_BONES
 from rigs import standard_with_rolls
 
 ROTATION_DEG = 1.0
@@ -49,7 +49,7 @@ def _key_counts(obj, action=None):
 
 def _hand_made_like_pose(T=240, seed=4):
     """A dance with what hand-made ones have: holds, a step, fast accents, long turns, sign flips."""
-    from machinedancing.core import quat
+    from machinedancing.core.motion import quat
 
     pose = synthetic_pose(T, seed=seed, amplitude=0.5)
     t = np.arange(T)
@@ -138,7 +138,7 @@ def test_export_and_import_of_a_reduced_action_keeps_its_keys_and_pose(scene, tm
     assert _angles(first, second).max() < 0.02
     # the VMD itself, read back by the core and baked, is the dense dance within tolerance
     baked = bake.bake_motion(motion, frames=np.arange(pose.shape[0], dtype=float))
-    from machinedancing.core import quat
+    from machinedancing.core.motion import quat
     got = np.asarray(baked.pose, dtype=float)
     assert np.linalg.norm(got[:, :3] - pose[:, :3], axis=-1).max() <= POSITION + 1e-4
     for k in range(19):

@@ -9,7 +9,7 @@ from dances import synthetic_pose
 from machinedancing.blender import keyframes
 from machinedancing.blender.armature import create_standard_armature
 from machinedancing.blender.retarget import ROLES, BoneMappingError, auto_map
-from machinedancing.core import quat
+from machinedancing.core.motion import quat
 from rigs import (MIXAMO_ROLES, build_armature, mixamo_tpose, world_delta_rotations, world_directions)
 
 SIDED = {"肩": "shoulder", "腕": "arm", "ひじ": "elbow", "手首": "wrist", "足": "leg", "ひざ": "knee", "足首": "ankle"}
@@ -21,7 +21,7 @@ def _expect(mapping, names_by_role):
 
 
 def test_japanese_mmd_names_and_lr_suffix_forms():
-    from machinedancing.core.skeleton import STANDARD
+    from machinedancing.core.motion.skeleton import STANDARD
 
     m = auto_map(list(STANDARD.names) + ["左腕捩", "グルーブ", "腰"])
     assert m.family == "mmd" and set(m.bones) == set(ROLES)
@@ -173,7 +173,7 @@ def test_a_rig_without_the_optional_chest_bone_keeps_every_other_bone_direction(
     """上半身2 missing: its turn is folded into 上半身 (the spine reaches the neck), and every
     other mapped bone still points where it points on the standard armature."""
     from machinedancing.blender.armature import STANDARD_TAILS_MMD, mmd_to_blender_positions
-    from machinedancing.core.skeleton import STANDARD
+    from machinedancing.core.motion.skeleton import STANDARD
 
     heads = mmd_to_blender_positions(STANDARD.rest_heads)
     tails = mmd_to_blender_positions(STANDARD_TAILS_MMD)

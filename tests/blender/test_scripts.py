@@ -47,7 +47,7 @@ def model_file(tmp_path_factory):
 @pytest.fixture(scope="module")
 def song_dir(tmp_path_factory):
     """Two short synthesised songs with their true beats files."""
-    from machinedancing.core import beats
+    from machinedancing.core.music import beats
 
     d = tmp_path_factory.mktemp("songs")
     for name, bpm in (("alpha", 128.0), ("beta", 140.0)):
@@ -103,8 +103,9 @@ def test_generate_writes_blend_and_vmd(song_dir, model_file, tmp_path, scene):
     assert visible(out) == ["alpha.blend", "alpha.vmd"]
     assert "beats from" in proc.stdout          # the beats file beside the song was used
 
-    from machinedancing.core import beats, vmd
-    from machinedancing.core.skeleton import POSE_BONES
+    from machinedancing.core.music import beats
+    from machinedancing.core.motion import vmd
+    from machinedancing.core.motion.skeleton import POSE_BONES
 
     grid = beats.read_beats_file(song_dir / "alpha.beats.txt")
     motion = vmd.read_vmd(out / "alpha.vmd")

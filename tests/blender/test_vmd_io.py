@@ -7,8 +7,8 @@ import bpy
 
 from machinedancing.blender import keyframes, mmd_fcurves, vmd_io
 from machinedancing.blender.armature import create_standard_armature, mmd_to_blender_positions
-from machinedancing.core import bake, vmd
-from machinedancing.core.skeleton import POSE_BONES, STANDARD
+from machinedancing.core.motion import bake, vmd
+from machinedancing.core.motion.skeleton import POSE_BONES, STANDARD
 from rigs import standard_with_rolls, world_heads
 from vmds import write_test_vmd
 
@@ -70,9 +70,9 @@ def test_bezier_curves_become_free_handles(scene, tmp_path):
     """A bone keyed on its own (no fold) keeps its VMD keys, and its curves become free handles
     as mmd_tools makes them: x exactly, y corrected so that Blender's component-wise
     interpolation follows MMD's slerp (a small change for small turns)."""
-    from machinedancing.core import curves as mmd_curves
-    from machinedancing.core import quat
-    from machinedancing.core.vmd import BoneTrack, VmdMotion, write_vmd
+    from machinedancing.core.motion import curves as mmd_curves
+    from machinedancing.core.motion import quat
+    from machinedancing.core.motion.vmd import BoneTrack, VmdMotion, write_vmd
 
     frames = np.array([0, 10, 25, 40])
     curves = np.broadcast_to(np.array([20, 20, 107, 107], dtype=np.uint8), (4, 4, 4)).copy()
@@ -205,7 +205,7 @@ def test_vectorised_fcurve_evaluation_matches_blender(scene):
 def test_export_from_a_tpose_mixamo_rig_gives_back_the_mmd_pose(scene, tmp_path):
     """Retargeting is invertible: pose -> Mixamo T-pose rig (other rolls, no centre bone) -> VMD -> pose."""
     from dances import synthetic_pose
-    from machinedancing.core import quat
+    from machinedancing.core.motion import quat
     from rigs import mixamo_tpose
 
     rig = mixamo_tpose()

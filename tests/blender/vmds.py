@@ -1,11 +1,11 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""A test dance built with core.vmd: bezier curves, folded bones (グルーブ, 腰, twist) and leg IK."""
+"""A test dance built with core.motion.vmd: bezier curves, folded bones (グルーブ, 腰, twist) and leg IK."""
 from __future__ import annotations
 
 import numpy as np
 
-from machinedancing.core import quat
-from machinedancing.core.vmd import BoneTrack, VmdMotion
+from machinedancing.core.motion import quat
+from machinedancing.core.motion.vmd import BoneTrack, VmdMotion
 
 
 def _track(name, frames, rng, *, loc_scale=0.0, rot_scale=0.0, loc_base=(0.0, 0.0, 0.0), axis=None):
@@ -60,6 +60,6 @@ def dance_motion(seed: int = 0, length: int = 120) -> VmdMotion:
 
 
 def write_test_vmd(path, seed: int = 0, length: int = 120) -> None:
-    from machinedancing.core.vmd import write_vmd
+    from machinedancing.core.motion.vmd import write_vmd
 
     write_vmd(dance_motion(seed, length), path)

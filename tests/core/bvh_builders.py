@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from machinedancing.core.skeleton import POSE_ROTATION_BONES, STANDARD
+from machinedancing.core.motion.skeleton import POSE_ROTATION_BONES, STANDARD
 
 ORDERS = ("XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX")
 POSER_NAMES = {"下半身": "hip", "上半身": "abdomen", "上半身2": "chest", "首": "neck", "頭": "head",

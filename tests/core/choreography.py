@@ -15,9 +15,11 @@ import functools
 
 import numpy as np
 
-from machinedancing.core import audio, beats, blend, quat, synth, windows
-from machinedancing.core.model import TrainingDance, fit_model
-from machinedancing.core.skeleton import POSE_DIM, POSE_ROTATION_BONES, pose_rotation_slice
+from machinedancing.core.music import audio, beats, synth
+from machinedancing.core.model import blend, windows
+from machinedancing.core.motion import quat
+from machinedancing.core.model.model import TrainingDance, fit_model
+from machinedancing.core.motion.skeleton import POSE_DIM, POSE_ROTATION_BONES, pose_rotation_slice
 
 N_MOTIFS = 4
 
@@ -147,8 +149,8 @@ def write_dance_vmd(path, fns, arr, grid, *, offset_frames: float, num_frames: i
 
     ``offset_frames``: the VMD frame at which the grid's time 0 plays.
     """
-    from machinedancing.core.skeleton import POSE_POSITION_BONE, STANDARD
-    from machinedancing.core.vmd import BoneTrack, VmdMotion, write_vmd
+    from machinedancing.core.motion.skeleton import POSE_POSITION_BONE, STANDARD
+    from machinedancing.core.motion.vmd import BoneTrack, VmdMotion, write_vmd
 
     frames = np.arange(num_frames)
     pose = dance_poses(fns, arr, grid, (frames - offset_frames) / 30.0)

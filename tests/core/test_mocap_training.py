@@ -6,10 +6,13 @@ import pytest
 
 import choreography
 from bvh_builders import build_skeleton, capture_bvh
-from machinedancing.core import beats, manifest, motion_beats, pipeline, quat, windows
-from machinedancing.core.bvh_retarget import load_capture
+from machinedancing.core.music import beats, motion_beats
+from machinedancing.core import manifest, pipeline
+from machinedancing.core.motion import quat
+from machinedancing.core.model import windows
+from machinedancing.core.motion.bvh_retarget import load_capture
 from machinedancing.core.errors import TrainingDataError
-from machinedancing.core.skeleton import POSE_ROTATION_BONES, pose_rotation_slice
+from machinedancing.core.motion.skeleton import POSE_ROTATION_BONES, pose_rotation_slice
 
 BPM = 140.0
 BARS = 12

@@ -6,9 +6,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from machinedancing.core import beats, pipeline, quat, vmd
+from machinedancing.core.music import beats
+from machinedancing.core import pipeline
+from machinedancing.core.motion import quat, vmd
 from machinedancing.core.errors import AudioError, BeatGridError, ModelFileError, UserInputError
-from machinedancing.core.skeleton import POSE_BONES, POSE_ROTATION_BONES, STANDARD, pose_rotation_slice
+from machinedancing.core.motion.skeleton import POSE_BONES, POSE_ROTATION_BONES, STANDARD, pose_rotation_slice
 
 import choreography
 
@@ -95,7 +97,7 @@ def test_vmd_of_a_dance_at_another_frame_rate_is_resampled_to_30_fps(trained, so
 
 
 def test_reduced_vmd_plays_the_dance_within_tolerance_with_keys_on_beats(trained, song_files, tmp_path):
-    from machinedancing.core import bake, keyreduce
+    from machinedancing.core.motion import bake, keyreduce
 
     model = trained[0]
     d, arr, grid, duration = song_files
@@ -216,7 +218,8 @@ def test_a_dance_with_a_stray_key_hours_later_is_refused_before_allocating(tmp_p
 def test_a_dance_with_more_window_samples_than_one_bake_trains(tmp_path, monkeypatch):
     """Windows × 48 samples may exceed bake.MAX_SAMPLES (a long dance at a fast tempo): the windows
     are baked all the same, as one bake would give them."""
-    from machinedancing.core import bake, manifest
+    from machinedancing.core.motion import bake
+    from machinedancing.core import manifest
 
     frames = np.arange(0, 600, 5)
     spin = quat.from_axis_angle(np.array([0.0, 1.0, 0.0]), np.radians(frames * 9.0))
@@ -242,7 +245,8 @@ def test_wavefile_pair_trains_and_generates_end_to_end(shared_mmd, tmp_path):
 
     import soundfile
 
-    from machinedancing.core import audio as audio_mod, bake
+    from machinedancing.core.music import audio as audio_mod
+    from machinedancing.core.motion import bake
 
     project = tomllib.loads((Path(__file__).resolve().parents[2] / "training" / "manifest.toml").read_text("utf-8"))
     wave = next(d for d in project["dance"] if d.get("name") == "wavefile")

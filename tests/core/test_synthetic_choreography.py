@@ -19,7 +19,10 @@ import numpy as np
 import pytest
 from sklearn.metrics import adjusted_rand_score
 
-from machinedancing.core import audio, beats, pipeline, vmd, windows
+from machinedancing.core.music import audio, beats
+from machinedancing.core import pipeline
+from machinedancing.core.motion import vmd
+from machinedancing.core.model import windows
 
 import choreography
 
@@ -85,8 +88,8 @@ def test_training_recovers_the_vocabulary(trained):
 def test_every_vocabulary_keeps_the_energy_of_its_motif(trained):
     """The posterior-mean window of each vocabulary moves as much as the motif it learnt,
     on the part of the window its own bar plays alone (beats 1-2)."""
-    from machinedancing.core.energy import window_energy
-    from machinedancing.core.model import align_pose_windows
+    from machinedancing.core.model.energy import window_energy
+    from machinedancing.core.model.model import align_pose_windows
 
     model, summary, labels, true = trained
     mapping = choreography.vocab_to_motif(np.concatenate([labels[n] for n in true]),

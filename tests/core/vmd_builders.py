@@ -1,7 +1,7 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """Synthetic VMD files for tests, built byte by byte with ``struct``.
 
-Independent of ``machinedancing.core.vmd`` (so round-trip tests are not
+Independent of ``machinedancing.core.motion.vmd`` (so round-trip tests are not
 circular).  Reusable by any test: ``from vmd_builders import build_vmd, ...``
 (``tests/core`` is on ``sys.path`` when pytest runs these tests).
 

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""The standard MMD armature (Japanese bone names, from ``core.skeleton.STANDARD``) and its mannequin.
+"""The standard MMD armature (Japanese bone names, from ``core.motion.skeleton.STANDARD``) and its mannequin.
 
 Coordinates: core works in MMD's own frame (left-handed, +Y up, facing -Z, MMD
 units).  Blender gets positions ``(x, y, z)_MMD -> (x, z, y) * 0.08`` (metres;
@@ -18,9 +18,9 @@ import numpy as np
 
 import bpy
 
-from ..core.retarget import STANDARD_TAILS as STANDARD_TAILS_MMD   # (J, 3) rest tails, MMD units
-from ..core.retarget import standard_rest_directions
-from ..core.skeleton import STANDARD
+from ..core.motion.retarget import STANDARD_TAILS as STANDARD_TAILS_MMD   # (J, 3) rest tails, MMD units
+from ..core.motion.retarget import standard_rest_directions
+from ..core.motion.skeleton import STANDARD
 
 #: Metres per MMD unit (what mmd_tools uses).
 MMD_TO_METRES = 0.08

@@ -1,7 +1,7 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """BVH motion capture import onto any humanoid armature, through the standard MMD skeleton.
 
-The core reads and retargets the capture (:mod:`..core.bvh_retarget`: the
+The core reads and retargets the capture (:mod:`..core.motion.bvh_retarget`: the
 capture's joints -> the standard skeleton's 79-d pose, by world direction and
 twist), then the pose goes onto the armature exactly as an imported VMD's does
 (:func:`.keyframes.write_pose_keyframes`, the armature's bone map): keys on every
@@ -58,7 +58,7 @@ def import_bvh(path, armature_obj=None, *, context=None, bone_map=None, joint_ma
         UserInputError: an unreadable file, capture joints or armature bones that do not map,
             a capture too long (nothing in the scene changed).
     """
-    from ..core.bvh_retarget import load_capture, sample_times
+    from ..core.motion.bvh_retarget import load_capture, sample_times
     from .properties import bone_map_for, checked_bone_map
 
     context = context or bpy.context

@@ -245,9 +245,9 @@ def write_pose_keyframes(armature_obj, pose: np.ndarray, *, frame_start: int = 1
         pose: (T, 79) poses; pose i lands on scene frame ``frame_start + i``.
         frame_start: scene frame of pose 0.
         density: "EVERY_FRAME" (a linear key per bone per frame) or "REDUCED": sparse bezier
-            keys (:func:`..core.dance_keys.reduce_pose` at ``fps``, preferring the beats and
+            keys (:func:`..core.motion.dance_keys.reduce_pose` at ``fps``, preferring the beats and
             half-beats of ``grid``, pose i being at time ``time_offset + i / fps`` on its axis),
-            within ``tolerance`` (a :class:`..core.keyreduce.Tolerance`; default 1° and 0.02 MMD
+            within ``tolerance`` (a :class:`..core.motion.keyreduce.Tolerance`; default 1° and 0.02 MMD
             units) of the poses at every frame, with free handles that play MMD's curves
             (:func:`.mmd_fcurves.track_fcurves`), so the action exports to the same VMD keys.
         action_name: the new action's name (Blender adds .001 when taken).
@@ -283,12 +283,12 @@ def _reduced_curves(retarget, pose, frame_start, fps, grid, time_offset, toleran
     """F-curve keys of the reduced dance and the rig channels they play (see write_pose_keyframes)."""
     from dataclasses import replace
 
-    from ..core import dance_keys
-    from ..core.keyreduce import Tolerance
+    from ..core.motion import dance_keys
+    from ..core.motion.keyreduce import Tolerance
     from . import mmd_fcurves
 
     # the same keys must play in Blender: segments Blender's component-wise quaternion curves
-    # follow within the import's tolerance (see core.keysegments), which the reduction leaves room for
+    # follow within the import's tolerance (see core.motion.keysegments), which the reduction leaves room for
     tolerance = tolerance or Tolerance()
     tolerance = replace(tolerance, rotation_deg=tolerance.rotation_deg - mmd_fcurves.ROTATION_TOLERANCE_DEG,
                         position=tolerance.position - 2.0 * mmd_fcurves.LOCATION_TOLERANCE / retarget.scale,

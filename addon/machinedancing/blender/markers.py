@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Beat markers on the timeline <-> ``core.beats.BeatGrid``.
+"""Beat markers on the timeline <-> ``core.music.beats.BeatGrid``.
 
 "Detect beats" writes one timeline marker per beat: bar starts are named
 ``Bar 1``, ``Bar 2``, ... and the other beats ``1.2``, ``1.3``, ``1.4`` (bar.beat),
@@ -14,7 +14,7 @@ Song time ↔ frame: ``t = (frame - time_zero_frame) / fps`` where
 starts at" for a file).
 
 Corrections (:func:`edit_markers`: halve or double the tempo, move the bar starts
-by a beat, ``core.beat_edits``) work on the markers in place: a marker on a beat
+by a beat, ``core.music.beat_edits``) work on the markers in place: a marker on a beat
 that stays is kept and renamed, markers of dropped beats are removed, new beats
 get new markers, and every name follows the new bars.
 """
@@ -59,7 +59,7 @@ def markers_to_grid(scene, time_zero_frame: float, fps: float | None = None):
     Raises:
         BeatGridError: fewer than two bars of markers (the message says what to do).
     """
-    from ..core.beats import BEATS_PER_BAR, BeatGrid
+    from ..core.music.beats import BEATS_PER_BAR, BeatGrid
 
     fps = fps or scene_fps(scene)
     markers = beat_markers(scene)

@@ -12,7 +12,7 @@ the dense values at every frame:
   quaternion components one by one (then normalises).  Both give the same
   rotation when the components follow ``t = nlerp_parameter(e, θ)``, so the y
   handles of each rotation segment are refitted to that
-  (:func:`.core.keyfit.nlerp_y_controls`), keeping MMD's x handles (the timing);
+  (:func:`.core.motion.keyfit.nlerp_y_controls`), keeping MMD's x handles (the timing);
 - a segment one bezier still cannot follow within the tolerance (a long turn)
   is halved at its middle frame, the easing kept exactly (de Casteljau), up to
   :data:`MAX_SPLITS` times; motion that is not the bone's own track (folded
@@ -27,9 +27,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..core.curves import bezier_parameter
-from ..core.keyfit import bezier_y, nlerp_parameter, nlerp_y_controls, segment_parameters
-from ..core.skeleton import POSE_POSITION_BONE
+from ..core.motion.curves import bezier_parameter
+from ..core.motion.keyfit import bezier_y, nlerp_parameter, nlerp_y_controls, segment_parameters
+from ..core.motion.skeleton import POSE_POSITION_BONE
 from . import keyframes
 from .keyframes import FCurveKeys, location_path, rotation_path
 
@@ -338,7 +338,7 @@ def track_fcurves(retarget, channels: dict, tracks: dict, centre_location: np.nd
     Args:
         retarget: the :class:`.retarget.Retarget` that made ``channels``.
         channels: rig bone -> :class:`.retarget.BoneChannels` at frames 0..T-1 (what MMD plays).
-        tracks: role -> :class:`..core.vmd.BoneTrack` whose keys and curves to keep.
+        tracks: role -> :class:`..core.motion.vmd.BoneTrack` whose keys and curves to keep.
         centre_location: (T, 3) the MMD centre position (which MMD channel drives which rig one).
         frame_offset: scene frame of frame 0.
 

@@ -331,7 +331,7 @@ class MACHINEDANCING_OT_export_vmd(bpy.types.Operator, ExportHelper):
 
     def execute(self, context):
         try:
-            from ..core.keyreduce import Tolerance
+            from ..core.motion.keyreduce import Tolerance
             from .vmd_io import export_vmd
 
             path = output_file(self.filepath, "VMD")
@@ -359,7 +359,7 @@ class MACHINEDANCING_OT_detect_beats(bpy.types.Operator):
     def execute(self, context):
         scene = context.scene
         try:
-            from ..core import audio, beats
+            from ..core.music import audio, beats
 
             with music_source(context) as (path, zero_frame, _name), progress_reporter(context) as progress:
                 progress(0.05, f"loading {path.name}")
@@ -400,7 +400,7 @@ class MACHINEDANCING_OT_halve_tempo(_BeatMarkerCorrection, bpy.types.Operator):
     bl_label = "Half Tempo"
 
     def edit(self, grid, context, zero_frame):
-        from ..core.beat_edits import halve_tempo
+        from ..core.music.beat_edits import halve_tempo
 
         return halve_tempo(grid)
 
@@ -412,7 +412,7 @@ class MACHINEDANCING_OT_double_tempo(_BeatMarkerCorrection, bpy.types.Operator):
     bl_label = "Double Tempo"
 
     def edit(self, grid, context, zero_frame):
-        from ..core.beat_edits import double_tempo
+        from ..core.music.beat_edits import double_tempo
 
         return double_tempo(grid)
 
@@ -429,7 +429,7 @@ class MACHINEDANCING_OT_shift_bars(_BeatMarkerCorrection, bpy.types.Operator):
                                      description="Only the bar starts from the current frame on")
 
     def edit(self, grid, context, zero_frame):
-        from ..core.beat_edits import shift_bars
+        from ..core.music.beat_edits import shift_bars
 
         scene = context.scene
         start = (scene.frame_current - zero_frame) / markers.scene_fps(scene) if self.from_current_frame else None
@@ -448,7 +448,7 @@ class MACHINEDANCING_OT_generate_dance(bpy.types.Operator):
         settings = scene.machinedancing
         try:
             from ..core import pipeline
-            from ..core.keyreduce import Tolerance
+            from ..core.motion.keyreduce import Tolerance
             from .keyframes import write_pose_keyframes
 
             obj = target_armature(context)

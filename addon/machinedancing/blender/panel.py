@@ -117,7 +117,7 @@ class VIEW3D_PT_machinedancing_bones(_Sidebar, bpy.types.Panel):
 
     def draw(self, context):
         from .retarget import FAMILY_LABELS, REQUIRED_ROLES, ROLES, auto_map
-        from ..core.skeleton import STANDARD
+        from ..core.motion.skeleton import STANDARD
 
         layout = self.layout
         obj = _target(context)

@@ -6,7 +6,7 @@ import bpy
 from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProperty, IntProperty,
                        PointerProperty, StringProperty)
 
-from ..core.beat_accent import DEFAULT_BEAT_ACCENT
+from ..core.model.beat_accent import DEFAULT_BEAT_ACCENT
 from .retarget import FAMILY_LABELS, ROLES, BoneMap, auto_map
 
 
@@ -122,7 +122,7 @@ def checked_bone_map(obj, bone_map: BoneMap | None = None) -> BoneMap | None:
 
 def store_bone_map(obj, bone_map: BoneMap) -> None:
     """Write a mapping into the object's panel settings (one row per role)."""
-    from ..core.skeleton import STANDARD
+    from ..core.motion.skeleton import STANDARD
 
     settings = obj.machinedancing
     settings.bone_map.clear()

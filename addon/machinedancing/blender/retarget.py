@@ -1,7 +1,7 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """Any humanoid armature: find its bones, and move MMD poses onto it through each bone's rest.
 
-Bone names (:func:`auto_map`, from :mod:`..core.bone_map`, shared with the BVH
+Bone names (:func:`auto_map`, from :mod:`..core.motion.bone_map`, shared with the BVH
 converter): the Japanese MMD names, mmd_tools' / PMX English names, Mixamo,
 Rigify deform bones, VRM / VRoid, Rokoko, Poser / Second Life, Blender's
 meta-rig and common ``.L``/``.R`` names.  The family matching the most bones
@@ -26,7 +26,7 @@ A is the identity and this is exactly mmd_tools' bone-local conversion
 the standard leg length): 0.08 on the standard armature.
 
 The rest alignment, the body frame and the world rotations -> 79-d pose step are
-the core's (:mod:`..core.retarget`), which the BVH converter shares.
+the core's (:mod:`..core.motion.retarget`), which the BVH converter shares.
 
 The dance is placed in the rig's own body frame: up = legs' midpoint -> head,
 left = right -> left (legs and arms), found from the rest joints in world space
@@ -42,12 +42,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..core import quat
-from ..core.bone_map import (FAMILIES, FAMILY_LABELS, OPTIONAL_ROLES, REQUIRED_ROLES, ROLES, BoneMap,
+from ..core.motion import quat
+from ..core.motion.bone_map import (FAMILIES, FAMILY_LABELS, OPTIONAL_ROLES, REQUIRED_ROLES, ROLES, BoneMap,
                              BoneMappingError, auto_map)
-from ..core.retarget import (BODY_FRAME_ROLES, body_rotation, pose_from_world_rotations, pose_to_world,
+from ..core.motion.retarget import (BODY_FRAME_ROLES, body_rotation, pose_from_world_rotations, pose_to_world,
                              rest_alignment, standard_leg_length)
-from ..core.skeleton import POSE_POSITION_BONE, POSE_ROTATION_BONES, STANDARD
+from ..core.motion.skeleton import POSE_POSITION_BONE, POSE_ROTATION_BONES, STANDARD
 from .armature import (MMD_TO_METRES, blender_to_mmd_positions, blender_to_mmd_quaternions,
                        mmd_to_blender_positions, mmd_to_blender_quaternions,
                        standard_rest_directions_blender)

@@ -20,7 +20,7 @@ Export reads the action's F-curves at every frame (vectorised for constant,
 linear and bezier segments), converts the rig's pose back into MMD's 79-d pose
 (:meth:`.retarget.Retarget.pose_from_channels`) and writes FK keys for the 20
 pose bones, with IK switched off by a property frame.  An action keyed on every
-frame gets reduced keys (:mod:`..core.keyreduce`); otherwise keys sit where the
+frame gets reduced keys (:mod:`..core.motion.keyreduce`); otherwise keys sit where the
 bone's F-curves have keys, handles become VMD curve bytes (the inverse of the
 import's refit for rotations), and any segment MMD would not play back within
 :data:`EXPORT_ROTATION_TOLERANCE_DEG` / :data:`EXPORT_LOCATION_TOLERANCE` gets a
@@ -35,11 +35,11 @@ import numpy as np
 
 import bpy
 
-from ..core import quat
-from ..core.curves import bezier_parameter
+from ..core.motion import quat
+from ..core.motion.curves import bezier_parameter
 from ..core.errors import UserInputError, VmdFormatError
-from ..core.keyfit import bezier_y, fit_y_controls, segment_samples, slerp_parameter
-from ..core.skeleton import POSE_POSITION_BONE, POSE_ROTATION_BONES
+from ..core.motion.keyfit import bezier_y, fit_y_controls, segment_samples, slerp_parameter
+from ..core.motion.skeleton import POSE_POSITION_BONE, POSE_ROTATION_BONES
 from . import keyframes, mmd_fcurves
 from .armature import IK_BONES, create_standard_armature
 from .keyframes import location_path, rotation_path
@@ -127,7 +127,7 @@ def _mmd_rotation_curves(key_frames: np.ndarray, key_values: np.ndarray, control
 # --------------------------------------------------------------------------- import
 
 def _bake_all_frames(motion, path):
-    from ..core import bake
+    from ..core.motion import bake
 
     tracks = motion.bone_tracks()
     if not tracks:
@@ -160,8 +160,8 @@ def import_vmd(path, armature_obj=None, *, context=None, bone_map: BoneMap | Non
         :class:`ImportResult`.  Raises :class:`~..core.errors.UserInputError` (nothing changed)
         for an unreadable file or an armature whose bones do not map.
     """
-    from ..core import vmd
-    from ..core.model import Laps
+    from ..core.motion import vmd
+    from ..core.model.model import Laps
     from .properties import bone_map_for, checked_bone_map
 
     context = context or bpy.context
@@ -381,8 +381,8 @@ def _export_track(name: str, dense_rot: np.ndarray | None, dense_loc: np.ndarray
 
     ``key_frames (K,)`` candidate VMD frames, ``curves (K, 4, 4)`` their interpolation.
     """
-    from ..core import curves as mmd_curves
-    from ..core.vmd import BoneTrack
+    from ..core.motion import curves as mmd_curves
+    from ..core.motion.vmd import BoneTrack
 
     T = (dense_rot if dense_rot is not None else dense_loc).shape[0]
     frames = np.arange(T, dtype=float)
@@ -421,14 +421,14 @@ def export_vmd(armature_obj, path, *, bone_map: BoneMap | None = None, action=No
 
     Blender frame F is VMD frame F - 1; frames before Blender frame 1 are dropped.  An action
     keyed on every frame (:data:`DENSE_KEY_SHARE`) gets reduced keys when ``reduce_keys``
-    (:func:`..core.dance_keys.reduce_pose` within ``tolerance``, a :class:`..core.keyreduce.Tolerance`,
+    (:func:`..core.motion.dance_keys.reduce_pose` within ``tolerance``, a :class:`..core.motion.keyreduce.Tolerance`,
     default 1° and 0.02 units; keys prefer the scene's timeline markers and the frames half way
     between them); otherwise keys sit where the action's are.
 
     Returns:
         {"frames": (first, last) VMD frames, "keys": bone keys written, "reduced": bool}.
     """
-    from ..core import vmd
+    from ..core.motion import vmd
     from .properties import bone_map_for
 
     progress = progress or (lambda f, m: None)
@@ -478,7 +478,7 @@ def _keyed_every_frame(key_frames: dict, retarget, T: int) -> bool:
 def _reduced_tracks(pose: np.ndarray, scene, first: int, tolerance, vmd_offset: int) -> dict:
     """Reduced VMD tracks of the poses (T, 79) at Blender frames first, first + 1, ...; keys prefer
     the timeline markers (beats) and the frames half way between them."""
-    from ..core import dance_keys, keyreduce
+    from ..core.motion import dance_keys, keyreduce
 
     T = pose.shape[0]
     marks = np.unique([m.frame for m in scene.timeline_markers]) if scene is not None else np.array([])

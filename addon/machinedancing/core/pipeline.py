@@ -23,7 +23,7 @@ from typing import Callable
 import numpy as np
 
 from .errors import AudioError, BeatGridError, TrainingDataError, UserInputError
-from .model import (DATA_TERMS_UNKNOWN, GeneratedDance, Laps, Model, TrainingDance, fit_model, load_model,
+from .model.model import (DATA_TERMS_UNKNOWN, GeneratedDance, Laps, Model, TrainingDance, fit_model, load_model,
                     single_threaded_blas)
 
 __all__ = ["BUNDLED_MODEL", "VMD_FPS", "GeneratedDance", "resolve_model", "song_beat_grid",
@@ -91,7 +91,7 @@ def song_beat_grid(y: np.ndarray, sr: int, *, beats=None, bpm: float | None = No
     Raises:
         BeatGridError: a bad beats file, BPM or downbeat; AudioError: no beat found.
     """
-    from . import beats as beats_mod
+    from .music import beats as beats_mod
 
     duration = len(y) / sr
     if (bpm is None) != (downbeat is None):
@@ -147,8 +147,8 @@ def generate_dance(audio_path, *, beats=None, bpm: float | None = None, downbeat
 
 def _generate_dance(audio_path, *, beats, bpm, downbeat, model, fps, seed, variation, beat_accent, progress,
                     timings):
-    from . import audio
-    from .beat_accent import check_beat_accent
+    from .music import audio
+    from .model.beat_accent import check_beat_accent
 
     progress = progress or _no_progress
     lap = Laps(timings)
@@ -189,8 +189,8 @@ def _generate_dance(audio_path, *, beats, bpm, downbeat, model, fps, seed, varia
 def _resample_to_vmd_frames(dance: GeneratedDance) -> np.ndarray:
     """(F, 79) poses at VMD frames 0 .. floor(duration · 30): the dance itself at 30 fps,
     otherwise linearly interpolated (quaternions by normalised lerp)."""
-    from . import quat
-    from .skeleton import POSE_ROTATION_BONES, pose_rotation_slice
+    from .motion import quat
+    from .motion.skeleton import POSE_ROTATION_BONES, pose_rotation_slice
 
     pose = np.asarray(dance.pose, dtype=float)
     if abs(dance.fps - VMD_FPS) < 1e-9:
@@ -216,9 +216,9 @@ def dance_to_vmd(dance: GeneratedDance, *, model_name: str = "MachineDancing", e
     Keys are reduced (:func:`.dance_keys.reduce_pose`: sparse bezier keys, preferring the
     song's beats and half-beats, within ``tolerance``, a :class:`.keyreduce.Tolerance`; default
     1° and 0.02 units) unless ``every_frame``, which keys every frame with linear curves."""
-    from . import dance_keys
-    from .skeleton import STANDARD
-    from .vmd import VmdMotion
+    from .motion import dance_keys
+    from .motion.skeleton import STANDARD
+    from .motion.vmd import VmdMotion
 
     pose = _resample_to_vmd_frames(dance)
     if every_frame:
@@ -233,7 +233,7 @@ def dance_to_vmd(dance: GeneratedDance, *, model_name: str = "MachineDancing", e
 def write_dance_vmd(dance: GeneratedDance, path, *, model_name: str = "MachineDancing", every_frame: bool = False,
                     tolerance=None) -> None:
     """Write the dance as a VMD (see :func:`dance_to_vmd`), atomically."""
-    from .vmd import write_vmd
+    from .motion.vmd import write_vmd
 
     write_vmd(dance_to_vmd(dance, model_name=model_name, every_frame=every_frame, tolerance=tolerance), path)
 
@@ -242,7 +242,7 @@ def write_dance_npz(dance: GeneratedDance, path) -> None:
     """Write the dance's arrays (``pose (T,79)``, ``times (T,)``, ``fps``, ``bars (N,)``,
     ``vocab (N,)``, ``beat_times (B,)``, ``beat_positions (B,)``, ``pose_bones (20,)``) atomically."""
     from .fileio import atomic_output
-    from .skeleton import POSE_BONES
+    from .motion.skeleton import POSE_BONES
 
     arrays = {"pose": np.asarray(dance.pose, dtype=np.float32), "times": np.asarray(dance.times, dtype=float),
               "fps": np.array(float(dance.fps)), "duration": np.array(float(dance.duration)),
@@ -268,7 +268,7 @@ def capture_dance(bvh_path, *, fps: float = VMD_FPS, joint_map=None) -> Generate
     Raises:
         BvhFormatError: a malformed file; BoneMappingError: joints that do not map; UserInputError: bad fps.
     """
-    from .bvh_retarget import load_capture, sample_times
+    from .motion.bvh_retarget import load_capture, sample_times
 
     if not (np.isfinite(fps) and 1.0 <= fps <= 1000.0):
         raise UserInputError(f"fps must be between 1 and 1000, got {fps:g}; e.g. --fps 30")
@@ -290,11 +290,11 @@ def _read_dance_motion(spec):
     """(motion, its last VMD frame): a ``vmd.VmdMotion``, or for a ``bvh`` dance its
     :class:`.bvh_retarget.CaptureRetarget` (frames count 1/30 s from the capture's first frame)."""
     if spec.bvh is not None:
-        from .bvh_retarget import load_capture
+        from .motion.bvh_retarget import load_capture
 
         capture = load_capture(spec.bvh, spec.joint_map)
         return capture, capture.motion.duration * VMD_FPS
-    from .vmd import read_vmd
+    from .motion.vmd import read_vmd
 
     motion = read_vmd(spec.vmd)
     return motion, float(_last_bone_frame(motion))
@@ -303,12 +303,12 @@ def _read_dance_motion(spec):
 def dance_poses(motion, frames) -> np.ndarray:
     """``(K, 79)`` poses of a dance's motion at VMD ``frames (K,)`` (fractional): a VMD baked
     (:func:`.bake.bake_poses`), a capture retargeted (:meth:`.bvh_retarget.CaptureRetarget.poses_at`)."""
-    from .bvh_retarget import CaptureRetarget
+    from .motion.bvh_retarget import CaptureRetarget
 
     frames = np.asarray(frames, dtype=float).reshape(-1)
     if isinstance(motion, CaptureRetarget):
         return motion.poses_at(frames / VMD_FPS)
-    from .bake import bake_poses
+    from .motion.bake import bake_poses
 
     return np.asarray(bake_poses(motion, frames), dtype=float)
 
@@ -345,7 +345,7 @@ class DanceWindows:
     def pose_at(self, times) -> np.ndarray:
         """``times (K,)`` seconds on ``grid``'s axis -> ``(K, 79)`` float64 poses, baked exactly at
         VMD frames ``offset_frames + 30 · times`` (the real dance at any time, e.g. output frames)."""
-        from .skeleton import POSE_DIM
+        from .motion.skeleton import POSE_DIM
 
         times = np.asarray(times, dtype=float).reshape(-1)
         if times.size == 0:
@@ -353,7 +353,7 @@ class DanceWindows:
         return dance_poses(self.motion, self.offset_frames + VMD_FPS * times)
 
     def training_dance(self) -> TrainingDance:
-        from .windows import bar_durations
+        from .model.windows import bar_durations
 
         return TrainingDance(name=self.name, bars=self.bars, pose_windows=self.pose_windows,
                              music_windows=self.music_windows, info=self.info,
@@ -385,7 +385,8 @@ def dance_windows(spec, *, progress: Progress | None = None) -> DanceWindows:
         UserInputError: unreadable VMD / audio / beats file, a dance too short or
         spanning more than :data:`MAX_TRAINING_FRAMES`, or no whole window.
     """
-    from . import audio, beats, windows
+    from .music import audio, beats
+    from .model import windows
 
     progress = progress or _no_progress
     motion, last_frame = _read_dance_motion(spec)
@@ -451,8 +452,8 @@ def dance_windows(spec, *, progress: Progress | None = None) -> DanceWindows:
 def _grid_from_motion(motion, first: float, last: float, spec):
     """The beat grid of a dance without audio, estimated from its motion (``motion_beats``; for a
     capture from its retargeted poses at every VMD frame, :func:`.motion_beats.pose_evidence`)."""
-    from . import motion_beats
-    from .bvh_retarget import CaptureRetarget
+    from .music import motion_beats
+    from .motion.bvh_retarget import CaptureRetarget
 
     if isinstance(motion, CaptureRetarget):
         frames = np.arange(np.ceil(first), np.floor(last) + 1.0)
@@ -485,7 +486,7 @@ def train(manifest_or_dir, *, n_vocab: int | None = None, n_music: int | None = 
         TrainingDataError (and other UserInputError): nothing usable, bad manifest.
     """
     from . import manifest as manifest_mod
-    from .windows import GRID_T
+    from .model.windows import GRID_T
 
     progress = progress or _no_progress
     t0 = time.perf_counter()
@@ -571,9 +572,9 @@ def held_out_evaluation(dances: list[TrainingDance], *, folds: int = 5, n_vocab:
 
     ``fit_options`` go to :func:`.model.fit_model` (e.g. ``music_normalisation``).
     """
-    from . import hmm
-    from .model import align_pose_windows
-    from .windows import GRID_T
+    from .model import hmm
+    from .model.model import align_pose_windows
+    from .model.windows import GRID_T
 
     progress = progress or _no_progress
     s_d = GRID_T.size * 79

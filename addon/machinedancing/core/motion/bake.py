@@ -1,0 +1,595 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Baking a VMD motion into the paper's 79-d pose sequence and joint positions.
+
+:func:`bake_motion` samples the motion's bone tracks (MMD bezier curves, any
+fractional frame), poses an MMD *source rig*, runs MMD's IK on it and folds the
+result onto the standard skeleton (:data:`.skeleton.STANDARD`).
+
+The source rig is the standard skeleton plus the semi-standard bones a VMD may
+key and that move the 20 pose bones or the legs (the positions are those the
+PMX Editor's semi-standard-bone plugin gives the standard model):
+
+======================  =========================================  ====================================
+bone                    place in the hierarchy, rest head          folded into
+======================  =========================================  ====================================
+全ての親                 root of every root bone, (0, 0, 0)          上半身, 下半身 and the IK bones
+センター                 child of 全ての親                            上半身, 下半身 (rotation); the pose's
+                                                                   position
+グルーブ                 between センター and its children,           上半身, 下半身
+                        センター + (0, 0.2, 0)
+腰                      between グルーブ and 上半身 / 下半身,         上半身, 下半身; the legs undo it
+                        (0, 0.4 y(下半身) + 0.6 y(足), 0.02 y(下半身))
+腰キャンセル左/右         between 下半身 and 足, at 足; turns by the    足
+                        inverse of 腰's rotation
+左足IK親 / 右足IK親       between 全ての親 and 足ＩＫ, at 足ＩＫ with y=0  the IK goals
+左腕捩 / 右腕捩           between 腕 and ひじ, half way               腕
+左手捩 / 右手捩           between ひじ and 手首, half way              ひじ
+======================  =========================================  ====================================
+
+A bone that is not keyed rests, so a motion for a model without these bones
+bakes the same as on that model.  Translations are applied to the movable bones
+only (全ての親, センター, グルーブ, 足IK親, 足ＩＫ, つま先ＩＫ: the standard model's
+movable bones); a VMD's location values on other bones are ignored, as MMD does
+for bones that cannot move.  Twist keys are reduced to their twist about the
+bone's fixed axis (MMD twist bones turn about that axis only), which makes their
+fold exact.  Bone names the rig does not know (fingers, hair, eyes, ...) are
+ignored.
+
+IK (see :mod:`.ik`): 足ＩＫ (links ひざ → 足, goal 足ＩＫ, effector 足首) and then
+つま先ＩＫ (link 足首, effector つま先), each frame starting from its keyed
+rotations, only on frames where the motion's IK property frames leave the IK
+bone on (off: the keyed FK rotations stay).
+
+The pose vector (T, 79): the centre position, then the 19 quaternions of
+:data:`.skeleton.POSE_ROTATION_BONES`.  Each quaternion is the bone's rotation
+relative to its parent in the standard skeleton, computed from world
+rotations of the source rig (after IK), so the world rotation of every pose
+bone is reproduced exactly: 上半身 and 下半身 carry the whole centre chain
+(全ての親 ⊗ センター ⊗ グルーブ ⊗ 腰), 足 carries 腰キャンセル, 腕 its 腕捩 and ひじ
+its 手捩.  The position is where the pose's centre must be for 下半身 to sit
+where the rig puts it: ``head(下半身) in the world - rest head(下半身)``; with
+an unrotated centre chain that is exactly the world translation of the centre
+(what a VMD keys on センター, combined with 全ての親 and グルーブ).  Hence
+``STANDARD.joints_from_pose(pose)`` reproduces the baked joints of the legs
+exactly and those of the upper body (上半身 and everything above it) up to
+``(R - I)(head(上半身) - head(下半身))`` where R is the centre chain's world
+rotation: 0 while the centre only turns about the vertical, at most 0.117
+units (0.9 cm) for any turn, because the two heads are 0.0586 units apart.
+The centre's own joint (a pivot with no body of its own) is off by
+``(R - I)(head(センター) - head(下半身))``.  ``joints`` are always the rig's true
+world positions (what MMD shows), IK bones included.
+Quaternion signs are continuous over time (in time order, whatever order
+``frames`` has) and w >= 0 on the earliest frame.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import ik, quat
+from ..errors import UserInputError, VmdFormatError
+from ..fileio import atomic_output
+from .skeleton import (POSE_DIM, POSE_POSITION_BONE, POSE_ROTATION_BONES, STANDARD, Skeleton,
+                       pose_rotation_slice)
+
+__all__ = ["BakedMotion", "bake_motion", "bake_poses", "default_frames", "save_baked", "source_rig", "SourceRig",
+           "MAX_SAMPLES", "MOVABLE_BONES"]
+
+#: Most samples one bake makes: two hours at MMD's 30 fps (no dance a user bakes or imports is
+#: longer; the training pipeline itself takes at most an hour per dance).  A longer request is
+#: refused before anything is allocated per sample: a stray key far beyond the dance's end
+#: (a 305-byte file with one key at frame 999,990) made the old cap of 10^6 samples take 48 s
+#: and 3 GB.  A bake holds about 1 KB per sample (pose float32, joints float64) plus one chunk's
+#: working memory (~90 MB), so the longest accepted bake peaks near 300 MB (the bake command,
+#: writing the .npz included, at 350 MB resident).
+MAX_SAMPLES = 216_000
+#: Frames baked per chunk (bounds the working memory).
+_CHUNK = 16384
+
+#: Bones whose VMD translations apply (the movable bones of the standard model and its extras).
+MOVABLE_BONES = frozenset({"全ての親", "センター", "グルーブ", "左足IK親", "右足IK親",
+                           "左足ＩＫ", "右足ＩＫ", "左つま先ＩＫ", "右つま先ＩＫ"})
+
+
+@dataclass(frozen=True)
+class BakedMotion:
+    """A motion baked onto the standard skeleton.
+
+    Attributes:
+        pose: (T, 79) float32: centre position (MMD units) + 19 quaternions x, y, z, w
+            in :data:`.skeleton.POSE_ROTATION_BONES` order.
+        joints: (T, J, 3) float64 world positions of the skeleton's J bones
+            (after IK), MMD units.
+        joint_names: the J Japanese bone names (``skeleton.names``).
+        fps: the sampling rate asked for (30.0 unless given).
+        frames: (T,) float64 VMD frame numbers sampled (frame f is at f / 30 s).
+    """
+
+    pose: np.ndarray
+    joints: np.ndarray
+    joint_names: tuple[str, ...]
+    fps: float
+    frames: np.ndarray
+
+
+# ---------------------------------------------------------------------------- the source rig
+
+@dataclass(frozen=True)
+class SourceRig:
+    """The MMD rig a VMD is played on: ``skeleton`` plus the extra bones folded away.
+
+    Attributes:
+        rig: the source bones as a :class:`.skeleton.Skeleton` (parents first).
+        pose_skeleton: the skeleton the pose is folded onto.
+        cancels: (bone index, index of the bone whose local rotation it undoes).
+        twist_axes: (bone index, unit fixed axis (3,)) of the twist bones.
+        frame_bone: for each pose-skeleton bone, the rig bone whose world rotation
+            is that bone's world rotation in the pose (the bone itself, or the
+            twist bone folded into it).
+        rig_index: for each pose-skeleton bone, its index in ``rig``.
+        movable: (Jr,) bool, the bones whose translations apply.
+    """
+
+    rig: Skeleton
+    pose_skeleton: Skeleton
+    cancels: tuple[tuple[int, int], ...]
+    twist_axes: tuple[tuple[int, np.ndarray], ...]
+    frame_bone: np.ndarray
+    rig_index: np.ndarray
+    movable: np.ndarray
+
+
+def source_rig(skeleton: Skeleton = STANDARD) -> SourceRig:
+    """The source rig built around ``skeleton`` (extra bones where their neighbours exist)."""
+    names = list(skeleton.names)
+    parents = [None if p < 0 else names[p] for p in skeleton.parents]
+    heads = {n: np.asarray(h, dtype=float) for n, h in zip(names, skeleton.rest_heads)}
+    parent = dict(zip(names, parents))
+    extra: list[tuple[str, str | None, np.ndarray]] = []   # (name, parent, head), in insertion order
+    insert_parent: dict[str, str] = {}                       # bone -> new parent
+    cancels: list[tuple[str, str]] = []
+    twists: list[tuple[str, str, str]] = []                  # (twist, from, to)
+    fold_into_parent: dict[str, str] = {}                    # pose bone -> twist bone that is its frame
+
+    def has(n):
+        return n in heads
+
+    def add(name, parent_name, head):
+        extra.append((name, parent_name, np.asarray(head, dtype=float)))
+        heads[name] = np.asarray(head, dtype=float)
+
+    # 全ての親 above every root
+    add("全ての親", None, (0.0, 0.0, 0.0))
+    for n in names:
+        if parent[n] is None:
+            insert_parent[n] = "全ての親"
+    # グルーブ and 腰 between センター and its children
+    if has("センター"):
+        centre_children = [n for n in names if parent[n] == "センター"]
+        add("グルーブ", "センター", heads["センター"] + np.array([0.0, 0.2, 0.0]))
+        body_parent = "グルーブ"
+        if has("下半身") and has("右足"):
+            lb, leg = heads["下半身"], heads["右足"]
+            add("腰", "グルーブ", (0.0, 0.4 * lb[1] + 0.6 * leg[1], 0.02 * lb[1]))
+            body_parent = "腰"
+        for n in centre_children:
+            insert_parent[n] = body_parent
+        if body_parent == "腰":
+            for side in "左右":
+                leg = side + "足"
+                if has(leg) and parent[leg] == "下半身":
+                    cancel = f"腰キャンセル{side}"
+                    add(cancel, "下半身", heads[leg])
+                    insert_parent[leg] = cancel
+                    cancels.append((cancel, "腰"))
+    for side in "左右":
+        leg_ik = side + "足ＩＫ"
+        if has(leg_ik) and parent[leg_ik] is None:
+            h = heads[leg_ik]
+            add(side + "足IK親", "全ての親", (h[0], 0.0, h[2]))
+            insert_parent[leg_ik] = side + "足IK親"
+        for twist, a, b in ((side + "腕捩", side + "腕", side + "ひじ"),
+                            (side + "手捩", side + "ひじ", side + "手首")):
+            if has(a) and has(b) and parent[b] == a:
+                add(twist, a, 0.5 * (heads[a] + heads[b]))
+                insert_parent[b] = twist
+                twists.append((twist, a, b))
+                fold_into_parent[a] = twist
+
+    # order: every bone after its parent (original order, each extra just before its first child)
+    rig_parent = dict(parent)
+    rig_parent.update(insert_parent)
+    for name, p, _ in extra:
+        rig_parent[name] = p
+    order: list[str] = []
+    placed: set[str] = set()
+
+    def place(n):
+        if n in placed:
+            return
+        p = rig_parent[n]
+        if p is not None:
+            place(p)
+        placed.add(n)
+        order.append(n)
+
+    for name, _, _ in extra:
+        if name == "全ての親":
+            place(name)
+    for n in names:
+        place(n)
+    for name, _, _ in extra:
+        place(name)
+    index = {n: i for i, n in enumerate(order)}
+    rig = Skeleton(
+        names=tuple(order), names_en=tuple(order),
+        parents=np.array([-1 if rig_parent[n] is None else index[rig_parent[n]] for n in order]),
+        rest_heads=np.array([heads[n] for n in order]),
+        ik_chains=skeleton.ik_chains)
+    twist_axes = []
+    for twist, a, b in twists:
+        axis = heads[b] - heads[a]
+        twist_axes.append((index[twist], axis / np.linalg.norm(axis)))
+    return SourceRig(
+        rig=rig, pose_skeleton=skeleton,
+        cancels=tuple((index[c], index[s]) for c, s in cancels),
+        twist_axes=tuple(twist_axes),
+        frame_bone=np.array([index[fold_into_parent.get(n, n)] for n in names]),
+        rig_index=np.array([index[n] for n in names]),
+        movable=np.array([n in MOVABLE_BONES for n in order]))
+
+
+_RIG_CACHE: dict[int, SourceRig] = {}
+
+
+def _rig_for(skeleton: Skeleton) -> SourceRig:
+    key = id(skeleton)
+    rig = _RIG_CACHE.get(key)
+    if rig is None or rig.pose_skeleton is not skeleton:
+        rig = _RIG_CACHE[key] = source_rig(skeleton)
+    return rig
+
+
+# ---------------------------------------------------------------------------- baking
+
+def default_frames(motion, fps: float = 30.0) -> np.ndarray:
+    """VMD frames (T,) at ``fps`` from frame 0 to the motion's last bone key."""
+    if not (isinstance(fps, (int, float, np.floating, np.integer)) and math.isfinite(fps) and fps > 0):
+        raise ValueError(f"fps must be a positive number, got {fps!r}")
+    bone_frames = motion.bones["frame"]
+    if bone_frames.shape[0] == 0:
+        raise VmdFormatError("has no bone keys, so there is no motion to bake; give a dance VMD "
+                             "(not a camera, light or morph-only file)",
+                             path=motion.path, section="bone keys")
+    last = float(bone_frames.max())
+    count = math.floor(last / 30.0 * fps + 1e-9) + 1
+    if count > MAX_SAMPLES:
+        raise UserInputError(
+            f"{motion.path or 'motion'}: its last bone key is at frame {int(last)} "
+            f"({last / 30.0 / 3600.0:.1f} h), {count} samples at {fps:g} fps, more than one bake "
+            f"makes ({MAX_SAMPLES}, two hours at 30 fps); give a lower --fps, or trim the dance "
+            f"(delete the keys beyond its end in MMD or a VMD editor)")
+    return np.arange(count, dtype=float) * (30.0 / fps)
+
+
+def bake_motion(motion, *, fps: float = 30.0, frames=None, skeleton: Skeleton = STANDARD) -> BakedMotion:
+    """Bake a VMD motion into 79-d poses and joint positions (see the module docstring).
+
+    Args:
+        motion: a :class:`.vmd.VmdMotion`.
+        fps: samples per second when ``frames`` is None: frames 0, 30/fps, ...
+            up to the last bone key.  Recorded in the result either way.
+        frames: (T,) VMD frame numbers to sample instead (fractional, any order;
+            at most :data:`MAX_SAMPLES`, else ValueError: callers check first).
+        skeleton: the skeleton to fold onto (its IK chains are solved).
+
+    Returns:
+        :class:`BakedMotion` with ``pose (T, 79) float32``, ``joints (T, J, 3)``,
+        ``joint_names``, ``fps`` and ``frames (T,)``.
+    """
+    if frames is None:
+        frames = default_frames(motion, fps)
+    else:
+        frames = _checked_frames(frames)
+        if frames.shape[0] > MAX_SAMPLES:
+            raise ValueError(f"at most {MAX_SAMPLES} frames per bake, got {frames.shape[0]}")
+    T = frames.shape[0]
+    chunks = _baked_chunks(motion, frames, skeleton)
+    pose = np.empty((T, POSE_DIM), dtype=np.float32)
+    joints = np.empty((T, skeleton.num_bones, 3))
+    for rows, chunk_pose, chunk_joints in chunks:
+        pose[rows] = chunk_pose
+        joints[rows] = chunk_joints
+    return BakedMotion(pose=pose, joints=joints, joint_names=tuple(skeleton.names),
+                       fps=float(fps), frames=frames.copy())
+
+
+def bake_poses(motion, frames, *, skeleton: Skeleton = STANDARD, tracks=None) -> np.ndarray:
+    """The poses alone of :func:`bake_motion` at ``frames (T,)``: ``(T, 79) float32``, equal to
+    ``bake_motion(motion, frames=frames).pose``, for any number of frames (no joints are kept,
+    so about 320 bytes per frame; the caller bounds T, e.g. by the windows of a dance).
+    ``tracks``: ``motion.bone_tracks()`` when the caller has it already."""
+    frames = _checked_frames(frames)
+    chunks = _baked_chunks(motion, frames, skeleton, tracks)
+    pose = np.empty((frames.shape[0], POSE_DIM), dtype=np.float32)
+    for rows, chunk_pose, _ in chunks:
+        pose[rows] = chunk_pose
+    return pose
+
+
+def _checked_frames(frames) -> np.ndarray:
+    frames = np.asarray(frames, dtype=float).reshape(-1)
+    if not np.all(np.isfinite(frames)):
+        raise ValueError("frames must be finite VMD frame numbers")
+    return frames
+
+
+def _baked_chunks(motion, frames: np.ndarray, skeleton: Skeleton, tracks=None):
+    """Yield ``(rows, pose (t, 79) float64, joints (t, J, 3))`` for chunks of ``frames (T,)``.
+
+    Chunks go in time order (``rows`` a slice when ``frames`` is sorted, else indices), so
+    that quaternion signs are made continuous chunk by chunk in float64 and no whole-length
+    float64 array is needed.
+    """
+    rig = _rig_for(skeleton)
+    tracks = motion.bone_tracks() if tracks is None else tracks
+    rig_tracks = [tracks.get(n) for n in rig.rig.names]
+    _check_key_values(motion, rig_tracks)
+    ik_names = [c.ik_bone for c in skeleton.ik_chains]
+    ik_on = {n: motion.ik_enabled(n, frames) for n in ik_names}
+    T = frames.shape[0]
+    in_order = bool(np.all(frames[1:] >= frames[:-1]))
+    order = None if in_order else np.argsort(frames, kind="stable")
+
+    def chunks():
+        signs = _SignContinuity()
+        for start in range(0, T, _CHUNK):
+            rows = slice(start, min(T, start + _CHUNK)) if in_order else order[start:start + _CHUNK]
+            chunk_pose, chunk_joints = _bake_chunk(rig, rig_tracks, frames[rows],
+                                                   {n: v[rows] for n, v in ik_on.items()})
+            signs.apply(chunk_pose)
+            yield rows, chunk_pose, chunk_joints
+
+    return chunks()       # the checks above run before the caller allocates anything
+
+
+#: Largest |location| (MMD units, about 80 km) a key of a baked bone may have; beyond it
+#: (or NaN / infinity) the file is damaged and the bake would be NaN.
+MAX_KEY_LOCATION = 1e6
+
+
+def _check_key_values(motion, rig_tracks) -> None:
+    """Raise VmdFormatError if a bone the bake uses has a non-finite or absurd key value."""
+    for track in rig_tracks:
+        if track is None or len(track) == 0:
+            continue
+        bad = ~(np.all(np.isfinite(track.locations) & (np.abs(track.locations) <= MAX_KEY_LOCATION), axis=1)
+                & np.all(np.isfinite(track.rotations), axis=1))
+        if np.any(bad):
+            k = int(np.argmax(bad))
+            frame = int(track.frames[k])
+            # the record's byte offset (the later record wins when a bone has two on one frame)
+            offset = None
+            if track.raw_name is not None:
+                same = np.flatnonzero((motion.bones["frame"] == frame)
+                                      & (motion.bones["name"] == np.bytes_(track.raw_name)))
+                if same.size:
+                    offset = 30 + len(motion.model_name_raw) + 4 + int(same[-1]) * motion.bones.dtype.itemsize
+            raise VmdFormatError(f"the key of bone {track.name!r} on frame {frame} holds a non-finite or absurd "
+                                 "location/rotation; the file is damaged: fix or delete that key",
+                                 path=motion.path, section="bone keys", offset=offset)
+
+
+def _bake_chunk(rig: SourceRig, rig_tracks, frames: np.ndarray, ik_on: dict) -> tuple[np.ndarray, np.ndarray]:
+    """Pose (t, 79) and joints (t, J, 3) of one chunk of frames.
+
+    Works bone-major, ``(Jr, t, ...)``, so that each bone's samples are contiguous.
+    """
+    from . import curves
+
+    src = rig.rig
+    loc, rot = curves.sample_tracks(rig_tracks, frames)      # (t, Jr, 3), (t, Jr, 4)
+    loc = np.ascontiguousarray(loc.transpose(1, 0, 2))
+    rot = np.ascontiguousarray(rot.transpose(1, 0, 2))
+    loc[~rig.movable] = 0.0
+    for j, axis in rig.twist_axes:
+        rot[j] = _twist_about(rot[j], axis)
+    for j, source in rig.cancels:
+        rot[j] = quat.conjugate(rot[source])
+    pos = np.empty_like(loc)
+    wrot = np.empty_like(rot)
+    _forward(src, rot, loc, pos, wrot, range(src.num_bones), slice(None))
+    for group in _chain_groups(src):
+        work = []
+        for chain in group:
+            on = ik_on[chain.ik_bone]
+            if on.all():
+                work.append((chain, slice(None)))
+            elif on.any():
+                work.append((chain, np.flatnonzero(on)))
+        if work:
+            _solve_chains(src, work, rot, loc, pos, wrot)
+    skel = rig.pose_skeleton
+    out = np.empty((frames.shape[0], POSE_DIM))
+    anchor = "下半身" if skel.has("下半身") else POSE_POSITION_BONE
+    a = skel.index(anchor)
+    out[:, :3] = pos[rig.rig_index[a]] - skel.rest_heads[a]
+    centre = skel.index(POSE_POSITION_BONE)
+    for k, name in enumerate(POSE_ROTATION_BONES):
+        j = skel.index(name)
+        p = skel.parents[j]
+        q = wrot[rig.frame_bone[j]]
+        if p >= 0 and p != centre:
+            q = quat.multiply(quat.conjugate(wrot[rig.frame_bone[p]]), q)
+        out[:, pose_rotation_slice(k)] = q
+    return out, pos[rig.rig_index].transpose(1, 0, 2)
+
+
+def _forward(skel: Skeleton, rot, loc, pos, wrot, bones, sel) -> None:
+    """Forward kinematics of ``bones`` (parents first) on frames ``sel``, bone-major arrays in place.
+
+    ``rot (Jr, t, 4)`` and ``loc (Jr, t, 3)`` local transforms; ``pos``, ``wrot`` the
+    world heads and rotations (MMD's rule, as :meth:`.skeleton.Skeleton.forward_kinematics`).
+    The bones are composed a hierarchy level at a time (every bone of a level in one step).
+    """
+    heads = skel.rest_heads
+    for level in _levels(skel, bones):
+        p = skel.parents[level]
+        if p[0] < 0:                                   # roots (a level holds roots only or none)
+            pos[level, sel] = heads[level][:, None] + loc[level, sel]
+            wrot[level, sel] = rot[level, sel]
+            continue
+        if isinstance(sel, slice):
+            pos[level, sel] = pos[p, sel] + quat.rotate(wrot[p, sel], (heads[level] - heads[p])[:, None]
+                                                        + loc[level, sel])
+            wrot[level, sel] = quat.multiply(wrot[p, sel], rot[level, sel])
+        else:
+            at, pat = np.ix_(level, sel), np.ix_(p, sel)
+            pos[at] = pos[pat] + quat.rotate(wrot[pat], (heads[level] - heads[p])[:, None] + loc[at])
+            wrot[at] = quat.multiply(wrot[pat], rot[at])
+
+
+def _levels(skel: Skeleton, bones) -> list:
+    """``bones`` (parents first) as arrays of bones at the same depth below the roots or the
+    first bones given, shallowest first; roots are a level of their own."""
+    bones = [int(j) for j in bones]
+    depth: dict = {}
+    for j in bones:
+        p = int(skel.parents[j])
+        depth[j] = -1 if p < 0 else depth.get(p, -1) + 1
+    by_depth: dict = {}
+    for j in bones:
+        by_depth.setdefault(depth[j], []).append(j)
+    return [np.array(by_depth[d], dtype=np.int64) for d in sorted(by_depth)]
+
+
+def _twist_about(q: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    """The twist about unit ``axis (3,)`` of rotations ``q (t, 4)`` (swing-twist decomposition)."""
+    along = np.einsum("ij,j->i", q[:, :3], axis)[:, None] * axis      # (not @: BLAS threads, slow when busy)
+    return quat.normalize(np.concatenate([along, q[:, 3:]], axis=-1))
+
+
+def _descendants(skel: Skeleton, root: int) -> np.ndarray:
+    """Indices of ``root`` and every bone below it, parents first."""
+    inside = np.zeros(skel.num_bones, dtype=bool)
+    inside[root] = True
+    for j in range(root + 1, skel.num_bones):
+        p = skel.parents[j]
+        if p >= 0 and inside[p]:
+            inside[j] = True
+    return np.flatnonzero(inside)
+
+
+def _chain_groups(skel: Skeleton) -> list:
+    """The IK chains in order, grouped so that each group's chains can be solved together: the
+    same number of links, knees in the same places, loop count and angle limit, and no chain's
+    bones below another's root (the left and right legs; the left and right toes)."""
+    groups: list = []
+    for chain in skel.ik_chains:
+        last = groups[-1] if groups else None
+        if last is not None and all(_can_share(skel, other, chain) for other in last):
+            last.append(chain)
+        else:
+            groups.append([chain])
+    return groups
+
+
+def _chain_bones(skel: Skeleton, chain) -> tuple[list, int, int]:
+    """(links root first, effector, goal bone) indices of an IK chain."""
+    links = [skel.index(n) for n in reversed(chain.chain)]
+    return links, skel.index(chain.target), skel.index(chain.ik_bone)
+
+
+def _can_share(skel: Skeleton, a, b) -> bool:
+    la, ea, ga = _chain_bones(skel, a)
+    lb, eb, gb = _chain_bones(skel, b)
+    if (len(la) != len(lb) or a.iterations != b.iterations or a.max_angle_per_step_rad != b.max_angle_per_step_rad
+            or [n in a.knee_links for n in reversed(a.chain)] != [n in b.knee_links for n in reversed(b.chain)]):
+        return False
+    used_a = set(la) | {ea, ga, int(skel.parents[la[0]])}
+    used_b = set(lb) | {eb, gb, int(skel.parents[lb[0]])}
+    return not (used_b & set(_descendants(skel, la[0]).tolist()) or used_a & set(_descendants(skel, lb[0]).tolist()))
+
+
+def _solve_chains(skel: Skeleton, work, rot, loc, pos, wrot) -> None:
+    """Run IK chains of one :func:`_chain_groups` group, each on its frames ``sel`` (``work``: pairs
+    (chain, slice or indices)), in one solve over all their frames; update the bone-major arrays
+    in place."""
+    heads = skel.rest_heads
+    inputs = []
+    for chain, sel in work:
+        links, effector, goal_bone = _chain_bones(skel, chain)
+        for a, b in zip(links, links[1:] + [effector]):
+            if skel.parents[b] != a:
+                raise ValueError(f"IK chain of {chain.ik_bone}: {skel.names[b]} does not hang from "
+                                 f"{skel.names[a]}; only serial chains are supported")
+        offsets = np.array([heads[b] - heads[a] for a, b in zip(links, links[1:] + [effector])])
+        root = links[0]
+        parent = skel.parents[root]
+        n = pos[root, sel].shape[0]
+        inputs.append((links, pos[root, sel], wrot[parent, sel] if parent >= 0 else quat.identity(n),
+                       rot[links][:, sel].transpose(1, 0, 2), np.broadcast_to(offsets, (n,) + offsets.shape),
+                       pos[goal_bone, sel]))
+    chain = work[0][0]
+    hinge = tuple(n in chain.knee_links for n in reversed(chain.chain))
+    result = ik.solve_ccd(np.concatenate([x[1] for x in inputs]), np.concatenate([x[2] for x in inputs]),
+                          np.concatenate([x[3] for x in inputs]), np.concatenate([x[4] for x in inputs]),
+                          np.concatenate([x[5] for x in inputs]), iterations=chain.iterations,
+                          unit_angle=chain.max_angle_per_step_rad, hinge=hinge)
+    start = 0
+    for (_, sel), (links, root_head, *_) in zip(work, inputs):
+        n = root_head.shape[0]
+        for i, j in enumerate(links):
+            rot[j, sel] = result.rotations[start:start + n, i]
+        start += n
+        _forward(skel, rot, loc, pos, wrot, _descendants(skel, links[0]), sel)
+
+
+class _SignContinuity:
+    """Flips quaternion signs of consecutive pose chunks (in time order) in place.
+
+    The result is what :func:`.quat.make_continuous` gives on the whole sequence after
+    flipping each bone so that w >= 0 on the earliest frame: signs continuous in time, the
+    earliest frame's w >= 0.  Only the last quaternions and the running flip count are kept.
+    """
+
+    def __init__(self):
+        self.last = None          # (19, 4) the previous chunk's last quaternions, as baked
+        self.sign = None          # (19,) sign of the previous chunk's last output quaternions
+
+    def apply(self, pose: np.ndarray) -> None:
+        """Flip the quaternions of ``pose (t, 79)`` (the chunk after the previous one) in place."""
+        if pose.shape[0] == 0:
+            return
+        q = pose[:, 3:].reshape(-1, len(POSE_ROTATION_BONES), 4)
+        if self.last is None:
+            previous = q[:1]
+            start = np.where(q[0, :, 3] < 0.0, -1.0, 1.0)
+        else:
+            previous = self.last[None]
+            start = self.sign
+        d = np.sum(q * np.concatenate([previous, q[:-1]], axis=0), axis=-1)    # (t, 19)
+        flips = np.cumsum(d < 0.0, axis=0)
+        sign = start * np.where(flips % 2 == 1, -1.0, 1.0)
+        self.last = q[-1].copy()
+        self.sign = sign[-1].copy()
+        pose[:, 3:] = (q * sign[..., None]).reshape(pose.shape[0], -1)
+
+
+# ---------------------------------------------------------------------------- output
+
+def save_baked(path, baked: BakedMotion) -> None:
+    """Write ``baked`` as a compressed .npz, atomically (no pickled objects).
+
+    Arrays: ``pose`` (T, 79) float32, ``joints`` (T, J, 3) float32, ``joint_names``
+    (J,) unicode, ``fps`` () float64, ``frames`` (T,) float64 VMD frame numbers.
+    """
+    with atomic_output(path, suffix=".npz") as tmp:
+        with open(tmp, "wb") as fh:
+            np.savez_compressed(
+                fh, pose=np.asarray(baked.pose, dtype=np.float32),
+                joints=np.asarray(baked.joints, dtype=np.float32),
+                joint_names=np.array(baked.joint_names, dtype=str),
+                fps=np.float64(baked.fps), frames=np.asarray(baked.frames, dtype=np.float64))
