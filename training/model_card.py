@@ -40,12 +40,12 @@ STILL_ENERGY = 0.05
 
 def vocabulary_rows(model, dances) -> list[dict]:
     """Per vocabulary of a freshly fitted ``model``: size, θ, energy kept, generated."""
-    from machinedancing.core.model import energy, model as model_mod
+    from machinedancing.core.model import energy, fitting, standardization
 
     poses = np.concatenate([d.pose_windows for d in dances]).astype(float)
-    z = model.pose_standardizer.transform(model_mod.align_pose_windows(poses, model.quat_reference))
+    z = model.pose_standardizer.transform(standardization.align_pose_windows(poses, model.quat_reference))
     labels = np.concatenate(model.training_labels.vocab)
-    original = model_mod.first_copies(z, model_mod.DUPLICATE_MSE)
+    original = fitting.first_copies(z, fitting.DUPLICATE_MSE)
     unique = original == np.arange(original.size)
     posts = model.vocab.posteriors(model.grid_t)
     rows = []
@@ -77,7 +77,7 @@ def energy_summary(rows) -> dict:
 
 def k_comparison(dances, k_values, n_music, seed, folds, say) -> dict:
     """{K0: held-out figures + energy summary of the model fitted on everything at K0}."""
-    from machinedancing.core.model import model as model_mod
+    from machinedancing.core.model import fitting
     from machinedancing.core import pipeline
     from machinedancing.core.model.windows import GRID_T
 
@@ -87,7 +87,7 @@ def k_comparison(dances, k_values, n_music, seed, folds, say) -> dict:
             say((i + f) / len(k_values), f"K0 = {k}: {m}")
         held = pipeline.held_out_evaluation(dances, folds=folds, n_vocab=k, n_music=n_music, seed=seed,
                                             progress=lambda f, m="": sub(0.8 * f, m))
-        fitted = model_mod.fit_model(dances, GRID_T, n_vocab=k, n_music=n_music, seed=seed)
+        fitted = fitting.fit_model(dances, GRID_T, n_vocab=k, n_music=n_music, seed=seed)
         sub(1.0, "energy")
         out[k] = dict(held, K=fitted.n_vocab, **energy_summary(vocabulary_rows(fitted, dances)))
     return out
@@ -265,11 +265,11 @@ def main() -> int:
     args = ap.parse_args()
 
     from machinedancing.core import fileio, pipeline
-    from machinedancing.core.model import model as model_mod
+    from machinedancing.core.model import fitting, model_file
     from machinedancing.core.model.windows import GRID_T
 
     t0 = time.perf_counter()
-    model = model_mod.load_model(args.model)
+    model = model_file.load_model(args.model)
 
     def say(f, m=""):
         print(f"\r[card] {100 * f:3.0f}% {m[:70]:<70}", end="", file=sys.stderr, flush=True)
@@ -277,7 +277,7 @@ def main() -> int:
     tr = model.metadata["training"]
     seed, k0 = int(tr["seed"]), tr.get("n_vocab_requested")
     say(0.05, "refitting the vocabularies")
-    fitted = model_mod.fit_model(dances, GRID_T, n_vocab=k0, n_music=model.n_music, seed=seed)
+    fitted = fitting.fit_model(dances, GRID_T, n_vocab=k0, n_music=model.n_music, seed=seed)
     same = fitted.n_vocab == model.n_vocab and np.allclose(fitted.vocab.theta, model.vocab.theta, atol=1e-6)
     print(f"\n[card] refitted model {'matches' if same else 'DIFFERS FROM'} {args.model}", file=sys.stderr)
     rows = vocabulary_rows(fitted, dances)

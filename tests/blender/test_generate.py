@@ -199,7 +199,7 @@ def test_train_model_operator_trains_saves_and_selects_the_model(scene, tiny_mod
     assert out.is_file()
     st = scene.machinedancing
     assert st.model_source == "FILE" and st.model_file == str(out)
-    from machinedancing.core.model.model import load_model
+    from machinedancing.core.model.model_file import load_model
     load_model(out)   # a model this add-on reads
 
 
@@ -211,7 +211,7 @@ def _manifest(path, data_dir, name="from the manifest"):
 
 
 def _trained_from(model_path):
-    from machinedancing.core.model.model import load_model
+    from machinedancing.core.model.model_file import load_model
 
     training = load_model(model_path).metadata["training"]
     return training["source"], [d["name"] for d in training["dances"]]

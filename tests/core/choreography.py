@@ -18,7 +18,7 @@ import numpy as np
 from machinedancing.core.music import audio, beats, synth
 from machinedancing.core.model import blend, windows
 from machinedancing.core.motion import quat
-from machinedancing.core.model.model import TrainingDance, fit_model
+from machinedancing.core.model.fitting import TrainingDance, fit_model
 from machinedancing.core.motion.skeleton import POSE_DIM, POSE_ROTATION_BONES, pose_rotation_slice
 
 N_MOTIFS = 4

@@ -89,7 +89,7 @@ def test_every_vocabulary_keeps_the_energy_of_its_motif(trained):
     """The posterior-mean window of each vocabulary moves as much as the motif it learnt,
     on the part of the window its own bar plays alone (beats 1-2)."""
     from machinedancing.core.model.energy import window_energy
-    from machinedancing.core.model.model import align_pose_windows
+    from machinedancing.core.model.standardization import align_pose_windows
 
     model, summary, labels, true = trained
     mapping = choreography.vocab_to_motif(np.concatenate([labels[n] for n in true]),

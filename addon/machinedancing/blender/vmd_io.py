@@ -161,7 +161,7 @@ def import_vmd(path, armature_obj=None, *, context=None, bone_map: BoneMap | Non
         for an unreadable file or an armature whose bones do not map.
     """
     from ..core.motion import vmd
-    from ..core.model.model import Laps
+    from ..core.model.generation import Laps
     from .properties import bone_map_for, checked_bone_map
 
     context = context or bpy.context

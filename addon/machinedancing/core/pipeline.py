@@ -23,8 +23,9 @@ from typing import Callable
 import numpy as np
 
 from .errors import AudioError, BeatGridError, TrainingDataError, UserInputError
-from .model.model import (DATA_TERMS_UNKNOWN, GeneratedDance, Laps, Model, TrainingDance, fit_model, load_model,
-                    single_threaded_blas)
+from .model.fitting import TrainingDance, fit_model
+from .model.generation import DATA_TERMS_UNKNOWN, GeneratedDance, Laps, Model, single_threaded_blas
+from .model.model_file import load_model
 
 __all__ = ["BUNDLED_MODEL", "VMD_FPS", "GeneratedDance", "resolve_model", "song_beat_grid",
            "generate_dance", "dance_to_vmd", "write_dance_vmd", "write_dance_npz", "capture_dance",
@@ -570,10 +571,10 @@ def held_out_evaluation(dances: list[TrainingDance], *, folds: int = 5, n_vocab:
       ``viterbi_rank`` the mean fraction of vocabularies the chosen one beats on the
       real window (1 = always the best, about 0.5 = chance).
 
-    ``fit_options`` go to :func:`.model.fit_model` (e.g. ``music_normalisation``).
+    ``fit_options`` go to :func:`.model.fitting.fit_model` (e.g. ``music_normalisation``).
     """
     from .model import hmm
-    from .model.model import align_pose_windows
+    from .model.standardization import align_pose_windows
     from .model.windows import GRID_T
 
     progress = progress or _no_progress

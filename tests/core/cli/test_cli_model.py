@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from machinedancing.core.motion import vmd
-from machinedancing.core.model.model import FORMAT_VERSION
+from machinedancing.core.model.generation import FORMAT_VERSION
 
 import choreography
 

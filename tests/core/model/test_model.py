@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from machinedancing.core.music import audio
-from machinedancing.core.model import model as model_mod, windows
+from machinedancing.core.model import generation, model_file, standardization, windows
 from machinedancing.core.motion import quat
 from machinedancing.core.errors import ModelFileError
 from machinedancing.core.motion.skeleton import POSE_ROTATION_BONES, pose_rotation_slice
@@ -46,12 +46,12 @@ def test_quaternion_alignment_is_sign_free_and_continuous():
         ang = np.linspace(0, 1.0, 48)[None, :] * rng.uniform(0.2, 1, (6, 1))
         q = quat.multiply(base[k], quat.from_axis_angle(np.array([0.0, 0.0, 1.0]), ang))
         w[:, :, cols] = q * rng.choice([-1.0, 1.0], size=(6, 48, 1))
-    ref = model_mod.quaternion_reference(w)
-    aligned = model_mod.align_pose_windows(w, ref)
+    ref = standardization.quaternion_reference(w)
+    aligned = standardization.align_pose_windows(w, ref)
     flipped = w.copy()
     for cols in ROT:
         flipped[:, :, cols] *= -1
-    np.testing.assert_allclose(model_mod.align_pose_windows(flipped, ref), aligned, atol=1e-12)
+    np.testing.assert_allclose(standardization.align_pose_windows(flipped, ref), aligned, atol=1e-12)
     for k, cols in enumerate(ROT):
         q = aligned[:, :, cols]
         assert np.all(np.sum(q[:, 1:] * q[:, :-1], axis=-1) > 0)       # continuous along each window
@@ -64,7 +64,7 @@ def test_alignment_keeps_a_turn_through_180_degrees_continuous():
     w = np.zeros((1, 48, 79))
     for cols in ROT:
         w[0, :, cols] = quat.from_axis_angle(np.array([0.0, 1.0, 0.0]), ang)
-    aligned = model_mod.align_pose_windows(w, model_mod.quaternion_reference(w))
+    aligned = standardization.align_pose_windows(w, standardization.quaternion_reference(w))
     q = aligned[0][:, ROT[0]]
     assert np.all(np.sum(q[1:] * q[:-1], axis=-1) > 0.99)
 
@@ -72,12 +72,12 @@ def test_alignment_keeps_a_turn_through_180_degrees_continuous():
 def test_standardizer_round_trip_and_floor():
     rng = np.random.default_rng(1)
     x = rng.normal(size=(100, 5)) * [1, 2, 3, 0, 1e-6]
-    st = model_mod.Standardizer.fit(x, 0.01)
+    st = standardization.Standardizer.fit(x, 0.01)
     np.testing.assert_allclose(st.inverse(st.transform(x)), x, atol=1e-12)
     assert st.std[3] == 0.01 and st.std[4] == 0.01
     z = st.transform(x)
     np.testing.assert_allclose(z[:, :3].std(axis=0), 1.0)
-    blocks = model_mod.Standardizer.fit_blocks(x[:, :3], [slice(0, 3)], 1e-3)
+    blocks = standardization.Standardizer.fit_blocks(x[:, :3], [slice(0, 3)], 1e-3)
     np.testing.assert_allclose(blocks.std, np.sqrt(np.mean(x[:, :3].std(axis=0) ** 2)))
 
 
@@ -167,7 +167,7 @@ def test_window_motion_is_the_vocabulary_mean(trained):
 
 def test_song_bars_cover_the_song(new_song):
     _, grid, duration, _ = new_song
-    bars = model_mod.song_bars(grid, duration)
+    bars = generation.song_bars(grid, duration)
     assert grid.time_to_position(0.0) >= bars[0] - 0.5
     assert grid.time_to_position(duration) < bars[-1] + 1.0
     assert grid.time_to_position(duration) >= bars[-1] - 0.5   # the last window is not beyond the song
@@ -177,12 +177,12 @@ def test_song_bars_cover_the_song(new_song):
 
 def test_save_load_round_trip(trained, saved, new_song):
     model = trained[0]
-    loaded = model_mod.load_model(saved)
+    loaded = model_file.load_model(saved)
     assert loaded.n_vocab == model.n_vocab and loaded.n_music == model.n_music
     np.testing.assert_array_equal(loaded.counts.transition, model.counts.transition)
     np.testing.assert_allclose(loaded.vocab.mean_window, model.vocab.mean_window, rtol=1e-6, atol=1e-6)
     np.testing.assert_allclose(loaded.tables.log_transition, model.tables.log_transition)
-    assert loaded.metadata["format_version"] == model_mod.FORMAT_VERSION
+    assert loaded.metadata["format_version"] == generation.FORMAT_VERSION
     assert loaded.metadata["data_terms"] == "synthetic test data"
     assert loaded.metadata["n_vocab"] == model.n_vocab
     assert loaded.metadata["features"]["sample_rate"] == audio.SAMPLE_RATE
@@ -194,7 +194,7 @@ def test_save_load_round_trip(trained, saved, new_song):
     text = loaded.describe()
     assert "K = 4" in text and "synthetic test data" in text
     with np.load(saved, allow_pickle=False) as npz:        # plain arrays only
-        assert set(npz.files) == set(model_mod.ARRAY_SPEC)
+        assert set(npz.files) == set(generation.ARRAY_SPEC)
         assert npz["vocab_mean_window"].dtype == np.float32
 
 
@@ -235,7 +235,7 @@ def _set(key, value):
 def test_tampered_model_files_are_refused_clearly(saved, tmp_path, change, words):
     bad = _rewrite(saved, tmp_path / "bad.npz", change)
     with pytest.raises(ModelFileError) as err:
-        model_mod.load_model(bad)
+        model_file.load_model(bad)
     msg = str(err.value)
     assert words in msg and "\n" not in msg and str(bad) in msg
 
@@ -254,7 +254,7 @@ def _first_format(arrays):
 def test_a_model_of_the_previous_format_is_refused_in_one_line(saved, tmp_path):
     old = _rewrite(saved, tmp_path / "old.npz", _first_format)
     with pytest.raises(ModelFileError) as err:
-        model_mod.load_model(old)
+        model_file.load_model(old)
     msg = str(err.value)
     assert "\n" not in msg and str(old) in msg and "version 1" in msg
     assert "retrain" in msg and "bundled model" in msg
@@ -267,14 +267,14 @@ def test_non_model_files_are_refused(saved, tmp_path):
     for name, data in cases.items():
         (tmp_path / name).write_bytes(data)
         with pytest.raises(ModelFileError):
-            model_mod.load_model(tmp_path / name)
+            model_file.load_model(tmp_path / name)
     with pytest.raises(ModelFileError, match="no such model"):
-        model_mod.load_model(tmp_path / "absent.npz")
+        model_file.load_model(tmp_path / "absent.npz")
     pickled = tmp_path / "pickled.npz"
     with open(pickled, "wb") as f:
         np.savez(f, format=np.array("machinedancing-model"), evil=np.array([{"a": 1}], dtype=object))
     with pytest.raises(ModelFileError, match="objects"):
-        model_mod.load_model(pickled)
+        model_file.load_model(pickled)
 
 
 def test_a_header_claiming_a_huge_array_is_refused_before_allocating(saved, tmp_path):
@@ -296,7 +296,7 @@ def test_a_header_claiming_a_huge_array_is_refused_before_allocating(saved, tmp_
                     data = header + data[hdr_end:]
             dst.writestr(info, data)
     with pytest.raises(ModelFileError, match="claims shape"):
-        model_mod.load_model(bad)
+        model_file.load_model(bad)
 
 
 def test_save_is_atomic(trained, saved, tmp_path, monkeypatch):

@@ -55,7 +55,7 @@ def _bundled_sizes() -> tuple[int | None, int | None]:
     it cannot be read (its K after the energy splits is larger)."""
     try:
         from ..pipeline import BUNDLED_MODEL
-        from ..model.model import load_model
+        from ..model.model_file import load_model
 
         if not BUNDLED_MODEL.is_file():
             return None, None

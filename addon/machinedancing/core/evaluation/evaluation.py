@@ -111,7 +111,7 @@ class EvalDance:
                          info=dict(self.info, part=suffix))
 
     def training_dance(self):
-        from ..model.model import TrainingDance
+        from ..model.fitting import TrainingDance
 
         from ..model.windows import bar_durations
 
@@ -220,14 +220,14 @@ class TrainedModel:
 
 def default_train_model(train: Sequence[EvalDance], *, seed: int, n_vocab: int | None,
                         n_music: int | None) -> TrainedModel:
-    """Fit :func:`.model.fit_model` on the fold's training windows.
+    """Fit :func:`..model.fitting.fit_model` on the fold's training windows.
 
     A training set without any song (leaving out the only dance that has one)
     cannot learn P(z | v): the model is then fitted with one constant music
     window stream (a single music cluster, so every vocabulary explains any
     music equally) and generates from the HMM prior alone — it is "music-free".
     """
-    from ..model.model import fit_model
+    from ..model.fitting import fit_model
 
     t0 = time.perf_counter()
     dances = [d.training_dance() for d in train]
@@ -287,7 +287,7 @@ class ModelMethod:
 
     With music (the target has a song and the model learnt P(z | v)) the
     vocabularies are chosen from the target's music windows and tempo exactly as
-    :meth:`.model.Model.generate` does (:meth:`~.model.Model.choose_vocabularies`:
+    :meth:`..model.generation.Model.generate` does (:meth:`~..model.generation.Model.choose_vocabularies`:
     Viterbi with no vocabulary recurring within a few bars, the speed prior at the
     target's tempo), and its windows are sampled at the beat-accented positions
     (:func:`.beat_accent.accented_positions` with the model's ``beat_accent``).
@@ -295,7 +295,7 @@ class ModelMethod:
     emission is the same for every vocabulary and the tempo and the HMM decide.
     ``sequence="prior sample"`` draws the sequence from the HMM prior (initial and
     transition probabilities) with the run's seed instead.  Each
-    window's poses come from :meth:`~.model.Model.window_poses` with one
+    window's poses come from :meth:`~..model.generation.Model.window_poses` with one
     generator seeded by ``seed`` drawn window by window, cross-faded by
     :mod:`.blend`, exactly as in generation.
     """
@@ -356,7 +356,7 @@ def sample_prior_sequence(log_initial, log_transition, n: int, *, seed: int) -> 
 def classify_windows(model, pose_windows) -> np.ndarray | None:
     """(N,) the model's vocabulary that best explains each real window (highest predictive density), or None."""
     try:
-        from ..model.model import align_pose_windows
+        from ..model.standardization import align_pose_windows
 
         z = model.pose_standardizer.transform(align_pose_windows(pose_windows, model.quat_reference))
         return np.argmax(model.vocab.log_predictive(model.grid_t, z), axis=1)
@@ -1133,7 +1133,7 @@ def write_report(result: EvaluationResult, outdir, *, command: str = "", songs: 
     report = outdir / "report.md"
     with atomic_output(report) as tmp:
         tmp.write_text(text, encoding="utf-8")
-    from ..model.model import _json_default        # the model file's JSON rules (numpy scalars, arrays, paths)
+    from ..model.generation import _json_default  # the model file's JSON rules (numpy scalars, arrays, paths)
 
     saved = result.to_json()
     if songs:
