@@ -8,7 +8,7 @@ import numpy as np
 
 
 def bench_metrics_three_minute_dance() -> dict:
-    from machinedancing.core.evaluation import evaluation, metrics
+    from machinedancing.core.evaluation import metrics, protocol
     from machinedancing.core.music.beats import BeatGrid
     from machinedancing.core.motion.skeleton import STANDARD
 
@@ -26,12 +26,12 @@ def bench_metrics_three_minute_dance() -> dict:
     out["beat alignment, both forms (ms)"] = 1e3 * (time.perf_counter() - t0)
     t0 = time.perf_counter()
     metrics.join_jerk(joints, fps, grid.time_to_position(times))
-    metrics.foot_skating(joints, fps, [evaluation._BODY_NAMES.index(n) for n, _ in metrics.SOLE_JOINTS],
+    metrics.foot_skating(joints, fps, [protocol._BODY_NAMES.index(n) for n, _ in metrics.SOLE_JOINTS],
                          [h for _, h in metrics.SOLE_JOINTS])
     out["jerk at joins + foot skating (ms)"] = 1e3 * (time.perf_counter() - t0)
     bars = np.arange(1, grid.num_bars - 1)
     t0 = time.perf_counter()
-    kin, geo = evaluation.window_features(joints, times, grid, bars, fps)
+    kin, geo = protocol.window_features(joints, times, grid, bars, fps)
     metrics.feature_frechet_distance(kin, kin[::-1] * 1.1)
     metrics.feature_frechet_distance(geo, geo[::-1] * 1.1)
     out[f"features + FID_k, FID_g of {bars.size} windows (ms)"] = 1e3 * (time.perf_counter() - t0)

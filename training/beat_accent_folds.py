@@ -6,18 +6,18 @@
 import json
 import sys
 
-from machinedancing.core.evaluation import evaluation
+from machinedancing.core.evaluation import folds, protocol
 
 seeds = int(sys.argv[1])
 alphas = [float(a) for a in sys.argv[2:]]
-dances = evaluation.load_dances("training/manifest.toml")
+dances = folds.load_dances("training/manifest.toml")
 cache = {}
 
 
 def train(train, *, seed, n_vocab, n_music):
     key = (tuple(d.name for d in train), seed)
     if key not in cache:
-        cache[key] = evaluation.default_train_model(train, seed=seed, n_vocab=n_vocab, n_music=n_music)
+        cache[key] = folds.default_train_model(train, seed=seed, n_vocab=n_vocab, n_music=n_music)
     return cache[key]
 
 
@@ -27,15 +27,15 @@ for a in alphas:
         t = train(train_, seed=seed, n_vocab=n_vocab, n_music=n_music)
         t.model.beat_accent = a
         return t
-    res = evaluation.evaluate(dances, seeds=seeds, n_vocab=150, n_music=5, train_model=trained_at)
+    res = protocol.evaluate(dances, seeds=seeds, n_vocab=150, n_music=5, train_model=trained_at)
     row = {}
     for key in ("model", "model_sampled", "cut_and_paste", "retrieval", "real"):
-        row[key] = {m: evaluation.overall(res, key, m) for m in
+        row[key] = {m: protocol.overall(res, key, m) for m in
                     ("fid_k", "fid_g", "ba_fact", "ba_bailando", "jerk_ratio", "skating",
                      "speed", "copies", "novelty")}
     ts = [f for f in res.folds if f["kind"] == "time split"]
     for f in ts:
-        row["time_split:" + f["name"]] = {k: {m: evaluation.method_stats(f, k, m)[0] for m in ("fid_k", "fid_g")}
+        row["time_split:" + f["name"]] = {k: {m: protocol.method_stats(f, k, m)[0] for m in ("fid_k", "fid_g")}
                                           for k in ("model", "retrieval") if k in f["methods"]}
     out[a] = row
     print(json.dumps({a: row}, default=float), flush=True)

@@ -96,10 +96,10 @@ def k_comparison(dances, k_values, n_music, seed, folds, say) -> dict:
 def whole_songs(model, manifest_path: Path, music_dir: Path | None, work: Path) -> dict:
     """``song_checks`` of the model on the songs of ``music_dir`` (if any), the manifest's and two
     synthesised songs."""
-    from machinedancing.core.evaluation import evaluation
+    from machinedancing.core.evaluation import folds
     from machinedancing.core.evaluation.song_checks import whole_song_checks
 
-    dances = evaluation.load_dances(manifest_path)
+    dances = folds.load_dances(manifest_path)
     dirs = [music_dir] if music_dir is not None and music_dir.is_dir() else []
     return whole_song_checks(dances, manifest_path, dirs, work, model, lambda f, m="": None)
 

@@ -5,7 +5,8 @@ import json
 import numpy as np
 import pytest
 
-from machinedancing.core.evaluation import evaluation, metrics
+from machinedancing.core.evaluation import metrics, protocol
+from machinedancing.core.evaluation import folds as eval_folds, methods as eval_methods, report as eval_report
 from machinedancing.core.motion import quat
 from machinedancing.core.music.beats import BeatGrid
 from machinedancing.core.motion.skeleton import POSE_DIM, POSE_ROTATION_BONES, pose_rotation_slice
@@ -43,8 +44,8 @@ def synthetic_dance(name, bpm, bars, phase, music=False, seed=0):
     mw = None
     if music:
         rng = np.random.default_rng(seed)
-        mw = rng.normal(size=(b.size, GRID_T.size, evaluation.MUSIC_DIM))
-    return evaluation.EvalDance(name=name, grid=grid, bars=b, pose_at=pose_at, pose_windows=windows,
+        mw = rng.normal(size=(b.size, GRID_T.size, eval_folds.MUSIC_DIM))
+    return eval_folds.EvalDance(name=name, grid=grid, bars=b, pose_at=pose_at, pose_windows=windows,
                                 music_windows=mw, info={"grid": "bpm", "tempo_bpm": bpm})
 
 
@@ -78,7 +79,7 @@ class StandInModel:
 
 
 def stand_in_trainer(train, *, seed, n_vocab, n_music):
-    return evaluation.TrainedModel(model=StandInModel(train, seed), music_free=False, seconds=0.0)
+    return eval_folds.TrainedModel(model=StandInModel(train, seed), music_free=False, seconds=0.0)
 
 
 @pytest.fixture(scope="module")
@@ -89,7 +90,7 @@ def dances():
 
 
 def test_folds_leave_each_dance_out_and_split_the_song_by_time(dances):
-    folds = evaluation.make_folds(dances)
+    folds = eval_folds.make_folds(dances)
     assert [f.kind for f in folds] == ["leave-one-out"] * 3 + ["time split"]
     for f, d in zip(folds[:3], dances):
         assert f.target is d and d not in f.train and len(f.train) == 2
@@ -104,17 +105,17 @@ def test_folds_leave_each_dance_out_and_split_the_song_by_time(dances):
 
 def test_window_samples_are_the_shared_grid_in_every_bar(dances):
     d = dances[1]
-    times, index = evaluation._window_sample_layout(d)
+    times, index = protocol._window_sample_layout(d)
     assert index.shape == (d.bars.size, GRID_T.size)
     np.testing.assert_allclose(times[index], window_times(d.grid, d.bars), atol=1e-9)
     assert np.all(np.diff(times) > 0)
-    ft = evaluation.frame_times_of(d, 30.0)
+    ft = protocol.frame_times_of(d, 30.0)
     pos = d.grid.time_to_position(ft)
     assert pos[0] >= d.bars[0] - 0.5 - 1e-9 and pos[-1] < d.bars[-1] + 1.0
 
 
 def test_report_on_a_synthetic_set(dances, tmp_path):
-    result = evaluation.evaluate(dances, seeds=2, variation=0.5, train_model=stand_in_trainer)
+    result = protocol.evaluate(dances, seeds=2, variation=0.5, train_model=stand_in_trainer)
     assert len(result.folds) == 4
     for fold in result.folds:
         methods = fold["methods"]
@@ -123,7 +124,7 @@ def test_report_on_a_synthetic_set(dances, tmp_path):
         for key in ("model", "model_sampled", "cut_and_paste"):
             assert len(methods[key]["runs"]) == 2
             for run in methods[key]["runs"]:
-                for metric, _, _ in evaluation.METRIC_COLUMNS:
+                for metric, _, _ in protocol.METRIC_COLUMNS:
                     assert np.isfinite(run[metric]), (fold["name"], key, metric)
         # pasted windows are copies of training windows; the held-out dance is not
         cp = methods["cut_and_paste"]["runs"][0]
@@ -136,7 +137,7 @@ def test_report_on_a_synthetic_set(dances, tmp_path):
     # the real dance dips on every beat of its own grid
     assert split["methods"]["real"]["runs"][0]["ba_bailando"] > 0.9
 
-    report = evaluation.write_report(result, tmp_path, command="test")
+    report = eval_report.write_report(result, tmp_path, command="test")
     text = report.read_text(encoding="utf-8")
     assert "## Targets" in text and "## Summary over folds" in text
     for fold in result.folds:
@@ -146,25 +147,25 @@ def test_report_on_a_synthetic_set(dances, tmp_path):
     for row in table_rows:
         cells = [c.strip() for c in row.strip("|").split("|")[1:]]
         numbers = [float(c.split(" ± ")[0]) for c in cells if c not in ("—", "")]
-        assert len(numbers) >= len(evaluation.METRIC_COLUMNS) and all(np.isfinite(numbers))
+        assert len(numbers) >= len(protocol.METRIC_COLUMNS) and all(np.isfinite(numbers))
     for name in ("vocabulary_timeline.png", "speed_vs_beats.png", "filmstrip.png"):
         data = (tmp_path / name).read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 5000
         assert f"]({name})" in text
     saved = json.loads((tmp_path / "results.json").read_text(encoding="utf-8"))
     assert len(saved["folds"]) == 4 and saved["settings"]["seeds"] == 2
-    targets = evaluation.check_targets(result)
+    targets = protocol.check_targets(result)
     assert len(targets) == 6 and all(isinstance(t["holds"], bool) for t in targets)
     songs = {"rows": [{"song": "x", "speed_ratio": 1.0, "beat_ratio": 2.0, "copies": 0.0},
                       {"song": "synthesised_100bpm", "speed_ratio": 0.5, "beat_ratio": 1.0, "copies": 0.1}]}
-    with_songs = {t["target"].split(":")[0]: t["holds"] for t in evaluation.check_targets(result, songs)}
+    with_songs = {t["target"].split(":")[0]: t["holds"] for t in protocol.check_targets(result, songs)}
     assert with_songs["moves on every song"] is False            # the synthesised song is too slow
     assert with_songs["on the beat"] is True                     # judged on the real songs only
     assert with_songs["whole songs not copies"] is False
 
 
 def test_the_real_model_trains_and_generates_in_the_protocol(dances):
-    result = evaluation.evaluate(dances[:2], seeds=1, variation=0.0, n_vocab=2, n_music=2, time_split=True)
+    result = protocol.evaluate(dances[:2], seeds=1, variation=0.0, n_vocab=2, n_music=2, time_split=True)
     names = [f["name"] for f in result.folds]
     assert names == ["leave out song", "leave out b", "song: last third"]
     assert result.folds[0]["notes"]  # leaving out the only song: a music-free model
@@ -172,7 +173,7 @@ def test_the_real_model_trains_and_generates_in_the_protocol(dances):
     assert all(set(f["methods"]) >= {"model", "cut_and_paste", "real"} for f in result.folds)
     for fold in result.folds:
         run = fold["methods"]["model"]["runs"][0]
-        assert all(np.isfinite(run[m]) for m, _, _ in evaluation.METRIC_COLUMNS)
+        assert all(np.isfinite(run[m]) for m, _, _ in protocol.METRIC_COLUMNS)
         assert fold["vocab_sizes"] == [2]
 
 
@@ -182,12 +183,12 @@ def test_prior_sequences_follow_the_chain_and_the_seed():
     for a in range(k):
         cycle[a, (a + 1) % k] = 0.0  # a -> a + 1 surely
     start = np.array([-np.inf, -np.inf, 0.0, -np.inf])
-    seq = evaluation.sample_prior_sequence(start, cycle, 9, seed=5)
+    seq = eval_methods.sample_prior_sequence(start, cycle, 9, seed=5)
     np.testing.assert_array_equal(seq, (2 + np.arange(9)) % k)
     uniform = np.full((k, k), np.log(1.0 / k))
-    a = evaluation.sample_prior_sequence(np.log(np.full(k, 0.25)), uniform, 200, seed=1)
-    b = evaluation.sample_prior_sequence(np.log(np.full(k, 0.25)), uniform, 200, seed=1)
-    c = evaluation.sample_prior_sequence(np.log(np.full(k, 0.25)), uniform, 200, seed=2)
+    a = eval_methods.sample_prior_sequence(np.log(np.full(k, 0.25)), uniform, 200, seed=1)
+    b = eval_methods.sample_prior_sequence(np.log(np.full(k, 0.25)), uniform, 200, seed=1)
+    c = eval_methods.sample_prior_sequence(np.log(np.full(k, 0.25)), uniform, 200, seed=2)
     np.testing.assert_array_equal(a, b)
     assert not np.array_equal(a, c)
     assert set(a.tolist()) == set(range(k))
@@ -197,7 +198,7 @@ def test_matplotlib_is_not_imported_by_the_core():
     import subprocess
     import sys
 
-    code = ("import sys; import machinedancing.core.evaluation.evaluation, machinedancing.core.cli.evaluation; "
+    code = ("import sys; import machinedancing.core.evaluation.protocol, machinedancing.core.evaluation.report, machinedancing.core.cli.evaluation; "
             "assert 'matplotlib' not in sys.modules")
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0
 
@@ -233,7 +234,7 @@ def test_load_dances_takes_the_training_windows(tmp_path):
                         'audio_offset_frames = 20.0\nbeats_file = "song.beats.txt"\n'
                         '[[dance]]\nname = "plain"\nvmd = "no_song.vmd"\nbpm = 150.0\ndownbeat_frame = 3.0\n',
                         encoding="utf-8")
-    evaluated = evaluation.load_dances(manifest)
+    evaluated = eval_folds.load_dances(manifest)
     trained = pipeline.prepare_training_set(manifest)
     assert [d.name for d in evaluated] == ["sung", "plain"] and evaluated[0].has_music
     for e, t in zip(evaluated, trained):
@@ -257,7 +258,7 @@ def test_load_dances_refuses_what_training_refuses(tmp_path):
     manifest = tmp_path / "m.toml"
     manifest.write_text('[[dance]]\nvmd = "stray.vmd"\nbpm = 120.0\ndownbeat_frame = 0.0\n', encoding="utf-8")
     with pytest.raises(TrainingDataError, match="start_frame / end_frame") as err:
-        evaluation.load_dances(manifest)
+        eval_folds.load_dances(manifest)
     assert "stray.vmd" in str(err.value) and "\n" not in str(err.value)
 
 
@@ -275,28 +276,28 @@ def test_wavefile_time_split_on_the_shared_data(shared_mmd, tmp_path):
     manifest.write_text(f'data_dir = "{shared_mmd.as_posix()}"\n[[dance]]\nname = "wavefile"\n'
                         'vmd = "wavefile_v2.vmd"\naudio = "wavefile_short.mp3"\naudio_offset_frames = 155.0\n',
                         encoding="utf-8")
-    (dance,) = evaluation.load_dances(manifest)
+    (dance,) = eval_folds.load_dances(manifest)
     assert dance.has_music and dance.bars.size > 40
     # the real dance keeps time with its song: better aligned with its beats than, on average,
     # with the same beats moved by a fraction of a beat
-    ft = evaluation.frame_times_of(dance, 30.0)
+    ft = protocol.frame_times_of(dance, 30.0)
     joints = metrics.pose_body_joints(dance.pose_at(ft))
     beat = 60.0 / dance.grid.tempo_bpm()
-    on = evaluation.metrics.beat_alignment(joints, 30.0, dance.grid.times, start_time=ft[0])
-    shifted = [evaluation.metrics.beat_alignment(joints, 30.0, dance.grid.times + f * beat, start_time=ft[0])
+    on = metrics.beat_alignment(joints, 30.0, dance.grid.times, start_time=ft[0])
+    shifted = [metrics.beat_alignment(joints, 30.0, dance.grid.times + f * beat, start_time=ft[0])
                for f in (-0.375, -0.25, -0.125, 0.125, 0.25, 0.375, 0.5)]
     assert on.fact > np.mean([b.fact for b in shifted]) + 0.03
     assert on.bailando > np.mean([b.bailando for b in shifted]) + 0.03
-    result = evaluation.evaluate([dance], seeds=1, variation=0.0, n_vocab=4, n_music=2)
+    result = protocol.evaluate([dance], seeds=1, variation=0.0, n_vocab=4, n_music=2)
     (fold,) = result.folds
     assert fold["kind"] == "time split"
     methods = fold["methods"]
     assert set(methods) >= {"model", "cut_and_paste", "retrieval", "real"}
     assert methods["cut_and_paste"]["runs"][0]["copies"] == 1.0
     assert methods["retrieval"]["runs"][0]["copies"] == 1.0
-    assert methods["model"]["runs"][0]["novelty"] > evaluation.COPY_THRESHOLD
+    assert methods["model"]["runs"][0]["novelty"] > protocol.COPY_THRESHOLD
     for key in ("model", "cut_and_paste", "retrieval"):
-        assert all(np.isfinite(methods[key]["runs"][0][m]) for m, _, _ in evaluation.METRIC_COLUMNS)
+        assert all(np.isfinite(methods[key]["runs"][0][m]) for m, _, _ in protocol.METRIC_COLUMNS)
 
 
 def _fold(name, kind, **methods):
@@ -314,12 +315,12 @@ def test_targets_are_judged_on_the_fold_means_of_the_measured_numbers():
              "fid_k": [10.0, 14.0], "fid_g": [5.0, 5.0]}
     cut = {"ba_fact": [0.4, 0.4], "ba_bailando": [0.3, 0.1], "jerk_joins": [1000.0, 1000.0],
            "jerk_inside": [900.0, 900.0], "novelty": [0.0, 0.0]}
-    result = evaluation.EvaluationResult(folds=[
+    result = protocol.EvaluationResult(folds=[
         _fold("a", "leave-one-out", model=model, cut_and_paste=cut),
         _fold("b", "time split", model=dict(model, ba_fact=[0.1, 0.1]), cut_and_paste=cut,
               retrieval={"fid_k": [11.0], "fid_g": [4.0]}),
     ], dances=[], settings={})
-    targets = {t["target"]: t for t in evaluation.check_targets(result)}
+    targets = {t["target"]: t for t in protocol.check_targets(result)}
     fact = targets["beat alignment (FACT) at least matches cut-and-paste"]
     # fold means: model 0.4 and 0.1, cut-and-paste 0.4 and 0.4 -> 0.25 < 0.4, held in fold a only
     assert fact["model"] == pytest.approx(0.25) and fact["other"] == pytest.approx(0.4)
@@ -338,8 +339,8 @@ def test_targets_are_judged_on_the_fold_means_of_the_measured_numbers():
     assert targets["distribution distance (FID_g) no worse than retrieval's"]["holds"] is False
 
     copies = dict(model, novelty=[0.01, 0.02])
-    result = evaluation.EvaluationResult(folds=[_fold("a", "leave-one-out", model=copies, cut_and_paste=cut)],
+    result = protocol.EvaluationResult(folds=[_fold("a", "leave-one-out", model=copies, cut_and_paste=cut)],
                                          dances=[], settings={})
-    targets = {t["target"]: t for t in evaluation.check_targets(result)}
+    targets = {t["target"]: t for t in protocol.check_targets(result)}
     assert targets[copies_target]["holds"] is False      # under the copy threshold
     assert targets["distribution distance (FID_k) no worse than retrieval's"]["holds"] is False   # no retrieval

@@ -67,7 +67,7 @@ def _bundled_sizes() -> tuple[int | None, int | None]:
 
 
 def run_evaluate(args) -> int:
-    from ..evaluation import evaluation, song_checks
+    from ..evaluation import folds, protocol, report, song_checks
     from .model import ProgressBar
     from ..errors import UserInputError
 
@@ -75,10 +75,10 @@ def run_evaluate(args) -> int:
         raise UserInputError(f"--seeds must be at least 1, got {args.seeds}")
     if args.vocab is not None and args.vocab < 1:
         raise UserInputError(f"--vocab must be at least 1, got {args.vocab}")
-    variation = evaluation.DEFAULT_VARIATION if args.variation is None else args.variation
+    variation = folds.DEFAULT_VARIATION if args.variation is None else args.variation
     if not variation >= 0:
         raise UserInputError(f"--variation must be >= 0, got {args.variation}")
-    fps = evaluation.EVAL_FPS if args.fps is None else args.fps
+    fps = folds.EVAL_FPS if args.fps is None else args.fps
     if not 10.0 <= fps <= 240.0:
         raise UserInputError(f"--fps must be between 10 and 240, got {args.fps}")
     n_vocab, n_music = args.vocab, args.music
@@ -91,9 +91,9 @@ def run_evaluate(args) -> int:
     elif args.bic:
         n_vocab = None
     with ProgressBar("loading", enabled=not args.quiet) as bar:
-        dances = evaluation.load_dances(args.source, progress=bar)
+        dances = folds.load_dances(args.source, progress=bar)
     with ProgressBar("evaluating", enabled=not args.quiet) as bar:
-        result = evaluation.evaluate(dances, seeds=args.seeds, fps=fps, variation=variation, n_vocab=n_vocab,
+        result = protocol.evaluate(dances, seeds=args.seeds, fps=fps, variation=variation, n_vocab=n_vocab,
                                      n_music=n_music, time_split=not args.no_time_split, progress=bar)
     songs = None
     if args.songs:
@@ -102,9 +102,9 @@ def run_evaluate(args) -> int:
                                                   bar)
     command = "python -m machinedancing evaluate " + " ".join(sys.argv[2:] if sys.argv[1:2] == ["evaluate"]
                                                             else [str(args.source), "-o", str(args.output)])
-    report = evaluation.write_report(result, args.output, command=command, songs=songs)
-    targets = evaluation.check_targets(result, songs)
-    print(f"report: {report} ({result.seconds:.0f} s)")
+    report_path = report.write_report(result, args.output, command=command, songs=songs)
+    targets = protocol.check_targets(result, songs)
+    print(f"report: {report_path} ({result.seconds:.0f} s)")
     for t in targets:
         print(f"  [{'ok' if t['holds'] else 'MISSED'}] {t['target']}: {t['detail']}")
     return 0

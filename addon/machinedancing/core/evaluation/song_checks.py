@@ -81,8 +81,8 @@ def dance_speed(pose, fps: float = FPS) -> float:
 
 
 def training_dance_speeds(dances, fps: float = FPS) -> dict:
-    """{name: upper-body speed} of evaluation dances (``evaluation.EvalDance``) over their windows' span."""
-    from .evaluation import frame_times_of
+    """{name: upper-body speed} of evaluation dances (``folds.EvalDance``) over their windows' span."""
+    from .protocol import frame_times_of
 
     return {d.name: dance_speed(d.pose_at(frame_times_of(d, fps)), fps) for d in dances}
 
@@ -159,7 +159,7 @@ def whole_song_checks(dances, source, song_dirs, output, model, progress) -> dic
     """:func:`check_song` rows of ``model`` (a Model, a model file, or None for the bundled one)
     for the songs of ``song_dirs``, the songs of the manifest ``source`` with beats files, and two
     synthesised songs written into ``output/songs``; the training dances' speeds from ``dances``
-    (``evaluation.EvalDance``): ``{"rows": [...], "speeds": {dance: u/s}, "model": path}``."""
+    (``folds.EvalDance``): ``{"rows": [...], "speeds": {dance: u/s}, "model": path}``."""
     from .. import manifest as manifest_mod, pipeline
     from ..errors import UserInputError
 
