@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from scipy.stats import multivariate_normal
 
-from machinedancing.core.model import gp
+from machinedancing.core.model import gp, gp_posterior
 
 S = 48
 GRID = -0.5 + (np.arange(S) + 0.5) / 32.0      # windows.GRID_T
@@ -117,8 +117,8 @@ def test_predictive_paths_agree_on_grid_and_at_any_times():
     t_new = np.sort(rng.uniform(-0.5, 1.0, 37))
     new_any = rng.standard_normal((3, 37, d))
     for theta in THETAS:
-        grid = gp.GridPosterior.from_windows(y, GRID, theta)
-        general = gp.GeneralPosterior(np.tile(GRID, m), y.reshape(-1, d), theta)
+        grid = gp_posterior.GridPosterior.from_windows(y, GRID, theta)
+        general = gp_posterior.GeneralPosterior(np.tile(GRID, m), y.reshape(-1, d), theta)
         assert _rel(grid.log_predictive(new_grid), general.log_predictive_at(GRID, new_grid)) < 1e-8
         assert _rel(grid.log_predictive_at(t_new, new_any), general.log_predictive_at(t_new, new_any)) < 1e-8
         scale = float(np.max(np.abs(general.mean(t_new))))
@@ -142,9 +142,9 @@ def test_predictive_density_has_the_khat_normaliser():
     khat = b - a.T @ np.linalg.solve(k, a)
     new = rng.standard_normal((t_new.size, d))
     ref = sum(multivariate_normal(mean=mean[:, j], cov=khat).logpdf(new[:, j]) for j in range(d))
-    post = gp.GridPosterior.from_windows(y, GRID, theta)
+    post = gp_posterior.GridPosterior.from_windows(y, GRID, theta)
     assert post.log_predictive_at(t_new, new) == pytest.approx(ref, rel=1e-10)
-    assert gp.GeneralPosterior(times, y.reshape(-1, d), theta).log_predictive_at(t_new, new) == \
+    assert gp_posterior.GeneralPosterior(times, y.reshape(-1, d), theta).log_predictive_at(t_new, new) == \
         pytest.approx(ref, rel=1e-10)
 
 
@@ -152,16 +152,16 @@ def test_leave_one_out_equals_refitting_without_the_window():
     rng = np.random.default_rng(6)
     y = _cluster(rng, 7, 3)
     theta = np.log([0.1, 40.0, 1.0])
-    post = gp.GridPosterior.from_windows(y, GRID, theta)
+    post = gp_posterior.GridPosterior.from_windows(y, GRID, theta)
     loo = post.log_predictive_loo(y)
-    ref = [gp.GridPosterior.from_windows(np.delete(y, i, axis=0), GRID, theta).log_predictive(y[i])
+    ref = [gp_posterior.GridPosterior.from_windows(np.delete(y, i, axis=0), GRID, theta).log_predictive(y[i])
            for i in range(7)]
     assert _rel(loo, ref) < 1e-10
     # a member scores higher when it is included (self-inclusion bias) than left out
     assert np.all(post.log_predictive(y) > loo)
     # a singleton's leave-one-out density is the prior's
-    single = gp.GridPosterior.from_windows(y[:1], GRID, theta)
-    prior = gp.GridPosterior(GRID, np.zeros((S, 3)), 0, theta)
+    single = gp_posterior.GridPosterior.from_windows(y[:1], GRID, theta)
+    prior = gp_posterior.GridPosterior(GRID, np.zeros((S, 3)), 0, theta)
     assert single.log_predictive_loo(y[:1])[0] == pytest.approx(prior.log_predictive(y[0]), rel=1e-12)
 
 
@@ -169,12 +169,12 @@ def test_posterior_depends_only_on_count_and_mean_window():
     rng = np.random.default_rng(7)
     y = _cluster(rng, 5, 3)
     theta = np.log([0.2, 15.0, 1.0])
-    a = gp.GridPosterior.from_windows(y, GRID, theta)
-    b = gp.GridPosterior(GRID, y.mean(axis=0), 5, theta)
+    a = gp_posterior.GridPosterior.from_windows(y, GRID, theta)
+    b = gp_posterior.GridPosterior(GRID, y.mean(axis=0), 5, theta)
     shuffled = y[::-1].copy()
     shuffled[0] += 0.5
     shuffled[1] -= 0.5                                 # same mean, different windows
-    c = gp.GridPosterior.from_windows(shuffled, GRID, theta)
+    c = gp_posterior.GridPosterior.from_windows(shuffled, GRID, theta)
     probe = rng.standard_normal((4, S, 3))
     assert np.allclose(a.log_predictive(probe), b.log_predictive(probe), rtol=1e-13)
     assert np.allclose(a.log_predictive(probe), c.log_predictive(probe), rtol=1e-12)
@@ -185,7 +185,7 @@ def test_posterior_mean_recovers_the_function_and_samples_are_seeded():
     truth = lambda t: np.stack([np.sin(4 * t), np.cos(3 * t)], axis=1)
     y = truth(GRID)[None] + 0.3 * rng.standard_normal((40, S, 2))
     fit = gp.fit_theta_grid(gp.GridStatistics.from_windows(y, GRID))
-    post = gp.GridPosterior.from_windows(y, GRID, fit.theta)
+    post = gp_posterior.GridPosterior.from_windows(y, GRID, fit.theta)
     t_frames = np.linspace(-0.5, 0.99, 83)            # a song's frame times, off the grid
     err = np.max(np.abs(post.mean(t_frames) - truth(t_frames)))
     assert err < 0.12
@@ -198,7 +198,7 @@ def test_posterior_mean_recovers_the_function_and_samples_are_seeded():
     emp_var = many.var(axis=0).mean(axis=1)
     assert np.allclose(emp_var, np.diag(post.covariance(t_frames)), rtol=0.2, atol=1e-4)
     # the prior (count 0) has mean zero and variance b² + a²
-    prior = gp.GridPosterior(GRID, np.zeros((S, 2)), 0, fit.theta)
+    prior = gp_posterior.GridPosterior(GRID, np.zeros((S, 2)), 0, fit.theta)
     assert np.all(prior.mean(t_frames) == 0)
     assert np.allclose(np.diag(prior.covariance(t_frames)), gp.OFFSET_VAR + gp.theta_to_params(fit.theta)[2])
 
@@ -229,12 +229,12 @@ def test_fit_on_one_smooth_window_stays_finite_and_bounded():
     assert np.all(fit.theta >= lo - 1e-12) and np.all(fit.theta <= hi + 1e-12)
     assert np.isfinite(fit.log_likelihood)
     assert fit.at_bound and fit.theta[0] == pytest.approx(lo[0])
-    post = gp.GridPosterior.from_windows(y, GRID, fit.theta)
+    post = gp_posterior.GridPosterior.from_windows(y, GRID, fit.theta)
     assert np.all(np.isfinite(post.log_predictive(np.zeros((2, S, 4)))))
 
 
 def test_bad_shapes_are_rejected():
-    post = gp.GridPosterior(GRID, np.zeros((S, 3)), 2, np.log([0.1, 10.0, 1.0]))
+    post = gp_posterior.GridPosterior(GRID, np.zeros((S, 3)), 2, np.log([0.1, 10.0, 1.0]))
     with pytest.raises(ValueError):
         post.log_predictive(np.zeros((2, S - 1, 3)))
     with pytest.raises(ValueError):
@@ -242,18 +242,18 @@ def test_bad_shapes_are_rejected():
     with pytest.raises(ValueError):
         gp.theta_to_params([0.0, math.nan, 0.0])
     with pytest.raises(ValueError):
-        gp.GridPosterior(GRID, np.zeros((S - 2, 3)), 2, np.log([0.1, 10.0, 1.0]))
+        gp_posterior.GridPosterior(GRID, np.zeros((S - 2, 3)), 2, np.log([0.1, 10.0, 1.0]))
 
 
 def test_gram_form_equals_direct_form():
     rng = np.random.default_rng(11)
     y = _cluster(rng, 8, 5)
     probe = _cluster(rng, 6, 5)
-    grams = gp.window_grams(probe)
-    member_grams = gp.window_grams(y)
+    grams = gp_posterior.window_grams(probe)
+    member_grams = gp_posterior.window_grams(y)
     for theta in THETAS:
         for m in (1, 2, 8):
-            post = gp.GridPosterior.from_windows(y[:m], GRID, theta)
+            post = gp_posterior.GridPosterior.from_windows(y[:m], GRID, theta)
             assert _rel(post.log_predictive(probe, grams), post.log_predictive(probe)) < 1e-9
             assert _rel(post.log_predictive_loo(y[:m], member_grams[:m]),
                         post.log_predictive_loo(y[:m])) < 1e-9
@@ -262,10 +262,10 @@ def test_gram_form_equals_direct_form():
 def test_many_posteriors_score_as_each_does():
     rng = np.random.default_rng(12)
     probe = _cluster(rng, 9, 4)
-    grams = gp.window_grams(probe)
-    posts = [gp.GridPosterior.from_windows(_cluster(rng, m, 4), GRID, th)
+    grams = gp_posterior.window_grams(probe)
+    posts = [gp_posterior.GridPosterior.from_windows(_cluster(rng, m, 4), GRID, th)
              for m, th in zip((1, 3, 7, 2, 5, 4), THETAS)]
-    many = gp.log_predictive_many(posts, probe, grams)
+    many = gp_posterior.log_predictive_many(posts, probe, grams)
     each = np.stack([p.log_predictive(probe) for p in posts], axis=1)
     assert many.shape == (9, len(posts))
     assert _rel(many, each) < 1e-9
@@ -273,7 +273,7 @@ def test_many_posteriors_score_as_each_does():
 
 def test_amplitude_scales_the_prior_and_is_fitted():
     # the prior's variance is b² + a²; a cluster of large motions fits a large a²
-    prior = gp.GridPosterior(GRID, np.zeros((S, 2)), 0, np.log([0.01, 25.0, 3.0]))
+    prior = gp_posterior.GridPosterior(GRID, np.zeros((S, 2)), 0, np.log([0.01, 25.0, 3.0]))
     assert np.allclose(np.diag(prior.covariance(GRID)), gp.OFFSET_VAR + 3.0)
     rng = np.random.default_rng(13)
     big = 3.0 * _cluster(rng, 12, 5, noise=0.02)

@@ -5,7 +5,7 @@ and singleton clusters, picks K by BIC."""
 import numpy as np
 import pytest
 
-from machinedancing.core.model import gp, vocabulary
+from machinedancing.core.model import gp, gp_posterior, vocabulary
 
 S = 48
 GRID = -0.5 + (np.arange(S) + 0.5) / 32.0      # windows.GRID_T
@@ -143,7 +143,7 @@ def test_leave_one_out_scores_of_training_windows():
     members = y[vocab.labels == k]
     idx = int(np.flatnonzero(np.flatnonzero(vocab.labels == k) == 0)[0])
     rest = np.delete(members, idx, axis=0)
-    ref = gp.GridPosterior.from_windows(rest, GRID, vocab.thetas[k]).log_predictive(y[0])
+    ref = gp_posterior.GridPosterior.from_windows(rest, GRID, vocab.thetas[k]).log_predictive(y[0])
     assert loo[0, k] == pytest.approx(ref, rel=1e-9)
 
 
@@ -218,7 +218,7 @@ def test_reassignment_scores_a_window_leave_one_out_in_its_own_cluster():
     labels[0] = 2
     state = vocabulary._ClusterState(y, GRID, labels, 3)
     posteriors = state.posteriors()
-    grams = gp.window_grams(y)
+    grams = gp_posterior.window_grams(y)
     honest = vocabulary._scores(y, grams, labels, posteriors)
     biased = np.stack([p.log_predictive(y) for p in posteriors], axis=1)
     assert np.argmax(biased[0]) == 2

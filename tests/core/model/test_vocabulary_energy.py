@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from machinedancing.core.model import energy, gp, vocabulary
+from machinedancing.core.model import energy, gp, gp_posterior, vocabulary
 from machinedancing.core.model.windows import GRID_T
 from machinedancing.core.model.vocabulary_energy import (MIN_ENERGY_KEPT, enforce_energy_kept, mean_energy_kept,
                                                    posterior_energy_kept, register_members, shift_windows,
@@ -108,5 +108,5 @@ def test_without_the_bound_a_noise_cluster_would_take_them():
     stats = gp.GridStatistics.from_windows(windows[24:], GRID)
     fit = gp.fit_theta_grid(stats, bounds=loose)
     assert np.exp(fit.theta[0]) > 10 * gp.NOISE_VAR_MAX
-    assert energy.energy_kept(gp.GridPosterior(GRID, stats.mean_window, stats.count, fit.theta)
+    assert energy.energy_kept(gp_posterior.GridPosterior(GRID, stats.mean_window, stats.count, fit.theta)
                               .mean_window_posterior(), windows[24:]) < 0.2

@@ -6,7 +6,7 @@ What a model holds (everything generation needs, nothing per training window):
 - the shared window grid ``GRID_T (S,)``;
 - the dance vocabularies v (K): per vocabulary θ = (log σ², log λ, log a²), the window
   count M and the mean window ȳ (S, 79) of its standardised windows: the GP
-  posterior depends on the data only through (M, ȳ) (``gp.GridPosterior``);
+  posterior depends on the data only through (M, ȳ) (``gp_posterior.GridPosterior``);
 - the music clusters z (Kz): the same for standardised (S, 32) feature windows;
 - the HMM counts (occurrences, transitions, co-occurrences of v and z) and the
   additive smoothing that turns them into tables (``hmm``);

@@ -3,7 +3,7 @@
 
 The dance vocabularies v and the music clusters z of a model are each one
 :class:`GpClusters`; the GP posterior depends on the data only through (M, ȳ)
-(``gp.GridPosterior``).
+(``gp_posterior.GridPosterior``).
 """
 from __future__ import annotations
 
@@ -44,9 +44,9 @@ class GpClusters:
         return int(self.mean_window.shape[2])
 
     def posteriors(self, grid_t: np.ndarray) -> list:
-        """One ``gp.GridPosterior`` per cluster (built once)."""
+        """One ``gp_posterior.GridPosterior`` per cluster (built once)."""
         if self._posteriors is None:
-            from .gp import GridPosterior
+            from .gp_posterior import GridPosterior
             self._posteriors = [GridPosterior(grid_t, self.mean_window[k].astype(float), int(self.count[k]),
                                               self.theta[k]) for k in range(self.num_clusters)]
         return self._posteriors
@@ -58,7 +58,7 @@ class GpClusters:
         not as little as the noise bound says."""
         k = int(k)
         if k not in self._variation_posteriors:
-            from .gp import GridPosterior
+            from .gp_posterior import GridPosterior
             theta = self.theta[k].copy()
             if self.spread is not None:
                 theta[0] = max(theta[0], math.log(max(float(self.spread[k]), 1e-12)))
@@ -68,7 +68,7 @@ class GpClusters:
 
     def log_predictive(self, grid_t: np.ndarray, windows: np.ndarray) -> np.ndarray:
         """Predictive log density of standardised windows ``(N, S, d)`` under each cluster: (N, K)."""
-        from .gp import log_predictive_many, window_grams
+        from .gp_posterior import log_predictive_many, window_grams
 
         posts = self.posteriors(grid_t)
         if windows.shape[0] == 0:

@@ -6,7 +6,7 @@ The paper's procedure (section 2.3.1), over N windows on the shared grid t (S,):
 (a) for every cluster fit θ_v = (log σ_v², log λ_v) by maximising the exact stacked
     marginal likelihood of its windows (``gp.fit_theta_grid``, L-BFGS-B);
 (b) reassign every window to the vocabulary of highest predictive density
-    (eq. (7)–(10), corrected: ``gp.GridPosterior``);
+    (eq. (7)–(10), corrected: ``gp_posterior.GridPosterior``);
 
 repeated until the assignment stops changing (or a state repeats, or ``max_iter``).
 Everything is scored by one objective, the classification log-likelihood
@@ -65,7 +65,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from . import gp
+from . import gp, gp_posterior
 
 __all__ = ["Vocabulary", "fit_vocabulary", "DEFAULT_CANDIDATES", "MIN_FIT_COUNT", "MAX_RESEEDS",
            "kmeans_plus_plus", "SELECTION_PATIENCE"]
@@ -131,13 +131,13 @@ class Vocabulary:
     def n_dims(self) -> int:
         return int(self.mean_windows.shape[2])
 
-    def posterior(self, k: int) -> gp.GridPosterior:
+    def posterior(self, k: int) -> gp_posterior.GridPosterior:
         """The GP posterior of vocabulary ``k`` (cached)."""
         k = int(k)
         if not 0 <= k < self.n_clusters:
             raise IndexError(f"vocabulary {k} out of range 0..{self.n_clusters - 1}")
         if k not in self._posteriors:
-            self._posteriors[k] = gp.GridPosterior(self.t, self.mean_windows[k], int(self.counts[k]),
+            self._posteriors[k] = gp_posterior.GridPosterior(self.t, self.mean_windows[k], int(self.counts[k]),
                                                    self.thetas[k])
         return self._posteriors[k]
 
@@ -148,8 +148,8 @@ class Vocabulary:
         entry of each window's own cluster is then scored leave-one-out.
         """
         y = _check_windows(windows, self.t.shape[0], self.n_dims)
-        grams = gp.window_grams(y)
-        out = gp.log_predictive_many([self.posterior(k) for k in range(self.n_clusters)], y, grams)
+        grams = gp_posterior.window_grams(y)
+        out = gp_posterior.log_predictive_many([self.posterior(k) for k in range(self.n_clusters)], y, grams)
         if loo_labels is not None:
             loo_labels = np.asarray(loo_labels)
             if loo_labels.shape != (y.shape[0],):
@@ -377,12 +377,12 @@ class _ClusterState:
             self.log_likelihoods[j] = gp.log_likelihood_grid(self.thetas[j], self.stats[j])
 
     def posteriors(self):
-        return [gp.GridPosterior(st.t, st.mean_window, st.count, th) for st, th in zip(self.stats, self.thetas)]
+        return [gp_posterior.GridPosterior(st.t, st.mean_window, st.count, th) for st, th in zip(self.stats, self.thetas)]
 
 
 def _scores(y, grams, labels, posteriors) -> np.ndarray:
     """(N,K) predictive log densities; each window's own cluster leave-one-out."""
-    out = gp.log_predictive_many(posteriors, y, grams)
+    out = gp_posterior.log_predictive_many(posteriors, y, grams)
     for j, post in enumerate(posteriors):
         idx = np.flatnonzero(labels == j)
         if idx.size:
@@ -439,7 +439,7 @@ def _hard_em(y, t, k, seed, max_iter, report) -> Vocabulary:
     """Hard EM from the k-means++ start, then split-merge moves while they raise J."""
     n = y.shape[0]
     requested = k
-    grams = gp.window_grams(y)
+    grams = gp_posterior.window_grams(y)
     labels = _initial_labels(y, k, seed) if k > 1 else np.zeros(n, dtype=np.int64)
     value, labels, k, state, scores, reseeds, iterations, converged = _em_run(
         y, t, grams, labels, k, None, np.zeros(k, dtype=int), max_iter, report, 0)

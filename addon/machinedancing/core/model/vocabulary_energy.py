@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import gp
+from . import gp, gp_posterior
 from .energy import window_energy
 
 __all__ = ["MIN_ENERGY_KEPT", "MAX_SHIFT_SAMPLES", "shift_windows", "register_members",
@@ -92,7 +92,7 @@ def posterior_energy_kept(members, t, theta, *, danced=None) -> float:
     """Energy of the posterior-mean window of ``members (M,S,d)`` at θ over the mean energy of
     ``danced (M,S,d)`` (default the members themselves): the windows as danced, before
     registration shifted them (a shift holds an edge sample, which does not move)."""
-    post = gp.GridPosterior.from_windows(members, t, theta)
+    post = gp_posterior.GridPosterior.from_windows(members, t, theta)
     reference = members if danced is None else danced
     return float(window_energy(post.mean_window_posterior()) / max(float(np.mean(window_energy(reference))), 1e-12))
 
