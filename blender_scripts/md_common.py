@@ -402,13 +402,13 @@ def build_dance_scene(addon: Addon, song: Path, *, beats_file: Path | None = Non
     if not (0.001 <= position_tolerance <= 10.0):
         raise ScriptError(f"--position-tolerance {position_tolerance:g}: give MMD units between 0.001 and 10, "
                           "e.g. 0.05")
-    preview = addon.module("blender.preview")
+    preview_media = addon.module("blender.preview_media")
     markers = addon.module("blender.markers")
     scene = new_scene()
     call_operator("machinedancing.create_armature")
     settings = scene.machinedancing
     armature = settings.target
-    if preview.audio_supported():
+    if preview_media.audio_supported():
         editor = scene.sequence_editor_create()
         strips = editor.strips if hasattr(editor, "strips") else editor.sequences
         try:

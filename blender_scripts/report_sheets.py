@@ -75,10 +75,11 @@ def render_beats(addon, scene, armature, frames: list[int], work: Path) -> list[
     import numpy as np
 
     preview = addon.module("blender.preview")
+    framing = addon.module("blender.preview_framing")
     settings = preview.PreviewSettings()
-    meshes = preview.ensure_stick_figure(armature, scene)
-    flat = preview.animated_points(scene, meshes, frames).reshape(-1, 3)
-    preview.frame_camera(scene, flat, settings.resolution, margin=settings.margin, yaw_degrees=settings.yaw_degrees,
+    meshes = framing.ensure_stick_figure(armature, scene)
+    flat = framing.animated_points(scene, meshes, frames).reshape(-1, 3)
+    framing.frame_camera(scene, flat, settings.resolution, margin=settings.margin, yaw_degrees=settings.yaw_degrees,
                          elevation_degrees=settings.elevation_degrees, lens_mm=settings.lens_mm)
     extent = float(np.max(flat.max(axis=0) - flat.min(axis=0)))
     preview.setup_workbench(scene, settings, meshes, floor_height=float(flat[:, 2].min()), floor_size=extent * 400.0,
@@ -96,7 +97,7 @@ def main(argv):
     addon = md_common.load_addon()
     manifest = addon.module("core.manifest").read_manifest(args.manifest)
     beats_mod = addon.module("core.music.beats")
-    preview = addon.module("blender.preview")
+    preview_media = addon.module("blender.preview_media")
     vmd_io = addon.module("blender.vmd_io")
     cases = addon.module("core.evaluation.song_checks").song_cases(args.songs)
     if not cases:
@@ -119,7 +120,7 @@ def main(argv):
                 real = render_beats(addon, scene, armature, beat_frames(real_grid, args.bars, 1.0), work / "real")
             sheet = args.output_dir / f"{case.name}.png"
             paths = generated + real
-            preview.write_contact_sheet(paths, sheet, count=len(paths), columns=len(generated), scale=0.5)
+            preview_media.write_contact_sheet(paths, sheet, count=len(paths), columns=len(generated), scale=0.5)
         print(f"{SCRIPT}: {sheet}: generated ({grid.tempo_bpm():.0f} BPM)"
               + (f" beside {spec.name} ({real_grid.tempo_bpm():.0f} BPM)" if spec is not None else ""))
     return 0

@@ -16,7 +16,7 @@ import pytest
 import bpy
 
 from dances import synthetic_pose
-from machinedancing.blender import preview
+from machinedancing.blender import preview, preview_framing, preview_media
 from machinedancing.blender.armature import create_standard_armature
 from machinedancing.blender.keyframes import write_pose_keyframes
 from media import bounding_box, mp4_tracks, silhouette
@@ -42,7 +42,7 @@ def _run(args, tmp_path, timeout=600):
 def dance_blend(scene, tmp_path):
     """A saved .blend: the standard armature + mannequin dancing 60 frames, with a song when Blender has audio."""
     _dancer()
-    if preview.audio_supported():
+    if preview_media.audio_supported():
         write_song(tmp_path / "song.wav", bpm=120.0, bars=2)
         add_sound_strip(scene, tmp_path / "song.wav", frame_start=1)
     path = tmp_path / "dance.blend"
@@ -58,7 +58,7 @@ def test_render_preview_script_frames_move_inside_the_image_and_sheet(dance_blen
     frames = sorted((out / "dance_frames").glob("frame_*.png"))
     # 60 scene frames at 30 fps, every 5th frame from frame 1 (the song starts there).
     assert [int(p.stem.split("_")[1]) for p in frames] == list(range(1, 61, 5))
-    images = [preview.read_png(p) for p in frames]
+    images = [preview_media.read_png(p) for p in frames]
     for p, img in zip(frames, images):
         assert img.shape[:2] == (96, 128), p
         box = bounding_box(silhouette(img))
@@ -73,7 +73,7 @@ def test_render_preview_script_frames_move_inside_the_image_and_sheet(dance_blen
     assert min(pixel_change) > 1e-3
 
     sheet = out / "dance_sheet.png"
-    sheet_pixels = preview.read_png(sheet)
+    sheet_pixels = preview_media.read_png(sheet)
     gap = 4
     assert sheet_pixels.shape[:2] == (2 * 48 + 3 * gap, 3 * 64 + 4 * gap)
     for k in range(6):
@@ -84,7 +84,7 @@ def test_render_preview_script_frames_move_inside_the_image_and_sheet(dance_blen
     mp4 = out / "dance.mp4"
     tracks = dict(mp4_tracks(mp4))
     assert tracks["vide"] == pytest.approx(len(frames) / 6.0, abs=0.25)
-    assert ("soun" in tracks) == preview.audio_supported()
+    assert ("soun" in tracks) == preview_media.audio_supported()
     assert not [p for p in out.iterdir() if p.name.startswith(".")], "temporary files left behind"
 
 
@@ -105,10 +105,10 @@ def test_camera_sees_every_sampled_point_with_the_margin(scene):
         scene.render.resolution_x, scene.render.resolution_y = resolution
         scene.render.resolution_percentage = 100
         margin = 0.08
-        camera = preview.frame_camera(scene, points, resolution, margin=margin, yaw_degrees=30.0,
+        camera = preview_framing.frame_camera(scene, points, resolution, margin=margin, yaw_degrees=30.0,
                                       elevation_degrees=10.0)
         bpy.context.view_layer.update()
-        px = preview.project_points(scene, camera, points)
+        px = preview_framing.project_points(scene, camera, points)
         w, h = resolution
         lo_x, hi_x = px[:, 0].min() / w, px[:, 0].max() / w
         lo_y, hi_y = px[:, 1].min() / h, px[:, 1].max() / h
@@ -121,22 +121,22 @@ def test_camera_sees_every_sampled_point_with_the_margin(scene):
 
 def test_bounds_follow_the_animated_mesh(scene):
     obj = _dancer(T=40)
-    meshes = preview.dancer_meshes(obj)
+    meshes = preview_framing.dancer_meshes(obj)
     assert meshes, "the standard armature's mannequin is not found"
-    per_frame = preview.animated_points(scene, meshes, [1, 20, 40])
+    per_frame = preview_framing.animated_points(scene, meshes, [1, 20, 40])
     assert per_frame.shape[0] == 3 and per_frame.shape[2] == 3
     assert np.abs(per_frame[0] - per_frame[1]).max() > 0.01      # the deformed mesh moves
     height = per_frame[0][:, 2].max() - per_frame[0][:, 2].min()
     assert 1.2 < height < 2.0                                     # about 20 MMD units x 0.08 m
-    lo, hi = preview.animated_bounds(scene, meshes, [1, 20, 40])
+    lo, hi = preview_framing.animated_bounds(scene, meshes, [1, 20, 40])
     assert np.all(lo <= per_frame.reshape(-1, 3).min(axis=0) + 1e-9)
     assert np.all(hi >= per_frame.reshape(-1, 3).max(axis=0) - 1e-9)
 
 
 def test_stick_figure_for_a_bare_armature(scene):
     obj = create_standard_armature(bpy.context, with_mannequin=False)
-    assert preview.dancer_meshes(obj) == []
-    made = preview.ensure_stick_figure(obj, scene)
+    assert preview_framing.dancer_meshes(obj) == []
+    made = preview_framing.ensure_stick_figure(obj, scene)
     deform = [b for b in obj.data.bones if b.use_deform and b.length > 1e-6]
     assert len(made) == len(deform)
     bpy.context.view_layer.update()
@@ -146,7 +146,7 @@ def test_stick_figure_for_a_bare_armature(scene):
         tail = obj.matrix_world @ bone.tail_local
         centre = sum((stick.matrix_world @ v.co for v in stick.data.vertices), start=head * 0) / len(stick.data.vertices)
         assert (centre - (head + tail) / 2).length < 0.35 * bone.length + 1e-6   # the box sits on its bone
-    assert preview.ensure_stick_figure(obj, scene) == made or set(preview.dancer_meshes(obj)) == set(made)
+    assert preview_framing.ensure_stick_figure(obj, scene) == made or set(preview_framing.dancer_meshes(obj)) == set(made)
 
 
 @pytest.mark.parametrize("start,anchor,fps", [(16, 1.0, 10.0), (17, 1.0, 10.0), (1, None, 6.0), (5, 3.0, 30.0)])
@@ -171,16 +171,16 @@ def test_contact_sheet_tiles_downscaled_frames(scene, tmp_path):
         img[..., 1] = np.linspace(0, 1, 60)[None, :]
         img[10:20, 5 * k:5 * k + 8, 2] = 1.0
         path = tmp_path / f"f{k}.png"
-        preview.write_png(path, img)
+        preview_media.write_png(path, img)
         frames.append(path)
-    size = preview.write_contact_sheet(frames, tmp_path / "sheet.png", count=4, columns=2, scale=0.5, gap=2)
-    sheet = preview.read_png(tmp_path / "sheet.png")
+    size = preview_media.write_contact_sheet(frames, tmp_path / "sheet.png", count=4, columns=2, scale=0.5, gap=2)
+    sheet = preview_media.read_png(tmp_path / "sheet.png")
     assert size == (2 * 30 + 3 * 2, 2 * 20 + 3 * 2) and sheet.shape[:2] == (size[1], size[0])
     chosen = [0, 2, 4, 6]                                  # evenly spaced over 7 frames
     for tile_index, k in enumerate(chosen):
         r, c = divmod(tile_index, 2)
         tile = sheet[2 + r * 22:2 + r * 22 + 20, 2 + c * 32:2 + c * 32 + 30, :3]
-        source = preview.read_png(frames[k])[..., :3].reshape(20, 2, 30, 2, 3).mean(axis=(1, 3))
+        source = preview_media.read_png(frames[k])[..., :3].reshape(20, 2, 30, 2, 3).mean(axis=(1, 3))
         assert np.abs(tile - source).max() < 2.5 / 255
 
 
@@ -190,14 +190,14 @@ def test_mp4_muxes_the_song_where_blender_has_audio(scene, tmp_path):
         img = np.full((48, 64, 3), 0.2, np.float32)
         img[:, 4 * k:4 * k + 6, 0] = 1.0
         path = tmp_path / f"frame_{k:04d}.png"
-        preview.write_png(path, img)
+        preview_media.write_png(path, img)
         frames.append(path)
     write_song(tmp_path / "song.wav", bpm=120.0, bars=2)
-    with_audio = preview.encode_mp4(frames, tmp_path / "clip.mp4", fps=6.0, resolution=(64, 48),
+    with_audio = preview_media.encode_mp4(frames, tmp_path / "clip.mp4", fps=6.0, resolution=(64, 48),
                                     audio_path=tmp_path / "song.wav", audio_offset_seconds=0.5)
     tracks = dict(mp4_tracks(tmp_path / "clip.mp4"))
     assert tracks["vide"] == pytest.approx(2.0, abs=0.2)
-    assert with_audio == preview.audio_supported() == ("soun" in tracks)
+    assert with_audio == preview_media.audio_supported() == ("soun" in tracks)
     if with_audio:
         assert tracks["soun"] == pytest.approx(2.0, abs=0.3)   # the song is cut to the frames
     assert len(bpy.data.scenes) == 1 and not bpy.data.sounds  # the temporary scene is gone
@@ -215,7 +215,7 @@ def test_render_preview_of_a_vmd_imports_it_onto_the_standard_mannequin(scene, t
     assert sorted(p.name for p in out.iterdir()) == ["moves_frames"]
     frames = sorted((out / "moves_frames").glob("*.png"))
     assert len(frames) == 15
-    masks = [silhouette(preview.read_png(p)) for p in frames]
+    masks = [silhouette(preview_media.read_png(p)) for p in frames]
     assert all(m.sum() > 50 for m in masks)
     assert np.logical_xor(masks[0], masks[7]).sum() > 20
 
@@ -225,7 +225,7 @@ def test_render_preview_refuses_an_unreadable_song(dance_blend, tmp_path):
     bad.write_text("not audio\n" * 100)
     out = tmp_path / "out"
     proc = _run([dance_blend, "-o", out, "--audio", bad, "--resolution", "64x48", "--max-seconds", "0.5"], tmp_path)
-    if preview.audio_supported():
+    if preview_media.audio_supported():
         assert proc.returncode == 2, proc.stderr[-2000:]
         lines = [ln for ln in proc.stderr.splitlines() if ": error:" in ln]
         assert len(lines) == 1 and "noise.wav" in lines[0] and "Traceback" not in proc.stderr

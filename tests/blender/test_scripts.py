@@ -204,12 +204,12 @@ def test_demo_on_the_synthesised_song(model_file, tmp_path, scene):
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert visible(out) == ["demo.blend", "demo.mp4", "demo.vmd", "demo_sheet.png",
                             "demo_song.beats.txt", "demo_song.wav"]
-    from machinedancing.blender import preview
+    from machinedancing.blender import preview_media
 
     tracks = dict(mp4_tracks(out / "demo.mp4"))
     assert tracks["vide"] > 5.0                                  # 4 bars at 120 BPM: 8 s of dance
-    assert ("soun" in tracks) == preview.audio_supported()
-    sheet = preview.read_png(out / "demo_sheet.png")
+    assert ("soun" in tracks) == preview_media.audio_supported()
+    sheet = preview_media.read_png(out / "demo_sheet.png")
     assert sheet.shape[:2] == (2 * 120 + 3 * 4, 4 * 160 + 5 * 4)
     for k in range(8):
         r, c = divmod(k, 4)

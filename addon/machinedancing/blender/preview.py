@@ -3,20 +3,14 @@
 
 The pieces, each usable on its own:
 
-- :func:`dancer_meshes` finds the meshes an armature moves (children, or meshes
-  with an Armature modifier on it); :func:`ensure_stick_figure` gives a bare
-  armature a simple bone-parented body so there is something to see.
-- :func:`animated_points` / :func:`animated_bounds` sample where those meshes
-  are over the frames of the dance, so the camera can frame the whole dance.
-- :func:`frame_camera` places a perspective camera that sees every sampled
-  point with a margin (closed form: per point, the distance it needs).
+- :mod:`.preview_framing`: the meshes an armature moves (or a stick figure for a bare
+  armature), where they go over the dance, and a camera that sees all of it.
+- :func:`preview_frames` picks the scene frames a preview renders (a frame step, so the
+  preview may use a lower frame rate than the scene).
 - :func:`setup_workbench` sets Workbench solid shading, a floor and the output
   size; :func:`render_frames` renders PNG frames (an animation render with a
-  frame step, so the preview may use a lower frame rate than the scene).
-- :func:`encode_mp4` turns the PNG frames into an H.264 MP4 through Blender's
-  own FFmpeg output (a temporary scene whose sequencer holds the frames as an
-  image strip and the song as a sound strip, so the song is muxed in, in sync).
-- :func:`write_contact_sheet` tiles evenly spaced frames into one PNG.
+  frame step).
+- :mod:`.preview_media`: the MP4 (with the song muxed in, in sync) and the contact sheet.
 - :func:`render_preview` does all of it for one armature.
 
 Everything is written atomically (temporary names, renamed at the end), so a
@@ -36,13 +30,12 @@ from pathlib import Path
 
 import bpy
 import numpy as np
-from mathutils import Matrix, Vector
 
-from ..core.errors import AudioError
+from .preview_framing import (action_frame_range, animated_points, ensure_stick_figure, first_sound_strip,
+                              frame_camera, sample_frames)
+from .preview_media import _set_image_format, _umask, audio_supported, encode_mp4, write_contact_sheet
 
-CAMERA_NAME = "MachineDancing Preview Camera"
 FLOOR_NAME = "MachineDancing Preview Floor"
-STICK_COLLECTION = "MachineDancing Stick Figure"
 
 #: Object colours (linear RGBA) used by Workbench's "Object" colour mode.
 DANCER_COLOR = (0.95, 0.42, 0.08, 1.0)   # saturated orange: easy to tell from floor and sky
@@ -94,94 +87,8 @@ class PreviewResult:
 
 # --------------------------------------------------------------------------- objects
 
-def dancer_meshes(armature) -> list:
-    """Mesh objects that ``armature`` moves: its mesh children and meshes with an Armature modifier on it."""
-    found = []
-    for obj in bpy.data.objects:
-        if obj.type != "MESH":
-            continue
-        deformed = any(m.type == "ARMATURE" and m.object == armature for m in obj.modifiers)
-        if deformed or _is_descendant(obj, armature):
-            found.append(obj)
-    return found
-
-
-def _is_descendant(obj, ancestor) -> bool:
-    parent = obj.parent
-    while parent is not None:
-        if parent == ancestor:
-            return True
-        parent = parent.parent
-    return False
-
-
-def ensure_stick_figure(armature, scene, radius_fraction: float = 0.08) -> list:
-    """Give an armature without a body one: a tapered box per deform bone, parented to the bone.
-
-    Returns the dancer meshes (the existing ones when there are any; then
-    nothing is added).
-    """
-    existing = dancer_meshes(armature)
-    if existing:
-        return existing
-    collection = bpy.data.collections.get(STICK_COLLECTION) or bpy.data.collections.new(STICK_COLLECTION)
-    if collection.name not in scene.collection.children:
-        scene.collection.children.link(collection)
-    height = max(armature.dimensions) or 1.0
-    made = []
-    for bone in armature.data.bones:
-        if not bone.use_deform or bone.length < 1e-6:
-            continue
-        radius = max(min(bone.length * 0.25, height * radius_fraction * 0.5), height * 0.01)
-        mesh = _bone_box_mesh(f"{bone.name} stick", bone.length, radius)
-        obj = bpy.data.objects.new(mesh.name, mesh)
-        collection.objects.link(obj)
-        obj.parent = armature
-        obj.parent_type = "BONE"
-        obj.parent_bone = bone.name
-        # A bone parent sits at the bone's tail; the box runs along the bone's +Y from its head.
-        obj.matrix_parent_inverse = Matrix.Translation((0.0, -bone.length, 0.0))
-        made.append(obj)
-    return made
-
-
-def _bone_box_mesh(name: str, length: float, radius: float):
-    """A box from y=0 to y=length (bone space), narrower at the tail."""
-    r0, r1 = radius, radius * 0.7
-    verts = [(-r0, 0, -r0), (r0, 0, -r0), (r0, 0, r0), (-r0, 0, r0),
-             (-r1, length, -r1), (r1, length, -r1), (r1, length, r1), (-r1, length, r1)]
-    faces = [(0, 3, 2, 1), (4, 5, 6, 7), (0, 1, 5, 4), (1, 2, 6, 5), (2, 3, 7, 6), (3, 0, 4, 7)]
-    mesh = bpy.data.meshes.new(name)
-    mesh.from_pydata(verts, [], faces)
-    mesh.update()
-    return mesh
-
 
 # --------------------------------------------------------------------------- frames & bounds
-
-def action_frame_range(armature, scene) -> tuple[int, int]:
-    """The frames the armature's animation covers (its action's range), else the scene's range."""
-    ad = armature.animation_data
-    if ad is not None and ad.action is not None:
-        lo, hi = ad.action.frame_range
-        if hi > lo:
-            return int(math.floor(lo)), int(math.ceil(hi))
-    return scene.frame_start, scene.frame_end
-
-
-def song_start_frame(scene) -> float | None:
-    """The scene frame at which the first sound strip starts (the song's time 0), or None."""
-    sound = first_sound_strip(scene)
-    return None if sound is None else float(sound.frame_start)
-
-
-def first_sound_strip(scene):
-    editor = scene.sequence_editor
-    if editor is None:
-        return None
-    strips = editor.strips if hasattr(editor, "strips") else editor.sequences
-    sounds = sorted((s for s in strips if s.type == "SOUND"), key=lambda s: (s.channel, s.frame_start))
-    return sounds[0] if sounds else None
 
 
 def preview_frames(frame_start: int, frame_end: int, scene_fps: float, settings: PreviewSettings,
@@ -205,152 +112,7 @@ def preview_frames(frame_start: int, frame_end: int, scene_fps: float, settings:
     return frames, step
 
 
-def animated_points(scene, meshes, frames, max_vertices_per_mesh: int = 400) -> np.ndarray:
-    """World positions of the meshes' (evaluated, deformed) vertices at each frame.
-
-    Returns ``(len(frames), P, 3)`` float64 (P = all sampled vertices of all
-    meshes; at most ``max_vertices_per_mesh`` evenly chosen per mesh).  The
-    scene's current frame is restored.
-    """
-    if not meshes:
-        raise ValueError("no meshes to sample")
-    current = scene.frame_current
-    per_frame = []
-    try:
-        for f in frames:
-            scene.frame_set(int(f))
-            depsgraph = bpy.context.evaluated_depsgraph_get()
-            chunks = []
-            for obj in meshes:
-                evaluated = obj.evaluated_get(depsgraph)
-                mesh = evaluated.to_mesh()
-                try:
-                    n = len(mesh.vertices)
-                    if n == 0:
-                        continue
-                    co = np.empty(n * 3, np.float32)
-                    mesh.vertices.foreach_get("co", co)
-                    co = co.reshape(n, 3).astype(np.float64)
-                    if n > max_vertices_per_mesh:
-                        co = co[np.linspace(0, n - 1, max_vertices_per_mesh).astype(int)]
-                    world = np.array(evaluated.matrix_world, dtype=np.float64)
-                    chunks.append(co @ world[:3, :3].T + world[:3, 3])
-                finally:
-                    evaluated.to_mesh_clear()
-            per_frame.append(np.concatenate(chunks, axis=0))
-    finally:
-        scene.frame_set(current)
-    return np.stack(per_frame, axis=0)
-
-
-def animated_bounds(scene, meshes, frames) -> tuple[np.ndarray, np.ndarray]:
-    """Axis-aligned world bounds ``(lo (3,), hi (3,))`` of the meshes over ``frames``."""
-    points = animated_points(scene, meshes, frames).reshape(-1, 3)
-    return points.min(axis=0), points.max(axis=0)
-
-
-def sample_frames(frames, count: int = 120) -> list[int]:
-    """At most ``count`` frames, evenly spaced, always including the first and last."""
-    frames = list(frames)
-    if len(frames) <= count:
-        return frames
-    idx = np.unique(np.linspace(0, len(frames) - 1, count).round().astype(int))
-    return [frames[i] for i in idx]
-
-
 # --------------------------------------------------------------------------- camera
-
-def frame_camera(scene, points: np.ndarray, resolution: tuple[int, int], *, margin: float = 0.06,
-                 yaw_degrees: float = 20.0, elevation_degrees: float = 8.0, lens_mm: float = 50.0):
-    """Place the scene's preview camera so that every point lies inside the frame.
-
-    ``points (N, 3)`` world positions (e.g. all sampled vertices over the
-    dance).  The camera looks at the points' bounding-box centre from the front
-    (the dancer faces -Y), turned by ``yaw`` and raised by ``elevation``; its
-    distance is the smallest at which every point is at least ``margin`` of
-    the frame away from each edge, and a lens shift centres the projected box.
-    Returns the camera object (also set as ``scene.camera``).
-    """
-    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    width, height = resolution
-    camera = _preview_camera(scene)
-    data = camera.data
-    data.type = "PERSP"
-    data.lens = lens_mm
-    data.sensor_fit = "AUTO"          # the sensor width spans the frame's larger side
-    data.shift_x = data.shift_y = 0.0
-    half_tan_large = data.sensor_width / (2.0 * lens_mm)
-    aspect = width / height
-    half_tan_x = half_tan_large if width >= height else half_tan_large * aspect
-    half_tan_y = half_tan_large / aspect if width >= height else half_tan_large
-
-    yaw, elevation = math.radians(yaw_degrees), math.radians(elevation_degrees)
-    to_camera = np.array([math.sin(yaw) * math.cos(elevation), -math.cos(yaw) * math.cos(elevation),
-                          math.sin(elevation)])
-    forward = -to_camera
-    right = np.cross(forward, (0.0, 0.0, 1.0))
-    right /= np.linalg.norm(right)
-    up = np.cross(right, forward)
-
-    centre = 0.5 * (points.min(axis=0) + points.max(axis=0))
-    rel = points - centre
-    x, y, depth = rel @ right, rel @ up, rel @ forward
-    usable = max(1e-3, 1.0 - 2.0 * margin)
-    tx, ty = half_tan_x * usable, half_tan_y * usable
-    # For a lens shift centring the view on (cu, cv) (tangent units) the distance each point
-    # needs is closed-form; alternate it with re-centring on the projected box (a few rounds).
-    cu = cv = 0.0
-    rounds = 8
-    for round_index in range(rounds):
-        need_x = np.maximum(x / (tx + cu), -x / (tx - cu)) if tx > abs(cu) else np.full_like(x, np.inf)
-        need_y = np.maximum(y / (ty + cv), -y / (ty - cv)) if ty > abs(cv) else np.full_like(y, np.inf)
-        distance = float(max((np.maximum(need_x, need_y) - depth).max(), 1e-3))
-        if not np.isfinite(distance):
-            raise ValueError("cannot frame these points")
-        z = depth + distance
-        u, v = x / z, y / z
-        new_cu, new_cv = 0.5 * (u.max() + u.min()), 0.5 * (v.max() + v.min())
-        if round_index == rounds - 1 or (abs(new_cu - cu) < 1e-5 * tx and abs(new_cv - cv) < 1e-5 * ty):
-            break  # keep the shift this distance was computed for
-        cu, cv = new_cu, new_cv
-    near = float(z.min())
-    shift_unit = 2.0 * half_tan_large            # Blender's shift: fractions of the frame's larger side
-    data.shift_x = float(cu / shift_unit)
-    data.shift_y = float(cv / shift_unit)
-    data.clip_start = max(1e-3, near * 0.1)
-    data.clip_end = max(1000.0, (depth + distance).max() * 200.0)   # the floor reaches the horizon
-
-    location = centre - forward * distance
-    basis = np.column_stack([right, up, -forward])     # camera looks down its local -Z
-    matrix = Matrix.Identity(4)
-    for i in range(3):
-        for j in range(3):
-            matrix[i][j] = basis[i, j]
-        matrix[i][3] = location[i]
-    camera.matrix_world = matrix
-    scene.camera = camera
-    return camera
-
-
-def _preview_camera(scene):
-    camera = bpy.data.objects.get(CAMERA_NAME)
-    if camera is None or camera.type != "CAMERA":
-        camera = bpy.data.objects.new(CAMERA_NAME, bpy.data.cameras.new(CAMERA_NAME))
-    if camera.name not in scene.collection.objects:
-        scene.collection.objects.link(camera)
-    return camera
-
-
-def project_points(scene, camera, points: np.ndarray) -> np.ndarray:
-    """Pixel coordinates ``(N, 2)`` (x right, y down from the top-left) of world ``points (N, 3)``."""
-    from bpy_extras.object_utils import world_to_camera_view
-    width = scene.render.resolution_x * scene.render.resolution_percentage / 100.0
-    height = scene.render.resolution_y * scene.render.resolution_percentage / 100.0
-    out = np.empty((len(points), 2))
-    for i, p in enumerate(np.asarray(points, dtype=np.float64)):
-        ndc = world_to_camera_view(scene, camera, Vector(p))
-        out[i] = ndc.x * width, (1.0 - ndc.y) * height
-    return out
 
 
 # --------------------------------------------------------------------------- render settings
@@ -402,13 +164,6 @@ def setup_workbench(scene, settings: PreviewSettings, meshes, floor_height: floa
         floor.hide_render = True
 
 
-def _set_image_format(image_settings, file_format: str) -> None:
-    """Set an output format; Blender 5.0 first wants the media type (image or video)."""
-    if hasattr(image_settings, "media_type"):
-        image_settings.media_type = "VIDEO" if file_format == "FFMPEG" else "IMAGE"
-    image_settings.file_format = file_format
-
-
 def render_frames(scene, frames: list[int], directory: Path) -> list[Path]:
     """Render ``frames`` (evenly stepped scene frames) as PNGs ``frame_NNNN.png`` into ``directory``.
 
@@ -438,175 +193,8 @@ def render_frames(scene, frames: list[int], directory: Path) -> list[Path]:
 
 # --------------------------------------------------------------------------- MP4
 
-def audio_supported() -> bool:
-    """Whether this Blender can read sound files (the PyPI bpy 4.2 module is built without audaspace)."""
-    return bool(getattr(bpy.app.build_options, "audaspace", True))
-
-
-def encode_mp4(frame_paths: list[Path], mp4_path: Path, *, fps: float, resolution: tuple[int, int],
-               audio_path: Path | None = None, audio_offset_seconds: float = 0.0) -> bool:
-    """Encode PNG frames as an H.264 MP4 with Blender's FFmpeg output, muxing in ``audio_path``.
-
-    ``fps`` is the frames' rate; ``audio_offset_seconds`` is the song time of
-    the first frame (the song is trimmed to start there).  The MP4 is written
-    to a temporary name and renamed.  Returns whether audio was muxed in
-    (False when none was given, or this build has no audio support).
-    """
-    if not frame_paths:
-        raise ValueError("no frames to encode")
-    mp4_path = Path(mp4_path)
-    mp4_path.parent.mkdir(parents=True, exist_ok=True)
-    scene = bpy.data.scenes.new("MachineDancing MP4")
-    loaded_images_before = set(bpy.data.images)
-    loaded_sounds_before = set(bpy.data.sounds)
-    with_audio = False
-    fd, tmp = tempfile.mkstemp(prefix=f".{mp4_path.name}.", suffix=".mp4", dir=mp4_path.parent)
-    os.close(fd)
-    try:
-        render = scene.render
-        render.resolution_x, render.resolution_y = resolution
-        render.resolution_percentage = 100
-        fps_int, fps_base = _fps_fraction(fps)
-        render.fps, render.fps_base = fps_int, fps_base
-        editor = scene.sequence_editor_create()
-        strips = editor.strips if hasattr(editor, "strips") else editor.sequences
-        first = Path(frame_paths[0])
-        image = strips.new_image("frames", str(first), 2, 1)
-        image.directory = str(first.parent) + os.sep
-        for p in frame_paths[1:]:
-            if Path(p).parent != first.parent:
-                raise ValueError("encode_mp4 needs all frames in one folder")
-            image.elements.append(Path(p).name)
-        scene.frame_start, scene.frame_end = 1, len(frame_paths)
-        if audio_path is not None and audio_supported():
-            start = 1 - audio_offset_seconds * fps
-            try:
-                sound = strips.new_sound("song", str(audio_path), 1, 1)
-            except RuntimeError as exc:
-                raise AudioError(f"{audio_path}: Blender cannot read this song "
-                                 f"({str(exc).strip().splitlines()[0]}); give a wav, flac, ogg or mp3") from None
-            if sound.sound is None or int(getattr(sound.sound, "samplerate", 1) or 0) <= 0:
-                raise AudioError(f"{audio_path}: Blender cannot read this song (no audio stream found); "
-                                 "give a wav, flac, ogg or mp3")
-            sound.frame_start = start
-            sound.sound.use_memory_cache = True   # decoded once, not re-read for every frame
-            source_rate = int(getattr(sound.sound, "samplerate", 0) or 44100)
-            with_audio = True
-        render.use_sequencer = True
-        render.use_compositing = False
-        _set_image_format(render.image_settings, "FFMPEG")
-        ffmpeg = render.ffmpeg
-        ffmpeg.format = "MPEG4"
-        ffmpeg.codec = "H264"
-        ffmpeg.constant_rate_factor = "MEDIUM"
-        ffmpeg.ffmpeg_preset = "GOOD"
-        ffmpeg.gopsize = max(1, int(round(fps)))
-        if with_audio:
-            ffmpeg.audio_codec = "AAC"
-            ffmpeg.audio_bitrate = 128
-            # The song's own rate: no resampling while muxing (AAC takes 8-96 kHz).
-            ffmpeg.audio_mixrate = min(max(source_rate, 8000), 96000)
-            ffmpeg.audio_channels = "STEREO"
-        else:
-            ffmpeg.audio_codec = "NONE"
-        render.use_file_extension = False
-        render.filepath = tmp
-        bpy.ops.render.render(animation=True, scene=scene.name)
-        if os.path.getsize(tmp) == 0:
-            raise RuntimeError(f"Blender's FFmpeg output wrote nothing for {mp4_path}")
-        _publish(tmp, mp4_path)
-    finally:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        bpy.data.scenes.remove(scene)
-        for img in set(bpy.data.images) - loaded_images_before:
-            bpy.data.images.remove(img)
-        for snd in set(bpy.data.sounds) - loaded_sounds_before:
-            bpy.data.sounds.remove(snd)
-    return with_audio
-
-
-def _fps_fraction(fps: float) -> tuple[int, float]:
-    """(fps, fps_base) with fps / fps_base == ``fps``; integer rates get base 1."""
-    if fps <= 0:
-        raise ValueError(f"frame rate {fps} must be positive")
-    if abs(fps - round(fps)) < 1e-6:
-        return int(round(fps)), 1.0
-    numerator = max(1, int(math.ceil(fps)))
-    return numerator, numerator / fps
-
 
 # --------------------------------------------------------------------------- images
-
-def read_png(path) -> np.ndarray:
-    """A PNG as ``(H, W, C)`` float32 in 0..1, top row first (C = 4: Blender gives RGBA)."""
-    image = bpy.data.images.load(str(path), check_existing=False)
-    try:
-        width, height = image.size
-        channels = image.channels
-        pixels = np.empty(width * height * channels, np.float32)
-        image.pixels.foreach_get(pixels)
-    finally:
-        bpy.data.images.remove(image)
-    return pixels.reshape(height, width, channels)[::-1]
-
-
-def write_png(path, pixels: np.ndarray) -> None:
-    """Write ``pixels (H, W, 3|4)`` float 0..1, top row first, as an 8-bit PNG (atomically)."""
-    path = Path(path)
-    pixels = np.asarray(pixels, dtype=np.float32)
-    height, width, channels = pixels.shape
-    if channels == 3:
-        pixels = np.concatenate([pixels, np.ones((height, width, 1), np.float32)], axis=2)
-    image = bpy.data.images.new("MachineDancing PNG", width, height, alpha=False)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".png", dir=path.parent)
-    os.close(fd)
-    try:
-        image.pixels.foreach_set(np.ascontiguousarray(pixels[::-1]).ravel())
-        image.filepath_raw = tmp
-        image.file_format = "PNG"
-        image.save()
-        _publish(tmp, path)
-    finally:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        bpy.data.images.remove(image)
-
-
-def write_contact_sheet(frame_paths: list[Path], sheet_path: Path, *, count: int = 12, columns: int = 4,
-                        scale: float = 0.5, gap: int = 4) -> tuple[int, int]:
-    """Tile ``count`` evenly spaced frames (downscaled by ``scale``) into one PNG.
-
-    Returns the sheet's ``(width, height)`` in pixels.
-    """
-    if not frame_paths:
-        raise ValueError("no frames for a contact sheet")
-    sheet_path = Path(sheet_path)
-    sheet_path.parent.mkdir(parents=True, exist_ok=True)
-    chosen = [frame_paths[i] for i in np.unique(np.linspace(0, len(frame_paths) - 1, max(1, count))
-                                               .round().astype(int))]
-    columns = max(1, min(columns, len(chosen)))
-    rows = math.ceil(len(chosen) / columns)
-    tiles = [_downscale(read_png(p)[..., :3], scale) for p in chosen]
-    th, tw = tiles[0].shape[:2]
-    sheet_w, sheet_h = columns * tw + (columns + 1) * gap, rows * th + (rows + 1) * gap
-    sheet = np.full((sheet_h, sheet_w, 3), 0.12, np.float32)
-    for k, tile in enumerate(tiles):
-        r, c = divmod(k, columns)
-        y0, x0 = gap + r * (th + gap), gap + c * (tw + gap)
-        sheet[y0:y0 + th, x0:x0 + tw] = tile[:th, :tw]
-    write_png(sheet_path, sheet)
-    return sheet_w, sheet_h
-
-
-def _downscale(pixels: np.ndarray, scale: float) -> np.ndarray:
-    """Box-filter ``(H, W, C)`` by an integer factor near 1/scale (scale >= 1 keeps the size)."""
-    factor = max(1, int(round(1.0 / scale))) if scale > 0 else 1
-    if factor == 1:
-        return pixels
-    h, w = (pixels.shape[0] // factor) * factor, (pixels.shape[1] // factor) * factor
-    blocks = pixels[:h, :w].reshape(h // factor, factor, w // factor, factor, -1)
-    return blocks.mean(axis=(1, 3))
 
 
 # --------------------------------------------------------------------------- all together
@@ -689,18 +277,6 @@ def render_preview(scene, armature, out_dir, *, stem: str = "preview", settings:
         shutil.rmtree(work, ignore_errors=True)
     report(1.0, "preview written")
     return result
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-def _publish(tmp, path) -> None:
-    """Rename a finished temporary file onto ``path`` with ordinary permissions (mkstemp makes 0600)."""
-    os.chmod(tmp, 0o666 & ~_umask())
-    os.replace(tmp, path)
 
 
 def _replace_directory(new: Path, target: Path) -> None:
