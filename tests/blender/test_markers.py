@@ -89,7 +89,7 @@ def test_detect_beats_from_a_file(scene, tmp_path):
 
 
 def test_a_packed_sound_is_read_from_a_temporary_copy_removed_afterwards(scene, tmp_path, system_temp):
-    from machinedancing.blender.operators import sound_file
+    from machinedancing.blender.operator_support import sound_file
 
     write_song(tmp_path / "packed song.wav", bars=2)
     data = (tmp_path / "packed song.wav").read_bytes()

@@ -9,7 +9,7 @@ from .properties import sequencer_strips_attr, sound_strips, stored_bone_map
 
 
 def _target(context):
-    from .operators import active_armature_or_none
+    from .operator_support import active_armature_or_none
 
     obj = context.scene.machinedancing.target
     if obj is None or obj.type != "ARMATURE":
