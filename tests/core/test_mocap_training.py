@@ -8,6 +8,7 @@ import choreography
 from bvh_builders import build_skeleton, capture_bvh
 from machinedancing.core.music import beats, motion_beats
 from machinedancing.core import manifest, pipeline
+from machinedancing.core.model import training_data
 from machinedancing.core.motion import quat
 from machinedancing.core.model import windows
 from machinedancing.core.motion.bvh_retarget import load_capture
@@ -99,7 +100,7 @@ def test_bvh_windows_are_the_retargeted_poses_on_the_grid(data):
     root, grid, pose = data
     spec = manifest.read_manifest(_manifest(root, 'data_dir = "mocap"\n[[dance]]\nbvh = "take.bvh"\n'
                                                   'bpm = 140.0\ndownbeat_frame = 15.0\n')).dances[0]
-    d = pipeline.dance_windows(spec)
+    d = training_data.dance_windows(spec)
     assert d.info["grid"] == "bpm" and d.bars.size >= BARS - 2
     times = windows.window_times(d.grid, d.bars)                      # (N, S) seconds of the capture
     capture = load_capture(spec.bvh)
@@ -144,7 +145,7 @@ def test_a_captures_grid_is_estimated_from_its_motion(tmp_path, bpm):
     motion has that tempo and puts its beats on the hits (up to 240 BPM for captures)."""
     _write_capture(tmp_path / "hits.bvh", _hits_on_beats(bpm, 30.0, seed=int(bpm)))
     spec = manifest.load_training_set(tmp_path).dances[0]
-    d = pipeline.dance_windows(spec)
+    d = training_data.dance_windows(spec)
     assert d.info["grid"] == "estimated from motion"
     assert d.info["tempo_bpm"] == pytest.approx(bpm, abs=0.3)
     beat_times = d.grid.times[(d.grid.times > 1.0) & (d.grid.times < 29.0)]

@@ -8,6 +8,7 @@ import pytest
 
 from machinedancing.core.music import beats
 from machinedancing.core import pipeline
+from machinedancing.core.model import training_data
 from machinedancing.core.motion import quat, vmd
 from machinedancing.core.errors import AudioError, BeatGridError, ModelFileError, UserInputError
 from machinedancing.core.motion.skeleton import POSE_BONES, POSE_ROTATION_BONES, STANDARD, pose_rotation_slice
@@ -228,11 +229,11 @@ def test_a_dance_with_more_window_samples_than_one_bake_trains(tmp_path, monkeyp
     vmd.write_vmd(vmd.VmdMotion.from_bone_tracks(tracks), tmp_path / "long.vmd")
     spec = manifest.load_training_set(_write(tmp_path / "m.toml", '[[dance]]\nvmd = "long.vmd"\nbpm = 150.0\n'
                                                                   'downbeat_frame = 0.0\n')).dances[0]
-    whole = pipeline.prepare_dance(spec)
+    whole = training_data.prepare_dance(spec)
     assert whole.pose_windows.shape[0] * whole.pose_windows.shape[1] > 400
     monkeypatch.setattr(bake, "MAX_SAMPLES", 400)
     monkeypatch.setattr(bake, "_CHUNK", 128)
-    parts = pipeline.prepare_dance(spec)
+    parts = training_data.prepare_dance(spec)
     np.testing.assert_array_equal(parts.bars, whole.bars)
     np.testing.assert_allclose(parts.pose_windows, whole.pose_windows, rtol=0, atol=1e-12)
 

@@ -217,7 +217,7 @@ def _wave_vmd(path, last_frame, *, extra_key=None):
 
 
 def test_load_dances_takes_the_training_windows(tmp_path):
-    """Evaluation's dances are training's (pipeline.dance_windows): same bars, poses and music;
+    """Evaluation's dances are training's (training_data.dance_windows): same bars, poses and music;
     pose_at is the bake at the frames a song time maps to (audio_offset_frames + 30 t)."""
     import choreography
 

@@ -132,13 +132,14 @@ def test_recorded_grids_of_unpaired_dances_beat_shifted_grids(shared_mmd, name):
 def test_kiss_me_tempo_from_its_copied_choreography(shared_mmd):
     """Kiss me's speed minima peak at 161.9 BPM, but its copied stretches line up as whole
     windows only at the recorded 152.09 BPM (training/GRIDS.md)."""
-    from machinedancing.core import manifest as manifest_mod, pipeline
+    from machinedancing.core import manifest as manifest_mod
+    from machinedancing.core.model import training_data
     from machinedancing.core.model import standardization
 
     def partnered_fraction(bpm, downbeat):
         spec = manifest_mod.DanceSpec(name="kiss", vmd=shared_mmd / "kiss_me_aishiteru_L.vmd", bpm=bpm,
                                       downbeat_frame=downbeat)
-        w = pipeline.dance_windows(spec)
+        w = training_data.dance_windows(spec)
         al = standardization.align_pose_windows(w.pose_windows, standardization.quaternion_reference(w.pose_windows))
         z = standardization.Standardizer.fit(al, standardization.pose_std_floor()).transform(al)
         steps = np.diff(z, axis=1).reshape(len(z), -1)

@@ -108,7 +108,7 @@ def _grid_t() -> np.ndarray:
 def load_dances(manifest_or_dir, *, progress: Progress | None = None) -> list[EvalDance]:
     """Every dance of a training manifest (or folder), baked once, with its grid and music windows.
 
-    The windows are training's own (:func:`.pipeline.dance_windows`): a beats file or
+    The windows are training's own (:func:`..model.training_data.dance_windows`): a beats file or
     detected beats for a song (the motion's grid is the song's shifted by
     ``audio_offset_frames``), BPM + downbeat frame, or estimated from the motion; only
     bars whose whole window lies inside the dance (and song) count, and at least two.
@@ -119,7 +119,7 @@ def load_dances(manifest_or_dir, *, progress: Progress | None = None) -> list[Ev
     """
     from .. import manifest as manifest_mod
     from ..errors import TrainingDataError
-    from ..pipeline import dance_windows
+    from ..model.training_data import dance_windows
 
     progress = progress or _no_progress
     training_set = manifest_mod.load_training_set(manifest_or_dir)

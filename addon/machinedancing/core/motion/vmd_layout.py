@@ -19,6 +19,9 @@ from ..errors import VmdFormatError
 # Plain classes, not dataclasses, and no pathlib: this module is imported on
 # the CLI's fast path for refusing bad files, where every import counts.
 
+#: VMD frames per second (frame k plays at k / 30 s).
+VMD_FPS = 30.0
+
 SIGNATURE_V2 = b"Vocaloid Motion Data 0002"
 SIGNATURE_V1 = b"Vocaloid Motion Data file"
 SIGNATURE_FIELD = 30
