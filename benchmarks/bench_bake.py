@@ -16,13 +16,13 @@ DANCE = "suki_yuki_maji_magic.vmd"
 
 def bench_bake_suki_yuki() -> dict[str, float]:
     """Seconds to bake the longest shared dance at 30 fps (read excluded), and its parts."""
-    from machinedancing.core.motion import bake, vmd
+    from machinedancing.core.motion import bake, vmd, vmd_file
 
     path = shared_dance_path(DANCE)
     if path is None:
         return {}
-    read_s = best_of(lambda: vmd.read_vmd(path), repeat=3)
-    motion = vmd.read_vmd(path)
+    read_s = best_of(lambda: vmd_file.read_vmd(path), repeat=3)
+    motion = vmd_file.read_vmd(path)
     baked = bake.bake_motion(motion)                      # warm-up (imports, rig)
     wall = best_of(lambda: bake.bake_motion(motion), repeat=3)
     cpu = best_cpu_of(lambda: bake.bake_motion(motion), repeat=3)
@@ -47,7 +47,7 @@ def bench_ik_knee_step_modes() -> dict[str, float]:
     against the reference players' "aim" step, both with MMD's 40 sweeps (why "reach" is default)."""
     import functools
 
-    from machinedancing.core.motion import bake, ik, vmd
+    from machinedancing.core.motion import bake, ik, vmd_file
     from machinedancing.core.motion.skeleton import STANDARD as S
 
     data = shared_data_dir()
@@ -64,7 +64,7 @@ def bench_ik_knee_step_modes() -> dict[str, float]:
             ik.solve_ccd = functools.partial(solve, hinge_step=mode)
             errors = []
             for name in ("wavefile_v2.vmd", "galaxias_miku_v2.vmd", "magic_of_xyz.vmd", DANCE):
-                baked = bake.bake_motion(vmd.read_vmd(data / "mmd" / name))
+                baked = bake.bake_motion(vmd_file.read_vmd(data / "mmd" / name))
                 for side in "左右":
                     hip = baked.joints[:, S.index(side + "足")]
                     goal = baked.joints[:, S.index(side + "足ＩＫ")]

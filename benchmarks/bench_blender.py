@@ -128,7 +128,7 @@ def bench_vmd_import_export() -> dict[str, float]:
     process: bench_import.py).  The core's share (read + bake) is given too.
     """
     from machinedancing.blender import vmd_io
-    from machinedancing.core.motion import bake, vmd
+    from machinedancing.core.motion import bake, vmd_file
 
     path = _wavefile()
     if path is None:
@@ -146,7 +146,7 @@ def bench_vmd_import_export() -> dict[str, float]:
         return out
 
     def core_only():
-        motion = vmd.read_vmd(path)
+        motion = vmd_file.read_vmd(path)
         last = max(int(t.frames.max()) for t in motion.bone_tracks().values())
         bake.bake_motion(motion, frames=np.arange(last + 1, dtype=float))
 

@@ -82,9 +82,9 @@ def bench_reduce_three_minutes() -> dict[str, float]:
 
 
 def _vmd_bytes(tracks) -> int:
-    from machinedancing.core.motion import vmd
+    from machinedancing.core.motion import vmd, vmd_file
 
-    return len(vmd.serialize_vmd(vmd.VmdMotion.from_bone_tracks(tracks)))
+    return len(vmd_file.serialize_vmd(vmd.VmdMotion.from_bone_tracks(tracks)))
 
 
 def _figures(name: str, pose: np.ndarray, grid, figures: dict, authored: float | None = None) -> None:
@@ -107,7 +107,7 @@ def _figures(name: str, pose: np.ndarray, grid, figures: dict, authored: float |
 
 
 def bench_reduced_dances() -> dict[str, float]:
-    from machinedancing.core.motion import bake, vmd
+    from machinedancing.core.motion import bake, vmd_file
     from machinedancing.core.motion.skeleton import POSE_BONES
 
     data = shared_data_dir()
@@ -122,7 +122,7 @@ def bench_reduced_dances() -> dict[str, float]:
             dance = _bundled_dance(song, beats)
             _figures(f"bundled model, {song.stem}", np.asarray(dance.pose, dtype=float), dance.grid, figures)
     for path in sorted((data / "mmd").glob("*.vmd")):
-        motion = vmd.read_vmd(path)
+        motion = vmd_file.read_vmd(path)
         pose = np.asarray(bake.bake_motion(motion, fps=30.0).pose, dtype=float)
         counts = motion.bone_key_counts()
         authored = np.mean([counts.get(b, 0) for b in POSE_BONES]) / (pose.shape[0] / 30.0)

@@ -14,19 +14,19 @@ DANCE = "suki_yuki_maji_magic.vmd"
 
 def bench_read_write() -> dict[str, float]:
     """Seconds to read (parse) and to write (serialise + atomic write) the dance; bytes identical."""
-    from machinedancing.core.motion import vmd
+    from machinedancing.core.motion import vmd_file
 
     path = shared_dance_path(DANCE)
     if path is None:
         return {}
-    motion = vmd.read_vmd(path)
+    motion = vmd_file.read_vmd(path)
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "copy.vmd"
-        read_s = best_of(lambda: vmd.read_vmd(path), repeat=5)
-        write_s = best_of(lambda: vmd.write_vmd(motion, out), repeat=5)
+        read_s = best_of(lambda: vmd_file.read_vmd(path), repeat=5)
+        write_s = best_of(lambda: vmd_file.write_vmd(motion, out), repeat=5)
         identical = out.read_bytes() == path.read_bytes()
     tracks_s = best_of(motion.bone_tracks, repeat=5)
-    read_cpu = best_cpu_of(lambda: vmd.read_vmd(path), repeat=5)
+    read_cpu = best_cpu_of(lambda: vmd_file.read_vmd(path), repeat=5)
     return {
         "read suki_yuki_maji_magic.vmd (s)": read_s,
         "read suki_yuki_maji_magic.vmd (CPU s)": read_cpu,
@@ -39,12 +39,12 @@ def bench_read_write() -> dict[str, float]:
 
 def bench_sample_tracks() -> dict[str, float]:
     """Seconds to sample its bone tracks at every frame (30 fps): 60 bones, and all of them."""
-    from machinedancing.core.motion import curves, vmd
+    from machinedancing.core.motion import curves, vmd_file
 
     path = shared_dance_path(DANCE)
     if path is None:
         return {}
-    tracks = list(vmd.read_vmd(path).bone_tracks().values())
+    tracks = list(vmd_file.read_vmd(path).bone_tracks().values())
     last = max(int(t.frames[-1]) for t in tracks)
     frames = np.arange(last + 1, dtype=float)
     busiest = sorted(tracks, key=len, reverse=True)[:60]
@@ -68,14 +68,14 @@ def bench_bad_file_refusal() -> dict[str, float]:
     import subprocess
     import sys
 
-    from machinedancing.core.motion import vmd
+    from machinedancing.core.motion import vmd, vmd_file
     from machinedancing.core.errors import VmdFormatError
 
     truncated = vmd.SIGNATURE_V2.ljust(30, b"\0") + b"m".ljust(20, b"\0") + struct.pack("<I", 0xFFFFFFF0)
 
     def parse_in_process():
         try:
-            vmd.parse_vmd(truncated)
+            vmd_file.parse_vmd(truncated)
         except VmdFormatError:
             return
         raise AssertionError("the truncated file was accepted")

@@ -77,12 +77,12 @@ def blender_joint_tracks(bvh_path, frames: np.ndarray, names) -> dict[str, np.nd
 def converted_vmd_joints(bvh_path, folder) -> tuple[np.ndarray, np.ndarray]:
     """Our ``convert`` of the take, read back and baked (FK, IK off): joints (F, 26, 3) MMD units
     at VMD frames 0..F-1, and the centre's pose offset (F, 3)."""
-    from machinedancing.core.motion import bake, vmd
+    from machinedancing.core.motion import bake, vmd_file
     from machinedancing.core.pipeline import capture_dance, write_dance_vmd
 
     out = Path(folder) / (Path(bvh_path).stem + ".vmd")
     write_dance_vmd(capture_dance(bvh_path), out)
-    baked = bake.bake_motion(vmd.read_vmd(out))
+    baked = bake.bake_motion(vmd_file.read_vmd(out))
     return np.asarray(baked.joints, dtype=float), np.asarray(baked.pose[:, :3], dtype=float)
 
 

@@ -51,14 +51,14 @@ def beat_frames(grid, bars: int, first_scene_frame: float) -> list[int]:
 def nearest_dance(manifest, tempo: float):
     """(spec, grid in the dance's own seconds) of the manifest dance whose tempo is nearest ``tempo``."""
     from machinedancing.core.music import beats as beats_mod
-    from machinedancing.core.motion import vmd
+    from machinedancing.core.motion import vmd_file
 
     best = None
     for spec in manifest.dances:
         if spec.vmd is None:
             continue
         if spec.bpm is not None:
-            last_frame = float(vmd.read_vmd(spec.vmd).bones["frame"].max())
+            last_frame = float(vmd_file.read_vmd(spec.vmd).bones["frame"].max())
             grid = beats_mod.BeatGrid.from_bpm(spec.bpm, spec.downbeat_frame / 30.0, last_frame / 30.0)
         elif spec.beats_file is not None:
             grid = beats_mod.read_beats_file(spec.beats_file).shifted(spec.audio_offset_frames / 30.0)

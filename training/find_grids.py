@@ -23,7 +23,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "addon"))
 
 from machinedancing.core.music import audio, beats, motion_beats as mb  # noqa: E402
-from machinedancing.core.motion import vmd
+from machinedancing.core.motion import vmd_file
 
 SHIFTS_BEATS = (-0.5, -0.375, -0.25, -0.125, 0.125, 0.25, 0.375)
 
@@ -102,7 +102,7 @@ def bar_table(ev, bpm, downbeat):
 
 
 def analyse(name, path, *, bpm_override=None):
-    motion = vmd.read_vmd(path)
+    motion = vmd_file.read_vmd(path)
     ev = mb.motion_evidence(motion)
     peaks = comb_peaks(ev.event_signal())
     lags, typical = repetition_lags(ev.pose_positions)

@@ -141,7 +141,8 @@ def test_markers_outside_the_song(ready, snapshot):
 def test_a_vmd_too_long_to_import_is_refused_before_baking(ready, snapshot):
     """A tiny file whose last key sits 18 hours in would ask for millions of baked frames (up to 2³² - 1)."""
     from machinedancing.core.motion import quat
-    from machinedancing.core.motion.vmd import BoneTrack, VmdMotion, write_vmd
+    from machinedancing.core.motion.vmd import BoneTrack, VmdMotion
+    from machinedancing.core.motion.vmd_file import write_vmd
 
     scene, obj, tmp = ready
     head = BoneTrack.linear("頭", np.array([0, 2_000_000]), None,

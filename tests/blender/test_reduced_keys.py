@@ -10,7 +10,7 @@ from dances import synthetic_pose
 from machinedancing.blender import keyframes, vmd_io
 from machinedancing.blender.armature import create_standard_armature
 from machinedancing.blender.retarget import Retarget, RigRest, auto_map
-from machinedancing.core.motion import bake, vmd
+from machinedancing.core.motion import bake, vmd_file
 from machinedancing.core.motion.skeleton import POSE_BONES
 from rigs import standard_with_rolls
 
@@ -125,7 +125,7 @@ def test_export_and_import_of_a_reduced_action_keeps_its_keys_and_pose(scene, tm
     pose = _hand_made_like_pose(seed=7)
     keyframes.write_pose_keyframes(obj, pose, frame_start=1, density="REDUCED")
     out, again = _round_trip(obj, tmp_path)
-    motion = vmd.read_vmd(out)
+    motion = vmd_file.read_vmd(out)
     counts = _key_counts(obj)
     exported = motion.bone_key_counts()
     for bone in POSE_BONES:
@@ -160,7 +160,7 @@ def test_export_of_an_action_keyed_every_frame_reduces_it(scene, tmp_path):
 def test_reduced_wavefile_in_blender(scene, shared_mmd, tmp_path):
     """A real hand-made dance, baked densely and reduced: within tolerance at every frame, and
     export + import keep the key count."""
-    motion = vmd.read_vmd(shared_mmd / "wavefile_v2.vmd")
+    motion = vmd_file.read_vmd(shared_mmd / "wavefile_v2.vmd")
     pose = np.asarray(bake.bake_motion(motion, frames=np.arange(300, 900, dtype=float)).pose, dtype=float)
     obj = create_standard_armature(with_mannequin=False)
     keyframes.write_pose_keyframes(obj, pose, frame_start=1, density="REDUCED")

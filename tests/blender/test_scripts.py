@@ -104,11 +104,11 @@ def test_generate_writes_blend_and_vmd(song_dir, model_file, tmp_path, scene):
     assert "beats from" in proc.stdout          # the beats file beside the song was used
 
     from machinedancing.core.music import beats
-    from machinedancing.core.motion import vmd
+    from machinedancing.core.motion import vmd_file
     from machinedancing.core.motion.skeleton import POSE_BONES
 
     grid = beats.read_beats_file(song_dir / "alpha.beats.txt")
-    motion = vmd.read_vmd(out / "alpha.vmd")
+    motion = vmd_file.read_vmd(out / "alpha.vmd")
     tracks = motion.bone_tracks()
     assert set(POSE_BONES) <= set(tracks)
     first_beat_vmd = round(grid.times[0] * 30.0)

@@ -7,7 +7,7 @@ import bpy
 
 from machinedancing.blender import keyframes, mmd_fcurves, vmd_io
 from machinedancing.blender.armature import create_standard_armature, mmd_to_blender_positions
-from machinedancing.core.motion import bake, vmd
+from machinedancing.core.motion import bake, vmd_file
 from machinedancing.core.motion.skeleton import POSE_BONES, STANDARD
 from rigs import standard_with_rolls, world_heads
 from vmds import write_test_vmd
@@ -18,7 +18,7 @@ BODY = [n for n in STANDARD.names if "ＩＫ" not in n and n != "センター"]
 
 
 def _baked_joints(path):
-    motion = vmd.read_vmd(path)
+    motion = vmd_file.read_vmd(path)
     last = max(int(t.frames.max()) for t in motion.bone_tracks().values())
     baked = bake.bake_motion(motion, frames=np.arange(last + 1, dtype=float))
     return mmd_to_blender_positions(baked.joints[:, [STANDARD.index(n) for n in BODY]])
@@ -72,7 +72,8 @@ def test_bezier_curves_become_free_handles(scene, tmp_path):
     interpolation follows MMD's slerp (a small change for small turns)."""
     from machinedancing.core.motion import curves as mmd_curves
     from machinedancing.core.motion import quat
-    from machinedancing.core.motion.vmd import BoneTrack, VmdMotion, write_vmd
+    from machinedancing.core.motion.vmd import BoneTrack, VmdMotion
+    from machinedancing.core.motion.vmd_file import write_vmd
 
     frames = np.array([0, 10, 25, 40])
     curves = np.broadcast_to(np.array([20, 20, 107, 107], dtype=np.uint8), (4, 4, 4)).copy()
@@ -138,7 +139,7 @@ def _round_trip(path, tmp_path, frames):
     first = vmd_io.import_vmd(path, create_standard_armature(with_mannequin=False))
     out = tmp_path / "exported.vmd"
     info = vmd_io.export_vmd(first.armature, out)
-    motion = vmd.read_vmd(out)
+    motion = vmd_file.read_vmd(out)
     assert motion.ik_enabled("左足ＩＫ", [0.0])[0] == False   # FK keys: IK switched off  # noqa: E712
     assert set(motion.bone_names()) == set(POSE_BONES)
     second = vmd_io.import_vmd(out, create_standard_armature(with_mannequin=False))
@@ -170,7 +171,7 @@ def test_export_of_a_keyed_pose_sequence_plays_back_the_pose_in_the_core(scene, 
     keyframes.write_pose_keyframes(obj, pose, frame_start=1)
     out = tmp_path / "dance.vmd"
     vmd_io.export_vmd(obj, out, reduce_keys=False)     # keyed every frame, kept so: exact
-    baked = bake.bake_motion(vmd.read_vmd(out), frames=np.arange(60.0))
+    baked = bake.bake_motion(vmd_file.read_vmd(out), frames=np.arange(60.0))
     joints = STANDARD.joints_from_pose(pose)
     idx = [STANDARD.index(n) for n in BODY]
     assert np.abs(baked.joints[:, idx] - joints[:, idx]).max() * 0.08 < 1e-4   # 0.1 mm
@@ -213,7 +214,7 @@ def test_export_from_a_tpose_mixamo_rig_gives_back_the_mmd_pose(scene, tmp_path)
     keyframes.write_pose_keyframes(rig, pose, frame_start=1)
     out = tmp_path / "from mixamo.vmd"
     vmd_io.export_vmd(rig, out, reduce_keys=False)
-    baked = bake.bake_motion(vmd.read_vmd(out), frames=np.arange(45.0))
+    baked = bake.bake_motion(vmd_file.read_vmd(out), frames=np.arange(45.0))
     got = np.asarray(baked.pose, dtype=float)
     np.testing.assert_allclose(got[:, :3], pose[:, :3], atol=1e-3)          # centre, MMD units
     for k in range(19):

@@ -60,6 +60,6 @@ def dance_motion(seed: int = 0, length: int = 120) -> VmdMotion:
 
 
 def write_test_vmd(path, seed: int = 0, length: int = 120) -> None:
-    from machinedancing.core.motion.vmd import write_vmd
+    from machinedancing.core.motion.vmd_file import write_vmd
 
     write_vmd(dance_motion(seed, length), path)

@@ -150,7 +150,8 @@ def write_dance_vmd(path, fns, arr, grid, *, offset_frames: float, num_frames: i
     ``offset_frames``: the VMD frame at which the grid's time 0 plays.
     """
     from machinedancing.core.motion.skeleton import POSE_POSITION_BONE, STANDARD
-    from machinedancing.core.motion.vmd import BoneTrack, VmdMotion, write_vmd
+    from machinedancing.core.motion.vmd import BoneTrack, VmdMotion
+    from machinedancing.core.motion.vmd_file import write_vmd
 
     frames = np.arange(num_frames)
     pose = dance_poses(fns, arr, grid, (frames - offset_frames) / 30.0)

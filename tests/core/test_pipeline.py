@@ -9,7 +9,7 @@ import pytest
 from machinedancing.core.music import beats
 from machinedancing.core import pipeline
 from machinedancing.core.model import training_data
-from machinedancing.core.motion import quat, vmd
+from machinedancing.core.motion import quat, vmd, vmd_file
 from machinedancing.core.errors import AudioError, BeatGridError, ModelFileError, UserInputError
 from machinedancing.core.motion.skeleton import POSE_BONES, POSE_ROTATION_BONES, STANDARD, pose_rotation_slice
 
@@ -65,7 +65,7 @@ def test_vmd_output_plays_the_dance(trained, song_files, tmp_path):
     dance = pipeline.generate_dance(d / "song.wav", model=model, beats=grid, variation=0.3, seed=2)
     out = tmp_path / "dance.vmd"
     pipeline.write_dance_vmd(dance, out, every_frame=True)
-    motion = vmd.read_vmd(out)
+    motion = vmd_file.read_vmd(out)
     tracks = motion.bone_tracks()
     assert set(tracks) == set(POSE_BONES)
     T = dance.pose.shape[0]
@@ -105,7 +105,7 @@ def test_reduced_vmd_plays_the_dance_within_tolerance_with_keys_on_beats(trained
     dance = pipeline.generate_dance(d / "song.wav", model=model, beats=grid, variation=0.3, seed=2)
     out = tmp_path / "dance.vmd"
     pipeline.write_dance_vmd(dance, out)
-    motion = vmd.read_vmd(out)
+    motion = vmd_file.read_vmd(out)
     T = dance.pose.shape[0]
     tracks = motion.bone_tracks()
     assert set(tracks) == set(POSE_BONES)
@@ -207,7 +207,7 @@ def test_a_dance_with_a_stray_key_hours_later_is_refused_before_allocating(tmp_p
 
     tracks = [vmd.BoneTrack.linear("センター", [0, 30, 4_000_000_000]),
               vmd.BoneTrack.linear("左腕", [0, 300])]
-    vmd.write_vmd(vmd.VmdMotion.from_bone_tracks(tracks), tmp_path / "stray.vmd")
+    vmd_file.write_vmd(vmd.VmdMotion.from_bone_tracks(tracks), tmp_path / "stray.vmd")
     manifest = _write(tmp_path / "m.toml", '[[dance]]\nvmd = "stray.vmd"\nbpm = 120.0\ndownbeat_frame = 0.0\n')
     with pytest.raises(TrainingDataError, match="start_frame / end_frame") as err:
         pipeline.train(manifest)
@@ -226,7 +226,7 @@ def test_a_dance_with_more_window_samples_than_one_bake_trains(tmp_path, monkeyp
     spin = quat.from_axis_angle(np.array([0.0, 1.0, 0.0]), np.radians(frames * 9.0))
     tracks = [vmd.BoneTrack.linear("上半身", frames, None, spin),
               vmd.BoneTrack.linear("センター", frames, np.c_[np.sin(frames / 20.0), np.zeros((frames.size, 2))])]
-    vmd.write_vmd(vmd.VmdMotion.from_bone_tracks(tracks), tmp_path / "long.vmd")
+    vmd_file.write_vmd(vmd.VmdMotion.from_bone_tracks(tracks), tmp_path / "long.vmd")
     spec = manifest.load_training_set(_write(tmp_path / "m.toml", '[[dance]]\nvmd = "long.vmd"\nbpm = 150.0\n'
                                                                   'downbeat_frame = 0.0\n')).dances[0]
     whole = training_data.prepare_dance(spec)
@@ -271,8 +271,8 @@ def test_wavefile_pair_trains_and_generates_end_to_end(shared_mmd, tmp_path):
     for cols in ROT:
         np.testing.assert_allclose(np.linalg.norm(dance.pose[:, cols], axis=1), 1.0, atol=1e-5)
     pipeline.write_dance_vmd(dance, tmp_path / "excerpt.vmd")
-    assert len(vmd.read_vmd(tmp_path / "excerpt.vmd").bone_tracks()) == 20
+    assert len(vmd_file.read_vmd(tmp_path / "excerpt.vmd").bone_tracks()) == 20
     # as smooth as the real dance: largest frame-to-frame rotation no larger than in the training VMD
-    real = bake.bake_motion(vmd.read_vmd(shared_mmd / wave["vmd"]), frames=np.arange(300, 1500)).pose
+    real = bake.bake_motion(vmd_file.read_vmd(shared_mmd / wave["vmd"]), frames=np.arange(300, 1500)).pose
     step = lambda p: np.max([quat.angle_between(p[1:, c], p[:-1, c]) for c in ROT], axis=0)
     assert np.percentile(step(dance.pose.astype(float)), 99) <= np.percentile(step(real.astype(float)), 99) * 1.5

@@ -21,7 +21,7 @@ from sklearn.metrics import adjusted_rand_score
 
 from machinedancing.core.music import audio, beats
 from machinedancing.core import pipeline
-from machinedancing.core.motion import vmd
+from machinedancing.core.motion import vmd_file
 from machinedancing.core.model import windows
 
 import choreography
@@ -158,7 +158,7 @@ def test_cli_trains_and_generates_end_to_end(data, tmp_path):
     assert "100%" in proc.stderr and "4 dance vocabularies" in proc.stdout
     proc = run("generate", d / "new.wav", "-m", tmp_path / "m.npz", "-o", tmp_path / "new.vmd", "-q")
     assert proc.returncode == 0, proc.stderr
-    motion = vmd.read_vmd(tmp_path / "new.vmd")
+    motion = vmd_file.read_vmd(tmp_path / "new.vmd")
     y, sr = audio.load_audio(d / "new.wav")
     arm = motion.bone_tracks()["左腕"]          # reduced keys spanning the song, frame 0 to its end
     assert arm.frames[0] == 0 and arm.frames[-1] == int(np.floor(len(y) / sr * 30))

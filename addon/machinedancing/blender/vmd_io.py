@@ -160,7 +160,7 @@ def import_vmd(path, armature_obj=None, *, context=None, bone_map: BoneMap | Non
         :class:`ImportResult`.  Raises :class:`~..core.errors.UserInputError` (nothing changed)
         for an unreadable file or an armature whose bones do not map.
     """
-    from ..core.motion import vmd
+    from ..core.motion import vmd_file
     from ..core.model.generation import Laps
     from .properties import bone_map_for, checked_bone_map
 
@@ -169,7 +169,7 @@ def import_vmd(path, armature_obj=None, *, context=None, bone_map: BoneMap | Non
     lap = Laps(timings)
     path = Path(path)
     progress(0.0, f"reading {path.name}")
-    motion = vmd.read_vmd(path)
+    motion = vmd_file.read_vmd(path)
     rig_map = checked_bone_map(armature_obj, bone_map)
     lap("read")
     progress(0.1, "baking the motion (IK, folded bones)")
@@ -428,7 +428,7 @@ def export_vmd(armature_obj, path, *, bone_map: BoneMap | None = None, action=No
     Returns:
         {"frames": (first, last) VMD frames, "keys": bone keys written, "reduced": bool}.
     """
-    from ..core.motion import vmd
+    from ..core.motion import vmd, vmd_file
     from .properties import bone_map_for
 
     progress = progress or (lambda f, m: None)
@@ -462,7 +462,7 @@ def export_vmd(armature_obj, path, *, bone_map: BoneMap | None = None, action=No
     motion = vmd.VmdMotion.from_bone_tracks(tracks, model_name=model_name,
                                             ik_enabled={name: False for name in IK_BONES})
     progress(0.9, "writing")
-    vmd.write_vmd(motion, path)
+    vmd_file.write_vmd(motion, path)
     progress(1.0, "done")
     return {"frames": (vmd_offset, vmd_offset + T - 1), "keys": int(sum(len(t) for t in tracks.values())),
             "reduced": bool(reduced)}

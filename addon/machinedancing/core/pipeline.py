@@ -233,7 +233,7 @@ def dance_to_vmd(dance: GeneratedDance, *, model_name: str = "MachineDancing", e
 def write_dance_vmd(dance: GeneratedDance, path, *, model_name: str = "MachineDancing", every_frame: bool = False,
                     tolerance=None) -> None:
     """Write the dance as a VMD (see :func:`dance_to_vmd`), atomically."""
-    from .motion.vmd import write_vmd
+    from .motion.vmd_file import write_vmd
 
     write_vmd(dance_to_vmd(dance, model_name=model_name, every_frame=every_frame, tolerance=tolerance), path)
 

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from bvh_builders import write_capture
-from machinedancing.core.motion import bake, quat, vmd
+from machinedancing.core.motion import bake, quat, vmd, vmd_file
 from machinedancing.core.cli import dispatch as cli
 from machinedancing.core.motion.bvh_retarget import load_capture
 from machinedancing.core.motion.skeleton import POSE_BONES, POSE_ROTATION_BONES, STANDARD, pose_rotation_slice
@@ -25,7 +25,7 @@ def test_convert_writes_reduced_fk_keys_with_ik_off_that_play_back_as_the_captur
     out = tmp_path / "reduced.vmd"
     assert cli.main(["convert", str(capture_file), "-o", str(out)]) == 0
     assert "reduced within 1° and 0.02 units" in capsys.readouterr().out
-    motion = vmd.read_vmd(out)
+    motion = vmd_file.read_vmd(out)
     duration = 74 / 60
     frames = np.arange(int(np.floor(duration * 30 + 1e-9)) + 1)
     assert sum(len(t.frames) for t in motion.bone_tracks().values()) < 20 * len(frames)
@@ -40,7 +40,7 @@ def test_convert_every_frame_writes_fk_keys_with_ik_off_that_play_back_as_the_ca
     out = tmp_path / "take.vmd"
     assert cli.main(["convert", str(capture_file), "-o", str(out), "--every-frame"]) == 0
     assert "wrote" in capsys.readouterr().out
-    motion = vmd.read_vmd(out)
+    motion = vmd_file.read_vmd(out)
     tracks = motion.bone_tracks()
     assert set(tracks) == set(POSE_BONES)
     duration = 74 / 60
@@ -57,7 +57,7 @@ def test_convert_every_frame_writes_fk_keys_with_ik_off_that_play_back_as_the_ca
 def test_convert_at_another_rate_and_bake_of_a_bvh(capture_file, tmp_path):
     out = tmp_path / "take15.vmd"
     assert cli.main(["convert", str(capture_file), "-o", str(out), "--fps", "15", "--every-frame"]) == 0
-    assert vmd.read_vmd(out).bone_tracks()["頭"].frames.shape[0] == 38   # resampled to VMD frames 0..37
+    assert vmd_file.read_vmd(out).bone_tracks()["頭"].frames.shape[0] == 38   # resampled to VMD frames 0..37
     npz = tmp_path / "take.npz"
     assert cli.main(["bake", str(capture_file), "-o", str(npz), "--fps", "24"]) == 0
     with np.load(npz) as data:
@@ -84,7 +84,7 @@ def test_a_joint_map_file_maps_names_the_matcher_does_not_know(capture_file, tmp
     assert cli.main(["convert", str(renamed), "-o", str(out), "--map", str(joint_map)]) == 0
     reference = tmp_path / "reference.vmd"
     assert cli.main(["convert", str(capture_file), "-o", str(reference)]) == 0
-    a, b = bake.bake_motion(vmd.read_vmd(out)).pose, bake.bake_motion(vmd.read_vmd(reference)).pose
+    a, b = bake.bake_motion(vmd_file.read_vmd(out)).pose, bake.bake_motion(vmd_file.read_vmd(reference)).pose
     np.testing.assert_array_equal(a, b)
 
 
@@ -107,7 +107,7 @@ def test_convert_refuses_a_folder_as_output_before_reading(capture_file, tmp_pat
 
 def test_bake_refuses_a_map_for_a_vmd(tmp_path, capsys):
     path = tmp_path / "d.vmd"
-    vmd.write_vmd(vmd.VmdMotion.from_bone_tracks([vmd.BoneTrack.linear("頭", np.array([0, 30]),
+    vmd_file.write_vmd(vmd.VmdMotion.from_bone_tracks([vmd.BoneTrack.linear("頭", np.array([0, 30]),
                                                                        rotations=quat.identity((2,)))]), path)
     assert cli.main(["bake", str(path), "-o", str(tmp_path / "o.npz"), "--map", "m.toml"]) == 2
     assert "--map is for BVH captures" in capsys.readouterr().err

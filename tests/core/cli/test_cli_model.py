@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from machinedancing.core.motion import vmd
+from machinedancing.core.motion import vmd_file
 from machinedancing.core.model.generation import FORMAT_VERSION
 
 import choreography
@@ -67,7 +67,7 @@ def test_generate_writes_a_vmd_and_npz(files, tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert "[" in proc.stderr and "100%" in proc.stderr        # the progress bar
     assert "every frame" in proc.stdout
-    motion = vmd.read_vmd(out)
+    motion = vmd_file.read_vmd(out)
     assert len(motion.bone_tracks()) == 20
     umask = os.umask(0)
     os.umask(umask)
@@ -98,7 +98,7 @@ def test_generate_reduces_keys_by_default_within_the_tolerances(files, tmp_path)
         assert "per bone per second" in proc.stdout
         with np.load(npz, allow_pickle=False) as z:
             pose = z["pose"].astype(float)
-        outputs[label] = (out, vmd.read_vmd(out))
+        outputs[label] = (out, vmd_file.read_vmd(out))
     T = pose.shape[0]
     sizes = {label: out.stat().st_size for label, (out, _) in outputs.items()}
     assert sizes["default"] < 0.25 * sizes["dense"] and sizes["loose"] < sizes["default"]
@@ -216,7 +216,7 @@ def test_the_bundled_model_is_used_without_m(files, tmp_path):
     out = tmp_path / "bundled.vmd"
     proc = run("generate", d / "song.wav", "-o", out, "-q")
     assert proc.returncode == 0, proc.stderr
-    assert len(vmd.read_vmd(out).bone_tracks()) == 20
+    assert len(vmd_file.read_vmd(out).bone_tracks()) == 20
 
 
 class _Terminal:

@@ -205,7 +205,7 @@ def test_matplotlib_is_not_imported_by_the_core():
 
 def _wave_vmd(path, last_frame, *, extra_key=None):
     """A VMD whose centre and upper body swing until ``last_frame`` (and one key at ``extra_key``)."""
-    from machinedancing.core.motion import vmd
+    from machinedancing.core.motion import vmd, vmd_file
 
     frames = np.arange(0, last_frame + 1, 6)
     spin = quat.from_axis_angle(np.array([0.0, 1.0, 0.0]), 0.6 * np.sin(frames / 7.0))
@@ -213,7 +213,7 @@ def _wave_vmd(path, last_frame, *, extra_key=None):
               vmd.BoneTrack.linear("センター", frames, np.c_[np.sin(frames / 11.0), np.zeros((frames.size, 2))])]
     if extra_key is not None:
         tracks.append(vmd.BoneTrack.linear("頭", [0, extra_key]))
-    vmd.write_vmd(vmd.VmdMotion.from_bone_tracks(tracks), path)
+    vmd_file.write_vmd(vmd.VmdMotion.from_bone_tracks(tracks), path)
 
 
 def test_load_dances_takes_the_training_windows(tmp_path):

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from machinedancing.core.motion import bake, curves, ik, quat, vmd
+from machinedancing.core.motion import bake, curves, ik, quat, vmd, vmd_file
 from machinedancing.core.cli import dispatch as cli
 from machinedancing.core.errors import UserInputError, VmdFormatError
 from machinedancing.core.motion.skeleton import POSE_ROTATION_BONES, STANDARD, Skeleton, pose_rotation_slice
@@ -332,8 +332,8 @@ def test_a_bake_longer_than_the_cap_is_refused_before_allocating(tmp_path, last_
     import tracemalloc
 
     src = tmp_path / "stray.vmd"
-    vmd.write_vmd(make_motion({"頭": ([0, last_frame], None, None)}), src)
-    motion = vmd.read_vmd(src)
+    vmd_file.write_vmd(make_motion({"頭": ([0, last_frame], None, None)}), src)
+    motion = vmd_file.read_vmd(src)
     tracemalloc.start()
     try:
         with pytest.raises(UserInputError) as info:
@@ -414,7 +414,7 @@ def test_non_finite_or_absurd_keys_are_refused_naming_bone_frame_and_byte(bone, 
     failed with a traceback in the clustering)."""
     loc = None if location is None else np.array([[0.0, 0.0, 0.0], [0.0, 1.0, 0.0], location])
     rot = None if rotation is None else np.array([[0, 0, 0, 1.0], [0, 0, 0, 1.0], rotation])
-    motion = vmd.parse_vmd(vmd.serialize_vmd(make_motion({"左腕": ([0, 9], None, None),
+    motion = vmd_file.parse_vmd(vmd_file.serialize_vmd(make_motion({"左腕": ([0, 9], None, None),
                                                            bone: ([0, 5, 10], loc, rot)})),
                            path="damaged.vmd")
     with pytest.raises(VmdFormatError) as info:
@@ -447,7 +447,7 @@ def test_save_baked_writes_plain_arrays(tmp_path):
 
 def test_bake_command_writes_the_npz(tmp_path, capsys):
     src = tmp_path / "in.vmd"
-    vmd.write_vmd(make_motion({"センター": ([0, 60], np.array([[0, 0, 0], [0, -1, 0.0]]), None)}), src)
+    vmd_file.write_vmd(make_motion({"センター": ([0, 60], np.array([[0, 0, 0], [0, -1, 0.0]]), None)}), src)
     out = tmp_path / "out.npz"
     assert cli.main(["bake", str(src), "-o", str(out), "--fps", "15"]) == 0
     assert "31 poses" in capsys.readouterr().out
@@ -459,7 +459,7 @@ def test_bake_command_writes_the_npz(tmp_path, capsys):
 @pytest.mark.parametrize("case", ["truncated", "not a vmd", "bad fps", "directory out"])
 def test_bake_command_reports_bad_input_in_one_line(tmp_path, capsys, case):
     src = tmp_path / "in.vmd"
-    vmd.write_vmd(make_motion({"センター": ([0, 60], None, None)}), src)
+    vmd_file.write_vmd(make_motion({"センター": ([0, 60], None, None)}), src)
     out = tmp_path / "out.npz"
     args = ["bake", str(src), "-o", str(out)]
     if case == "truncated":
@@ -495,13 +495,13 @@ REACH_MARGIN = 0.05
 def shared_bakes(shared_mmd):
     out = {}
     for name in DANCES:
-        motion = vmd.read_vmd(shared_mmd / name)
+        motion = vmd_file.read_vmd(shared_mmd / name)
         out[name] = (motion, bake.bake_motion(motion))
     return out
 
 
 def test_shared_dances_batched_bake_equals_one_chain_and_one_bone_at_a_time(shared_mmd, monkeypatch):
-    motion = vmd.read_vmd(shared_mmd / "wavefile_v2.vmd")
+    motion = vmd_file.read_vmd(shared_mmd / "wavefile_v2.vmd")
     frames = np.arange(0.0, 1200.0)
     batched = bake.bake_motion(motion, frames=frames)
     single = _bake_one_at_a_time(monkeypatch, motion, frames)

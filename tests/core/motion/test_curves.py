@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from machinedancing.core.motion import curves, quat, vmd
+from machinedancing.core.motion import curves, quat, vmd, vmd_file
 
 LINEAR = (20, 20, 107, 107)
 
@@ -214,7 +214,7 @@ def test_sampling_equals_a_scalar_reference_at_fractional_frames():
 
 
 def test_real_dance_samples_its_own_keys(shared_mmd):
-    tracks = vmd.read_vmd(shared_mmd / "wavefile_v2.vmd").bone_tracks()
+    tracks = vmd_file.read_vmd(shared_mmd / "wavefile_v2.vmd").bone_tracks()
     names = [n for n in ("センター", "上半身", "左足ＩＫ", "右腕") if n in tracks]
     assert len(names) == 4
     for name in names:

@@ -4,7 +4,7 @@ keys prefer beats, and a reduced VMD plays back the dense dance through the proj
 import numpy as np
 import pytest
 
-from machinedancing.core.motion import bake, curves, dance_keys, keyreduce, quat, vmd
+from machinedancing.core.motion import bake, curves, dance_keys, keyreduce, quat, vmd, vmd_file
 from machinedancing.core.music import beats
 from machinedancing.core.motion.keyfit import bezier_y
 from machinedancing.core.motion.keyreduce import Tolerance, TrackSamples
@@ -66,9 +66,9 @@ def _known_motion(tmp_path, seed=0, T=241):
     centre = vmd.BoneTrack.linear("センター", frames, locations=loc)
     centre.interpolation = np.stack([_mmd_curves(rng, K) for _ in range(4)], axis=1)
     path = tmp_path / "known.vmd"
-    vmd.write_vmd(vmd.VmdMotion.from_bone_tracks([centre, arm], ik_enabled={"左足ＩＫ": False, "右足ＩＫ": False}),
+    vmd_file.write_vmd(vmd.VmdMotion.from_bone_tracks([centre, arm], ik_enabled={"左足ＩＫ": False, "右足ＩＫ": False}),
                   path)
-    motion = vmd.read_vmd(path)
+    motion = vmd_file.read_vmd(path)
     pose = np.asarray(bake.bake_motion(motion, frames=np.arange(T, dtype=float)).pose, dtype=float)
     return pose, frames, motion.bone_tracks()
 
@@ -166,8 +166,8 @@ def test_reduced_vmd_written_and_read_back_plays_the_dense_dance(tmp_path):
     tracks = dance_keys.reduced_bone_tracks(reduced, pose)
     path = tmp_path / "reduced.vmd"
     ik_off = {c.ik_bone: False for c in STANDARD.ik_chains}
-    vmd.write_vmd(vmd.VmdMotion.from_bone_tracks(tracks, ik_enabled=ik_off), path)
-    motion = vmd.read_vmd(path)
+    vmd_file.write_vmd(vmd.VmdMotion.from_bone_tracks(tracks, ik_enabled=ik_off), path)
+    motion = vmd_file.read_vmd(path)
     baked = np.asarray(bake.bake_motion(motion, frames=np.arange(T, dtype=float)).pose, dtype=float)
     assert np.linalg.norm(baked[:, :3] - pose[:, :3], axis=-1).max() <= 0.02 + 1e-5      # float32 keys
     for k in range(19):
@@ -267,7 +267,7 @@ def test_bad_tolerances_are_refused(bad):
 def test_hand_made_dance_baked_and_reduced(shared_mmd):
     """A real dance baked at 30 fps and reduced: within tolerance, and about as many keys per bone
     as its author set (the file's upper body keys are exact; the legs come from IK)."""
-    motion = vmd.read_vmd(shared_mmd / "galaxias_miku_v2.vmd")
+    motion = vmd_file.read_vmd(shared_mmd / "galaxias_miku_v2.vmd")
     pose = np.asarray(bake.bake_motion(motion, frames=np.arange(0, 1200, dtype=float)).pose, dtype=float)
     tracks = dance_keys.pose_tracks(pose)
     reduced = keyreduce.reduce_tracks(tracks, fps=30.0)

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from machinedancing.core.motion import vmd
+from machinedancing.core.motion import vmd, vmd_file
 from machinedancing.core.errors import VmdFormatError
 from vmd_builders import (LINEAR, UNDECODABLE_NAME, build_vmd, bone_record, count_offsets, every_section_spec,
                           every_section_vmd, mmd_block, name_field)
@@ -26,18 +26,18 @@ def test_every_shared_vmd_round_trips_byte_identically(shared_mmd):
     assert len(files) >= 4, files
     for path in files:
         data = path.read_bytes()
-        motion = vmd.read_vmd(path)
+        motion = vmd_file.read_vmd(path)
         assert motion.bones.shape[0] > 1000, path.name
-        assert vmd.serialize_vmd(motion) == data, path.name
+        assert vmd_file.serialize_vmd(motion) == data, path.name
 
 
 def test_shared_vmd_copied_through_tracks_keeps_every_key(shared_mmd, tmp_path):
     """bone_tracks -> from_bone_tracks -> write -> read gives back the same keys and curves."""
-    motion = vmd.read_vmd(shared_mmd / "wavefile_v2.vmd")
+    motion = vmd_file.read_vmd(shared_mmd / "wavefile_v2.vmd")
     tracks = motion.bone_tracks()
     out = tmp_path / "rebuilt.vmd"
-    vmd.write_vmd(vmd.VmdMotion.from_bone_tracks(tracks, model_name=motion.model_name), out)
-    again = vmd.read_vmd(out).bone_tracks()
+    vmd_file.write_vmd(vmd.VmdMotion.from_bone_tracks(tracks, model_name=motion.model_name), out)
+    again = vmd_file.read_vmd(out).bone_tracks()
     assert list(again) == list(tracks)
     for name, t in tracks.items():
         np.testing.assert_array_equal(again[name].frames, t.frames)
@@ -50,10 +50,10 @@ def test_shared_vmd_copied_through_tracks_keeps_every_key(shared_mmd, tmp_path):
 @pytest.mark.parametrize("seed", [0, 1])
 def test_built_vmd_with_every_section_round_trips(version, seed):
     data = every_section_vmd(seed, version=version)
-    motion = vmd.parse_vmd(data)
+    motion = vmd_file.parse_vmd(data)
     assert motion.version == version
     assert all(n > 0 for n in motion.counts().values())
-    assert vmd.serialize_vmd(motion) == data
+    assert vmd_file.serialize_vmd(motion) == data
 
 
 @pytest.mark.parametrize("sections", [1, 2, 3, 4, 5, 6])
@@ -62,47 +62,47 @@ def test_file_ending_after_any_section_is_valid_and_written_back_the_same(sectio
     for kind in ("bones", "morphs", "cameras", "lights", "shadows", "properties")[sections:]:
         spec[kind] = []
     data = build_vmd(**spec, sections=sections)
-    motion = vmd.parse_vmd(data)
+    motion = vmd_file.parse_vmd(data)
     assert motion.section_count == sections
-    assert vmd.serialize_vmd(motion) == data
+    assert vmd_file.serialize_vmd(motion) == data
 
 
 def test_trailing_bytes_and_signature_padding_are_kept():
     data = every_section_vmd(2, trailing=b"\x01\x02 extra tool data")
-    motion = vmd.parse_vmd(data)
+    motion = vmd_file.parse_vmd(data)
     assert motion.trailing == b"\x01\x02 extra tool data"
-    assert vmd.serialize_vmd(motion) == data
+    assert vmd_file.serialize_vmd(motion) == data
     odd = build_vmd(bones=[dict(name="センター", frame=0)], signature_padding=b"\xaa")
-    assert vmd.serialize_vmd(vmd.parse_vmd(odd)) == odd
+    assert vmd_file.serialize_vmd(vmd_file.parse_vmd(odd)) == odd
 
 
 def test_empty_sections_round_trip():
     data = build_vmd()
-    motion = vmd.parse_vmd(data)
+    motion = vmd_file.parse_vmd(data)
     assert motion.counts() == {s: 0 for s in vmd.SECTIONS}
     assert motion.bone_tracks() == {} and motion.frame_range() is None
-    assert vmd.serialize_vmd(motion) == data
+    assert vmd_file.serialize_vmd(motion) == data
 
 
 def test_adding_keys_to_an_early_ending_file_writes_the_sections_up_to_them():
-    motion = vmd.parse_vmd(build_vmd(bones=[dict(name="センター", frame=0)], sections=1))
+    motion = vmd_file.parse_vmd(build_vmd(bones=[dict(name="センター", frame=0)], sections=1))
     motion.lights = np.zeros(2, dtype=vmd.LIGHT_DTYPE)
-    again = vmd.parse_vmd(vmd.serialize_vmd(motion))
+    again = vmd_file.parse_vmd(vmd_file.serialize_vmd(motion))
     assert again.section_count == 4 and again.lights.shape[0] == 2 and again.bones.shape[0] == 1
 
 
 # ---------------------------------------------------------------------------- decoded content
 
 def test_header_fields_decode():
-    m2 = vmd.parse_vmd(every_section_vmd(0, version=2))
-    m1 = vmd.parse_vmd(every_section_vmd(0, version=1))
+    m2 = vmd_file.parse_vmd(every_section_vmd(0, version=2))
+    m1 = vmd_file.parse_vmd(every_section_vmd(0, version=1))
     assert (m2.version, m2.model_name, len(m2.model_name_raw)) == (2, "初音ミクVer2", 20)
     assert (m1.version, m1.model_name, len(m1.model_name_raw)) == (1, "ミク", 10)
 
 
 def test_bone_tracks_group_sort_and_take_the_later_duplicate():
     spec = every_section_spec(0)
-    tracks = vmd.parse_vmd(build_vmd(**spec)).bone_tracks()
+    tracks = vmd_file.parse_vmd(build_vmd(**spec)).bone_tracks()
     # first-appearance order; 0xFD- and NUL-padded センター are one bone
     assert list(tracks)[:4] == ["センター", "左足ＩＫ", "右ひじ", "上半身2"]
     centre = [r for r in spec["bones"] if r["name"] == "センター"]
@@ -136,18 +136,18 @@ def test_names_cut_inside_a_multibyte_character_or_padded_decode():
 
 def test_undecodable_name_round_trips_from_its_raw_bytes():
     data = build_vmd(bones=[dict(name=UNDECODABLE_NAME, frame=f) for f in (0, 5)])
-    tracks = vmd.parse_vmd(data).bone_tracks()
+    tracks = vmd_file.parse_vmd(data).bone_tracks()
     (track,) = tracks.values()
     with pytest.raises(UnicodeEncodeError):
         track.name.encode("cp932")
-    rebuilt = vmd.parse_vmd(vmd.serialize_vmd(vmd.VmdMotion.from_bone_tracks(tracks)))
+    rebuilt = vmd_file.parse_vmd(vmd_file.serialize_vmd(vmd.VmdMotion.from_bone_tracks(tracks)))
     assert rebuilt.bones["name"].tolist() == [name_field(UNDECODABLE_NAME, 15).rstrip(b"\0")] * 2
     assert list(rebuilt.bone_tracks()) == [track.name]
 
 
 def test_morph_camera_light_shadow_and_property_sections_decode():
     spec = every_section_spec(1)
-    motion = vmd.parse_vmd(build_vmd(**spec))
+    motion = vmd_file.parse_vmd(build_vmd(**spec))
     morphs = motion.morph_tracks()
     assert list(morphs) == ["まばたき", "あ", "にやり２", "ウィンク右ウィ"]
     blink = sorted((r for r in spec["morphs"] if r["name"] == "まばたき"), key=lambda r: r["frame"])
@@ -175,13 +175,13 @@ def test_morph_camera_light_shadow_and_property_sections_decode():
 
 
 def test_ik_enabled_is_a_step_function_over_property_frames():
-    motion = vmd.parse_vmd(every_section_vmd(0))
+    motion = vmd_file.parse_vmd(every_section_vmd(0))
     frames = np.array([0, 29.9, 30, 45.5, 89, 90, 1000])
     np.testing.assert_array_equal(motion.ik_enabled("左足ＩＫ", frames), [1, 1, 0, 0, 0, 1, 1])
     np.testing.assert_array_equal(motion.ik_enabled("右足ＩＫ", frames), [1] * 7)
     np.testing.assert_array_equal(motion.ik_enabled("左つま先ＩＫ", frames), [1] * 7)   # held after frame 0
     np.testing.assert_array_equal(motion.ik_enabled("never mentioned", frames), [1] * 7)
-    late = vmd.parse_vmd(build_vmd(properties=[
+    late = vmd_file.parse_vmd(build_vmd(properties=[
         dict(frame=50, show=1, ik=[("左足ＩＫ", 0)]), dict(frame=80, show=1, ik=[("左足ＩＫ", 1)]),
         dict(frame=80, show=1, ik=[("左足ＩＫ", 0)])]))          # same frame twice: the later wins
     np.testing.assert_array_equal(late.ik_enabled("左足ＩＫ", [0, 50, 79, 80, 200]), [0, 0, 0, 0, 0])
@@ -189,7 +189,7 @@ def test_ik_enabled_is_a_step_function_over_property_frames():
 
 def test_counts_frame_range_and_key_counts():
     spec = every_section_spec(0)
-    motion = vmd.parse_vmd(build_vmd(**spec))
+    motion = vmd_file.parse_vmd(build_vmd(**spec))
     assert motion.counts()["bone keys"] == len(spec["bones"])
     assert motion.bone_key_counts()["首"] == 3                   # records, duplicates included
     assert motion.bone_key_counts()["センター"] == len([r for r in spec["bones"] if r["name"] == "センター"])
@@ -223,14 +223,14 @@ def test_from_bone_tracks_writes_a_valid_vmd_with_a_property_frame():
     morph = vmd.MorphTrack("あ", np.array([0, 3]), np.array([0.0, 1.0]))
     motion = vmd.VmdMotion.from_bone_tracks([t1, t2], model_name="初音ミク",
                                             ik_enabled={"左足ＩＫ": False, "右足ＩＫ": True}, morph_tracks=[morph])
-    data = vmd.serialize_vmd(motion)
+    data = vmd_file.serialize_vmd(motion)
     assert data[:30] == b"Vocaloid Motion Data 0002" + b"\0" * 5
     assert data[30:50] == name_field("初音ミク", 20)
     assert data[50:54] == struct.pack("<I", 5)
     c = [tuple(int(v) for v in row) for row in curves[1]]
     assert data[54 + 111:54 + 222] == bone_record(
         "センター", 10, tuple(np.float32(t1.locations[1])), (0.0, 0.0, 0.0, 1.0), mmd_block(c))
-    back = vmd.parse_vmd(data)
+    back = vmd_file.parse_vmd(data)
     assert back.section_count == 6
     tracks = back.bone_tracks()
     assert list(tracks) == ["センター", "左足"]
@@ -245,7 +245,7 @@ def test_from_bone_tracks_writes_a_valid_vmd_with_a_property_frame():
 
 def test_from_bone_tracks_cuts_long_names_and_rejects_unencodable_ones():
     long = vmd.BoneTrack.linear("とても長いボーンの名前です", [0])
-    data = vmd.serialize_vmd(vmd.VmdMotion.from_bone_tracks({"x": long}))
+    data = vmd_file.serialize_vmd(vmd.VmdMotion.from_bone_tracks({"x": long}))
     assert data[54:69] == "とても長いボーンの名前です".encode("cp932")[:15]
     with pytest.raises(VmdFormatError, match="cp932"):
         vmd.VmdMotion.from_bone_tracks([vmd.BoneTrack.linear("bone😀", [0])])
@@ -255,12 +255,12 @@ def test_from_bone_tracks_cuts_long_names_and_rejects_unencodable_ones():
 
 def test_write_vmd_is_atomic_and_leaves_nothing_on_failure(tmp_path):
     out = tmp_path / "m.vmd"
-    motion = vmd.parse_vmd(every_section_vmd(0))
-    vmd.write_vmd(motion, out)
+    motion = vmd_file.parse_vmd(every_section_vmd(0))
+    vmd_file.write_vmd(motion, out)
     assert out.read_bytes() == every_section_vmd(0)
     motion.properties[0].ik_names_raw[0] = b"short"          # invalid: serialising fails
     with pytest.raises(ValueError):
-        vmd.write_vmd(motion, tmp_path / "bad.vmd")
+        vmd_file.write_vmd(motion, tmp_path / "bad.vmd")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["m.vmd"]
 
 
@@ -290,7 +290,7 @@ def _bad_inputs():
 def test_bad_input_raises_vmd_format_error_naming_section_and_offset(case):
     data, section, offset = _bad_inputs()[case]
     with pytest.raises(VmdFormatError) as info:
-        vmd.parse_vmd(data, path="some/file.vmd")
+        vmd_file.parse_vmd(data, path="some/file.vmd")
     err = info.value
     assert (err.section, err.offset) == (section, offset)
     text = str(err)
@@ -303,7 +303,7 @@ def test_a_huge_claimed_count_allocates_nothing_proportional():
     tracemalloc.start()
     try:
         with pytest.raises(VmdFormatError):
-            vmd.parse_vmd(bad)
+            vmd_file.parse_vmd(bad)
         _, peak = tracemalloc.get_traced_memory()
     finally:
         tracemalloc.stop()
@@ -313,7 +313,7 @@ def test_a_huge_claimed_count_allocates_nothing_proportional():
     tracemalloc.start()
     try:
         with pytest.raises(VmdFormatError):
-            vmd.parse_vmd(bad)
+            vmd_file.parse_vmd(bad)
         _, peak = tracemalloc.get_traced_memory()
     finally:
         tracemalloc.stop()
@@ -322,9 +322,9 @@ def test_a_huge_claimed_count_allocates_nothing_proportional():
 
 def test_unknown_bone_names_are_kept(tmp_path):
     data = build_vmd(bones=[dict(name="謎のボーン", frame=0), dict(name="センター", frame=0)])
-    motion = vmd.parse_vmd(data)
+    motion = vmd_file.parse_vmd(data)
     assert list(motion.bone_tracks()) == ["謎のボーン", "センター"]
-    assert vmd.serialize_vmd(motion) == data
+    assert vmd_file.serialize_vmd(motion) == data
 
 
 # ---------------------------------------------------------------------------- CLI

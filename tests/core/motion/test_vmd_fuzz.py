@@ -7,7 +7,7 @@ import time
 import numpy as np
 import pytest
 
-from machinedancing.core.motion import curves, vmd
+from machinedancing.core.motion import curves, vmd, vmd_file
 from machinedancing.core.cli.motion import vmd_summary
 from machinedancing.core.errors import VmdFormatError
 from vmd_builders import build_vmd, count_offsets, every_section_spec
@@ -97,14 +97,14 @@ class Mutator:
 def _check_case(data: bytes, exercise: bool) -> str:
     t0 = time.perf_counter()
     try:
-        motion = vmd.parse_vmd(data, path="fuzz.vmd")
+        motion = vmd_file.parse_vmd(data, path="fuzz.vmd")
     except VmdFormatError as exc:
         text = str(exc)
         assert "\n" not in text and text.startswith("fuzz.vmd, section ")
         assert exc.section in ERROR_SECTIONS and exc.offset is not None and 0 <= exc.offset <= len(data)
         outcome = "error"
     else:
-        assert vmd.serialize_vmd(motion) == data
+        assert vmd_file.serialize_vmd(motion) == data
         if exercise:
             tracks = motion.bone_tracks()
             motion.morph_tracks()
@@ -132,8 +132,8 @@ def test_mutated_built_vmds_read_or_raise_the_clean_error(version, seed, n_cases
 
 def test_mutated_real_vmd_reads_or_raises_the_clean_error(shared_mmd):
     data = (shared_mmd / "magic_of_xyz.vmd").read_bytes()
-    motion = vmd.parse_vmd(data)
-    assert vmd.serialize_vmd(motion) == data
+    motion = vmd_file.parse_vmd(data)
+    assert vmd_file.serialize_vmd(motion) == data
     # a spec-free mutator over the real bytes: truncations, flips, count rewrites at the real offsets
     rng = np.random.default_rng(7)
     c = motion.counts()

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from machinedancing.core.music import audio, beats, motion_beats as mb
-from machinedancing.core.motion import vmd
+from machinedancing.core.motion import vmd, vmd_file
 
 MANIFEST = Path(__file__).resolve().parents[3] / "training" / "manifest.toml"
 EASE = np.array([64, 0, 64, 127], dtype=np.uint8)  # slow in, slow out: stillness on the keys
@@ -107,7 +107,7 @@ def shifted_alignments(ev, bpm, downbeat, shifts):
 @pytest.mark.parametrize("name", ["galaxias", "magic_of_xyz", "suki_yuki_maji_magic", "SpringShowerL"])
 def test_recorded_grids_of_unpaired_dances_beat_shifted_grids(shared_mmd, name):
     dance = manifest_dances()[name]
-    ev = mb.motion_evidence(vmd.read_vmd(shared_mmd / dance["vmd"]))
+    ev = mb.motion_evidence(vmd_file.read_vmd(shared_mmd / dance["vmd"]))
     bpm, downbeat = dance["bpm"], dance["downbeat_frame"]
     shifts = np.array([0.0, -0.5, -0.375, -0.25, -0.125, 0.125, 0.25, 0.375])
     a = shifted_alignments(ev, bpm, downbeat, shifts)
@@ -157,7 +157,7 @@ def test_bar_cue_finds_wavefiles_bar_lines(shared_mmd):
     """On WAVEFILE the song fixes the bar lines; the motion's bar cue agrees with them."""
     dance = manifest_dances()["wavefile"]
     grid = beats.read_beats_file(MANIFEST.parent / dance["beats_file"])
-    ev = mb.motion_evidence(vmd.read_vmd(shared_mmd / dance["vmd"]))
+    ev = mb.motion_evidence(vmd_file.read_vmd(shared_mmd / dance["vmd"]))
     frames = dance["audio_offset_frames"] + 30.0 * grid.times
     scores = mb.bar_phase_scores(ev, frames)
     first_bar = int(np.flatnonzero(grid.is_bar_start())[0])
@@ -168,7 +168,7 @@ def test_bar_cue_finds_wavefiles_bar_lines(shared_mmd):
 def test_suki_tempo_from_repeated_choreography(shared_mmd):
     """The dance repeats stretches of choreography at lags that are whole bars at 167 BPM."""
     dance = manifest_dances()["suki_yuki_maji_magic"]
-    motion = vmd.read_vmd(shared_mmd / dance["vmd"])
+    motion = vmd_file.read_vmd(shared_mmd / dance["vmd"])
     frames = np.arange(0, mb.bone_frame_range(motion)[1] + 1, dtype=float)
     pos, _ = mb.motion_joint_positions(motion, frames)
     root = pos[:, :1].copy()
@@ -194,7 +194,7 @@ def test_wavefile_offset_and_beats_file(shared_mmd):
     offset = dance["audio_offset_frames"]
     grid = beats.read_beats_file(MANIFEST.parent / dance["beats_file"])
     assert 134.5 < grid.tempo_bpm() < 136.0 and grid.num_bars >= 40
-    ev = mb.motion_evidence(vmd.read_vmd(shared_mmd / dance["vmd"]))
+    ev = mb.motion_evidence(vmd_file.read_vmd(shared_mmd / dance["vmd"]))
     # the recorded offset is the scan's best within a beat of it (the beat phase of the pairing) ...
     offsets = np.arange(offset - 6.5, offset + 6.5, 0.25)
     scan = mb.audio_offset_scan(ev, grid.times, offsets)

@@ -157,7 +157,7 @@ def run_generate(args) -> int:
         if args.npz:
             write_dance_npz(dance, args.npz)
         bar(1.0, "done")
-    from ..motion.vmd import read_vmd
+    from ..motion.vmd_file import read_vmd
 
     keys = read_vmd(args.output).bones.shape[0]
     print(f"{args.output}: {dance.pose.shape[0]} frames ({dance.duration:.1f} s at 30 fps), "

@@ -58,7 +58,7 @@ def read_checked_vmd(path):
     layout = scan_vmd(data, path)
     from pathlib import Path
 
-    from ..motion.vmd import parse_vmd
+    from ..motion.vmd_file import parse_vmd
 
     motion = parse_vmd(data, path, layout=layout)
     motion.path = Path(path)
@@ -121,7 +121,7 @@ def run_vmd_info(args) -> int:
 
 def run_vmd_copy(args) -> int:
     motion = read_checked_vmd(args.input)
-    from ..motion.vmd import write_vmd
+    from ..motion.vmd_file import write_vmd
 
     write_vmd(motion, args.output)
     counts = motion.counts()

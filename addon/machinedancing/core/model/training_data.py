@@ -36,7 +36,7 @@ def _read_dance_motion(spec):
 
         capture = load_capture(spec.bvh, spec.joint_map)
         return capture, capture.motion.duration * VMD_FPS
-    from ..motion.vmd import read_vmd
+    from ..motion.vmd_file import read_vmd
 
     motion = read_vmd(spec.vmd)
     return motion, float(_last_bone_frame(motion))
