@@ -5,7 +5,7 @@ and singleton clusters, picks K by BIC."""
 import numpy as np
 import pytest
 
-from machinedancing.core.model import gp, gp_posterior, vocabulary
+from machinedancing.core.model import gp, gp_posterior, vocabulary, vocabulary_em
 
 S = 48
 GRID = -0.5 + (np.arange(S) + 0.5) / 32.0      # windows.GRID_T
@@ -79,7 +79,7 @@ def test_hard_em_separates_what_kmeans_cannot():
     m1, m2 = _motif(rng, d), _motif(rng, d)
     spec = [(m1, 0.02, 40), (m1, 0.05, 30), (m2, 0.035, 25), (np.zeros_like(m1), 0.035, 20)]
     y, truth, _ = _windows(rng, spec)
-    init = vocabulary._initial_labels(y, 4, 0)
+    init = vocabulary_em._initial_labels(y, 4, 0)
     vocab = vocabulary.fit_vocabulary(y, GRID, 4, seed=0)
     assert ari(truth, init) < 0.8
     assert ari(truth, vocab.labels) >= 0.9
@@ -165,12 +165,12 @@ def test_empty_cluster_is_reseeded_from_the_worst_explained_half():
     labels = np.array([0, 0, 0, 0, 0, 0, 2, 2, 2])
     scores = np.zeros((9, 3))
     scores[np.arange(9), labels] = [-1, -2, -9, -3, -8, -7, -1, -1, -1]   # own scores
-    new, k, reseeds, _ = vocabulary._fill_empty(labels.copy(), scores, 3, np.zeros(3, int), None)
+    new, k, reseeds, _ = vocabulary_em._fill_empty(labels.copy(), scores, 3, np.zeros(3, int), None)
     assert k == 3 and reseeds.tolist() == [0, 1, 0]
     assert sorted(np.flatnonzero(new == 1).tolist()) == [2, 4, 5]          # the worse half of cluster 0
     # after MAX_RESEEDS the empty cluster is dropped and labels renumbered
-    exhausted = np.array([0, vocabulary.MAX_RESEEDS, 0])
-    new, k, reseeds, _ = vocabulary._fill_empty(labels.copy(), scores, 3, exhausted, None)
+    exhausted = np.array([0, vocabulary_em.MAX_RESEEDS, 0])
+    new, k, reseeds, _ = vocabulary_em._fill_empty(labels.copy(), scores, 3, exhausted, None)
     assert k == 2 and sorted(set(new.tolist())) == [0, 1] and np.sum(new == 1) == 3
 
 
@@ -216,10 +216,10 @@ def test_reassignment_scores_a_window_leave_one_out_in_its_own_cluster():
     y, truth, _, _ = _separated(rng, 10, [15, 15])
     labels = truth.copy()
     labels[0] = 2
-    state = vocabulary._ClusterState(y, GRID, labels, 3)
+    state = vocabulary_em._ClusterState(y, GRID, labels, 3)
     posteriors = state.posteriors()
     grams = gp_posterior.window_grams(y)
-    honest = vocabulary._scores(y, grams, labels, posteriors)
+    honest = vocabulary_em._scores(y, grams, labels, posteriors)
     biased = np.stack([p.log_predictive(y) for p in posteriors], axis=1)
     assert np.argmax(biased[0]) == 2
     assert np.argmax(honest[0]) == truth[0]
