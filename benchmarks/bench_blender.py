@@ -127,14 +127,14 @@ def bench_vmd_import_export() -> dict[str, float]:
     Import = read + core bake (IK, folded bones) + retarget + keys (against mmd_tools in the same
     process: bench_import.py).  The core's share (read + bake) is given too.
     """
-    from machinedancing.blender import vmd_io
+    from machinedancing.blender import vmd_export, vmd_import
     from machinedancing.core.motion import bake, vmd_file
 
     path = _wavefile()
     if path is None:
         return {}
     _fresh_scene()
-    vmd_io.import_vmd(path)  # warm caches (imports, numba-free)
+    vmd_import.import_vmd(path)  # warm caches (imports, numba-free)
     best = {k: float("inf") for k in ("import", "import cpu", "core", "core cpu", "export", "export cpu")}
     keys = dense = 0
 
@@ -153,10 +153,10 @@ def bench_vmd_import_export() -> dict[str, float]:
     with tempfile.TemporaryDirectory() as tmp:
         for _ in range(3):
             _fresh_scene()
-            result = timed("import", lambda: vmd_io.import_vmd(path))
+            result = timed("import", lambda: vmd_import.import_vmd(path))
             keys, dense = result.sparse_keys, result.dense_keys
             timed("core", core_only)
-            timed("export", lambda: vmd_io.export_vmd(result.armature, Path(tmp) / "out.vmd"))
+            timed("export", lambda: vmd_export.export_vmd(result.armature, Path(tmp) / "out.vmd"))
     return {
         "wavefile_v2.vmd import onto a new standard armature, wall (s)": best["import"],
         "wavefile_v2.vmd import, CPU time (s)": best["import cpu"],

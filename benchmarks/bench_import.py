@@ -39,7 +39,7 @@ def _fresh(target: str, pmx: Path | None):
 
 
 def bench_vmd_import_vs_mmd_tools() -> dict[str, float]:
-    from machinedancing.blender import vmd_io
+    from machinedancing.blender import vmd_import
 
     paths = [shared_dance_path(n) for n in DANCES]
     if any(p is None for p in paths):
@@ -55,12 +55,12 @@ def bench_vmd_import_vs_mmd_tools() -> dict[str, float]:
         for path in paths:
             for target in targets:
                 ours, theirs, phases = float("inf"), float("inf"), {}
-                vmd_io.import_vmd(path, _fresh(target, pmx))          # warm caches
+                vmd_import.import_vmd(path, _fresh(target, pmx))          # warm caches
                 for _ in range(REPEAT):
                     obj = _fresh(target, pmx)
                     timings: dict = {}
                     t0 = time.perf_counter()
-                    vmd_io.import_vmd(path, obj, timings=timings)
+                    vmd_import.import_vmd(path, obj, timings=timings)
                     took = time.perf_counter() - t0
                     if took < ours:
                         ours, phases = took, timings

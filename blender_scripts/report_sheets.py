@@ -98,7 +98,7 @@ def main(argv):
     manifest = addon.module("core.manifest").read_manifest(args.manifest)
     beats_mod = addon.module("core.music.beats")
     preview_media = addon.module("blender.preview_media")
-    vmd_io = addon.module("blender.vmd_io")
+    vmd_import = addon.module("blender.vmd_import")
     cases = addon.module("core.evaluation.song_checks").song_cases(args.songs)
     if not cases:
         raise md_common.ScriptError(f"{args.songs}: no song with a NAME.beats.txt beside it")
@@ -115,7 +115,7 @@ def main(argv):
                 scene = md_common.new_scene()
                 md_common.call_operator("machinedancing.create_armature")
                 armature = scene.machinedancing.target
-                vmd_io.import_vmd(spec.vmd, armature)
+                vmd_import.import_vmd(spec.vmd, armature)
                 # VMD frame f plays on scene frame f + 1
                 real = render_beats(addon, scene, armature, beat_frames(real_grid, args.bars, 1.0), work / "real")
             sheet = args.output_dir / f"{case.name}.png"

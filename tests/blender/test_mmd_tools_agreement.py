@@ -13,7 +13,7 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
 from benchmarks import mmd_tools_peer  # noqa: E402
-from machinedancing.blender import vmd_io  # noqa: E402
+from machinedancing.blender import vmd_import
 
 
 @pytest.fixture(scope="module")
@@ -43,7 +43,7 @@ def test_import_agrees_with_mmd_tools_on_its_model(scene, shared_mmd, peer):
     a = _heads(theirs, names, frames)
     bpy.ops.wm.read_factory_settings(use_empty=True)
     ours = mmd_tools_peer.import_model(peer)
-    vmd_io.import_vmd(path, ours)
+    vmd_import.import_vmd(path, ours)
     b = _heads(ours, names, frames)
     d = np.linalg.norm(a - b, axis=-1)                   # metres
     # head and ankles (the IK goals): within 1 mm at every frame

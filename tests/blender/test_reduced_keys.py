@@ -7,7 +7,7 @@ import pytest
 import bpy
 
 from dances import synthetic_pose
-from machinedancing.blender import keyframes, vmd_io
+from machinedancing.blender import keyframes, vmd_export, vmd_import
 from machinedancing.blender.armature import create_standard_armature
 from machinedancing.blender.retarget import Retarget, RigRest, auto_map
 from machinedancing.core.motion import bake, vmd_file
@@ -76,7 +76,7 @@ def test_reduced_action_plays_the_dense_pose_within_tolerance_at_every_frame(sce
     got_rot, got_loc = _action_channels(obj, frames)
     want_rot, want_loc = _dense_channels(obj, pose)
     assert _angles(got_rot, want_rot).max() <= ROTATION_DEG + 1e-3
-    scale = 0.08 if rig == "standard" else vmd_io.Retarget(RigRest.from_object(obj), auto_map(
+    scale = 0.08 if rig == "standard" else vmd_export.Retarget(RigRest.from_object(obj), auto_map(
         obj.data.bones.keys())).scale
     assert np.linalg.norm(got_loc - want_loc, axis=-1).max() <= POSITION * scale + 1e-6
     counts = _key_counts(obj)
@@ -114,9 +114,9 @@ def test_moving_one_key_by_a_frame_changes_only_its_neighbourhood(scene):
 
 def _round_trip(obj, tmp_path):
     out = tmp_path / "reduced.vmd"
-    info = vmd_io.export_vmd(obj, out)
+    info = vmd_export.export_vmd(obj, out)
     assert not info["reduced"]                       # a sparse action keeps its own keys
-    again = vmd_io.import_vmd(out, create_standard_armature(with_mannequin=False))
+    again = vmd_import.import_vmd(out, create_standard_armature(with_mannequin=False))
     return out, again
 
 
@@ -151,9 +151,9 @@ def test_export_of_an_action_keyed_every_frame_reduces_it(scene, tmp_path):
     pose = synthetic_pose(120, seed=5)
     keyframes.write_pose_keyframes(obj, pose, frame_start=1)
     out = tmp_path / "dense.vmd"
-    info = vmd_io.export_vmd(obj, out)
+    info = vmd_export.export_vmd(obj, out)
     assert info["reduced"] and info["keys"] < 0.3 * 20 * 120
-    kept = vmd_io.export_vmd(obj, tmp_path / "kept.vmd", reduce_keys=False)
+    kept = vmd_export.export_vmd(obj, tmp_path / "kept.vmd", reduce_keys=False)
     assert not kept["reduced"] and kept["keys"] == 20 * 120
 
 

@@ -5,7 +5,7 @@ import pytest
 
 import bpy
 
-from machinedancing.blender import keyframes, mmd_fcurves, vmd_io
+from machinedancing.blender import keyframes, mmd_fcurves, vmd_export, vmd_import
 from machinedancing.blender.armature import create_standard_armature, mmd_to_blender_positions
 from machinedancing.core.motion import bake, vmd_file
 from machinedancing.core.motion.skeleton import POSE_BONES, STANDARD
@@ -58,11 +58,11 @@ def test_import_onto_an_armature_with_other_rolls(scene, test_vmd):
 
 def test_wavefile_reproduces_core_fk(scene, shared_mmd):
     path = shared_mmd / "wavefile_v2.vmd"
-    result = vmd_io.import_vmd(path)
+    result = vmd_import.import_vmd(path)
     expected = _baked_joints(path)
     assert _worst_joint_error(result.armature, expected, range(0, expected.shape[0], 23)) < 1e-3
     rolled = standard_with_rolls()
-    vmd_io.import_vmd(path, rolled)
+    vmd_import.import_vmd(path, rolled)
     assert _worst_joint_error(rolled, expected, range(5, expected.shape[0], 97)) < 1e-3
 
 
@@ -87,7 +87,7 @@ def test_bezier_curves_become_free_handles(scene, tmp_path):
     head.interpolation = curves.copy()
     path = tmp_path / "neck.vmd"
     write_vmd(VmdMotion.from_bone_tracks([neck, head], ik_enabled={"左足ＩＫ": False, "右足ＩＫ": False}), path)
-    result = vmd_io.import_vmd(path)
+    result = vmd_import.import_vmd(path)
     obj = result.armature
     fcs = {(fc.data_path, fc.array_index): fc for fc in keyframes.action_fcurves(result.action, obj)}
     rq = [fcs[(keyframes.rotation_path("首"), i)] for i in range(4)]
@@ -136,13 +136,13 @@ def _basis_quaternions(obj, frames):
 
 
 def _round_trip(path, tmp_path, frames):
-    first = vmd_io.import_vmd(path, create_standard_armature(with_mannequin=False))
+    first = vmd_import.import_vmd(path, create_standard_armature(with_mannequin=False))
     out = tmp_path / "exported.vmd"
-    info = vmd_io.export_vmd(first.armature, out)
+    info = vmd_export.export_vmd(first.armature, out)
     motion = vmd_file.read_vmd(out)
     assert motion.ik_enabled("左足ＩＫ", [0.0])[0] == False   # FK keys: IK switched off  # noqa: E712
     assert set(motion.bone_names()) == set(POSE_BONES)
-    second = vmd_io.import_vmd(out, create_standard_armature(with_mannequin=False))
+    second = vmd_import.import_vmd(out, create_standard_armature(with_mannequin=False))
     a = _basis_quaternions(first.armature, frames)
     b = _basis_quaternions(second.armature, frames)
     # the pose is the normalised rotation (Blender normalises; bezier components need not be unit)
@@ -170,7 +170,7 @@ def test_export_of_a_keyed_pose_sequence_plays_back_the_pose_in_the_core(scene, 
     pose = synthetic_pose(60, seed=8)
     keyframes.write_pose_keyframes(obj, pose, frame_start=1)
     out = tmp_path / "dance.vmd"
-    vmd_io.export_vmd(obj, out, reduce_keys=False)     # keyed every frame, kept so: exact
+    vmd_export.export_vmd(obj, out, reduce_keys=False)     # keyed every frame, kept so: exact
     baked = bake.bake_motion(vmd_file.read_vmd(out), frames=np.arange(60.0))
     joints = STANDARD.joints_from_pose(pose)
     idx = [STANDARD.index(n) for n in BODY]
@@ -198,7 +198,7 @@ def test_vectorised_fcurve_evaluation_matches_blender(scene):
     action = keyframes.write_action(obj, "mixed", curves)
     probe = np.arange(frames[0] - 5, frames[-1] + 5, 0.5)
     for fc in keyframes.action_fcurves(action, obj):
-        ours = vmd_io.evaluate_fcurve(fc, probe)
+        ours = vmd_export.evaluate_fcurve(fc, probe)
         theirs = np.array([fc.evaluate(f) for f in probe])
         np.testing.assert_allclose(ours, theirs, atol=2e-5)
 
@@ -213,7 +213,7 @@ def test_export_from_a_tpose_mixamo_rig_gives_back_the_mmd_pose(scene, tmp_path)
     pose = synthetic_pose(45, seed=12)
     keyframes.write_pose_keyframes(rig, pose, frame_start=1)
     out = tmp_path / "from mixamo.vmd"
-    vmd_io.export_vmd(rig, out, reduce_keys=False)
+    vmd_export.export_vmd(rig, out, reduce_keys=False)
     baked = bake.bake_motion(vmd_file.read_vmd(out), frames=np.arange(45.0))
     got = np.asarray(baked.pose, dtype=float)
     np.testing.assert_allclose(got[:, :3], pose[:, :3], atol=1e-3)          # centre, MMD units

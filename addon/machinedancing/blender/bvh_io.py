@@ -18,7 +18,7 @@ import bpy
 
 from . import keyframes
 from .armature import create_standard_armature
-from .vmd_io import _remove_armature as remove_created_armature   # the VMD import's own clean-up
+from .vmd_import import _remove_armature as remove_created_armature  # the VMD import's own clean-up
 
 #: Scene frame of the capture's first frame.
 FRAME_START = 1

@@ -74,7 +74,7 @@ class MACHINEDANCING_OT_import_vmd(bpy.types.Operator, ImportHelper):
     filter_glob: StringProperty(default="*.vmd", options={"HIDDEN"})
 
     def execute(self, context):
-        from .vmd_io import import_vmd
+        from .vmd_import import import_vmd
 
         result = run_import(self, context, import_vmd)
         if result is None:
@@ -128,7 +128,7 @@ class MACHINEDANCING_OT_export_vmd(bpy.types.Operator, ExportHelper):
     def execute(self, context):
         try:
             from ..core.motion.keyreduce import Tolerance
-            from .vmd_io import export_vmd
+            from .vmd_export import export_vmd
 
             path = output_file(self.filepath, "VMD")
             obj = active_armature_or_none(context) or target_armature(context)

@@ -1,20 +1,5 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""VMD import onto any humanoid armature, and export of an armature's action as VMD.
-
-Import: the core bakes the motion (``bake.bake_motion`` at every VMD frame:
-全ての親/グルーブ/腰 and twist bones folded, leg IK solved by the core's
-MMD-style CCD into FK rotations), so the armature reproduces the core's FK
-joints at every frame with no IK constraint in Blender.  The baked pose goes
-through :class:`.retarget.Retarget` (bone-local conversion through each bone's
-rest; any rig).  VMD frame f is Blender frame f + 1.
-
-Keys stay sparse where the file's own keys reproduce the bake
-(:func:`.mmd_fcurves.track_fcurves`): a bone's keys sit on its VMD keys and each
-VMD bezier becomes free F-curve handles as mmd_tools makes them, the rotation
-handles refitted to Blender's component-wise interpolation, long turns halved,
-and motion that is not the bone's own track (folded or IK-driven) keyed every
-frame where it differs, all within :data:`.mmd_fcurves.ROTATION_TOLERANCE_DEG` /
-:data:`.mmd_fcurves.LOCATION_TOLERANCE` of the bake.
+"""Export of an armature's action as VMD.
 
 Export reads the action's F-curves at every frame (vectorised for constant,
 linear and bezier segments), converts the rig's pose back into MMD's 79-d pose
@@ -25,11 +10,10 @@ bone's F-curves have keys, handles become VMD curve bytes (the inverse of the
 import's refit for rotations), and any segment MMD would not play back within
 :data:`EXPORT_ROTATION_TOLERANCE_DEG` / :data:`EXPORT_LOCATION_TOLERANCE` gets a
 key per frame.  Blender frame F is VMD frame F - 1.
+
+Import: :mod:`.vmd_import`.
 """
 from __future__ import annotations
-
-from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
@@ -37,14 +21,15 @@ import bpy
 
 from ..core.motion import quat
 from ..core.motion.curves import bezier_parameter
-from ..core.errors import UserInputError, VmdFormatError
+from ..core.errors import UserInputError
 from ..core.motion.keyfit import bezier_y, fit_y_controls, segment_samples, slerp_parameter
 from ..core.motion.skeleton import POSE_POSITION_BONE, POSE_ROTATION_BONES
 from . import keyframes, mmd_fcurves
-from .armature import IK_BONES, create_standard_armature
+from .armature import IK_BONES
 from .keyframes import location_path, rotation_path
 from .mmd_fcurves import LINEAR_CONTROLS, LINEAR_CURVE, matching_channels
 from .retarget import BoneMap, Retarget, RigRest
+from .vmd_import import FRAME_OFFSET
 
 #: Largest differences MMD's playback of exported keys may have from the action where the export
 #: keeps the action's keys: degrees (1.5 x the import's ``mmd_fcurves.ROTATION_TOLERANCE_DEG``, so
@@ -54,25 +39,12 @@ EXPORT_LOCATION_TOLERANCE = 1e-4
 #: A bone keyed on at least this share of the action's frames counts as keyed every frame; when
 #: nearly all are, export reduces the keys (see ``export_vmd``).
 DENSE_KEY_SHARE = 0.9
-#: Blender frame of VMD frame 0.
-FRAME_OFFSET = 1
 #: VMD frames per second.
 VMD_FPS = 30.0
 
 
 class ExportError(UserInputError):
     """An armature or action that cannot be exported as VMD."""
-
-
-@dataclass
-class ImportResult:
-    """What :func:`import_vmd` made: the armature, its new action and key statistics."""
-
-    armature: object
-    action: object
-    frame_range: tuple[int, int]   # Blender frames
-    sparse_keys: int               # keys written
-    dense_keys: int                # keys a key-per-frame import would have written
 
 
 # --------------------------------------------------------------------------- segments
@@ -125,96 +97,6 @@ def _mmd_rotation_curves(key_frames: np.ndarray, key_values: np.ndarray, control
 
 
 # --------------------------------------------------------------------------- import
-
-def _bake_all_frames(motion, path):
-    from ..core.motion import bake
-
-    tracks = motion.bone_tracks()
-    if not tracks:
-        raise VmdFormatError("the file has no bone keys; choose a dance motion (not a camera or face motion)",
-                             path=path)
-    last = max(int(np.max(t.frames)) for t in tracks.values() if len(t))
-    if last + 1 > bake.MAX_SAMPLES:   # checked before allocating anything per frame
-        raise VmdFormatError(f"its last bone key is at frame {last} ({last / 30.0 / 3600.0:.1f} h at 30 fps), "
-                             f"longer than one import takes ({bake.MAX_SAMPLES} frames); cut the motion in MMD "
-                             "or a VMD editor and import the parts", path=path, section="bone keys")
-    pose = bake.bake_poses(motion, np.arange(last + 1, dtype=float), tracks=tracks)
-    return tracks, np.asarray(pose, dtype=float)
-
-
-def import_vmd(path, armature_obj=None, *, context=None, bone_map: BoneMap | None = None,
-               action_name: str | None = None, progress=None, timings: dict | None = None) -> ImportResult:
-    """Import a VMD dance as a new action on ``armature_obj`` (a new standard armature when None).
-
-    Args:
-        path: the .vmd file.
-        armature_obj: any humanoid armature, or None to create the standard one.
-        context: Blender context (``bpy.context`` when None).
-        bone_map: role -> bone mapping (the object's stored / automatic mapping when None).
-        action_name: the new action's name (the file's stem when None).
-        progress: optional ``progress(fraction, message)``.
-        timings: optional dict; seconds spent are added under "read", "bake", "retarget",
-            "keys" and "write".
-
-    Returns:
-        :class:`ImportResult`.  Raises :class:`~..core.errors.UserInputError` (nothing changed)
-        for an unreadable file or an armature whose bones do not map.
-    """
-    from ..core.motion import vmd_file
-    from ..core.model.generation import Laps
-    from .properties import bone_map_for, checked_bone_map
-
-    context = context or bpy.context
-    progress = progress or (lambda f, m: None)
-    lap = Laps(timings)
-    path = Path(path)
-    progress(0.0, f"reading {path.name}")
-    motion = vmd_file.read_vmd(path)
-    rig_map = checked_bone_map(armature_obj, bone_map)
-    lap("read")
-    progress(0.1, "baking the motion (IK, folded bones)")
-    tracks, pose = _bake_all_frames(motion, path)
-    T = pose.shape[0]
-    lap("bake")
-    progress(0.6, "converting to the armature")
-    created = armature_obj is None
-    if created:
-        armature_obj = create_standard_armature(context)
-        rig_map = bone_map_for(armature_obj)
-    try:
-        retarget = Retarget(RigRest.from_object(armature_obj), rig_map)
-        channels = retarget.solve_pose(pose)
-        lap("retarget")
-        curves, n_keys = mmd_fcurves.track_fcurves(retarget, channels, tracks, pose[:, :3],
-                                                   frame_offset=float(FRAME_OFFSET))
-        curves += keyframes.ik_influence_curves(armature_obj, channels.keys(), float(FRAME_OFFSET))
-        lap("keys")
-        progress(0.9, "writing keys")
-        action = keyframes.write_action(armature_obj, action_name or path.stem, curves)
-        keyframes.prepare_bones(armature_obj, channels.keys())   # after the keys: a failed write changes nothing
-        lap("write")
-    except BaseException:
-        if created:
-            _remove_armature(armature_obj)
-        raise
-    scene = context.scene
-    if scene.frame_end < T - 1 + FRAME_OFFSET:
-        scene.frame_end = T - 1 + FRAME_OFFSET
-    dense = sum(4 * T + (3 * T if ch.location is not None else 0) for ch in channels.values())
-    progress(1.0, "done")
-    return ImportResult(armature_obj, action, (FRAME_OFFSET, T - 1 + FRAME_OFFSET), n_keys, dense)
-
-
-def _remove_armature(obj) -> None:
-    data = obj.data
-    for child in list(obj.children):
-        mesh = child.data
-        bpy.data.objects.remove(child)
-        if mesh is not None and mesh.users == 0:
-            bpy.data.meshes.remove(mesh)
-    bpy.data.objects.remove(obj)
-    if data.users == 0:
-        bpy.data.armatures.remove(data)
 
 
 # --------------------------------------------------------------------------- export
