@@ -1,10 +1,13 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """Command line: ``python -m machinedancing COMMAND …``.
 
-This module only dispatches.  Each ``cli_*`` module contributes its commands
-through ``add_commands(subparsers)``, setting ``run=function(args) -> int`` as a
-parser default; heavy imports (librosa, scipy) happen inside those functions so
-that ``--help`` and quick commands start fast.
+This module only dispatches.  Each module of :data:`COMMAND_MODULES` (one per
+stage: ``motion``, ``mocap``, ``music``, ``model``, ``evaluation`` in this package)
+contributes its commands through ``add_commands(subparsers)``, setting
+``run=function(args) -> int`` as a parser default; heavy imports (librosa, scipy)
+happen inside those functions so that ``--help`` and quick commands start fast.
+Every listed module must exist: a missing one is an import error, not a command
+quietly left out.
 
 Exit codes: 0 success, 2 bad input (one line on stderr saying what to do),
 130 interrupted.
@@ -29,13 +32,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "and generate beat-synchronised dances for new songs.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name in COMMAND_MODULES:
-        try:
-            module = importlib.import_module(f".{name}", __package__)
-        except ModuleNotFoundError as exc:
-            if exc.name == f"{__package__}.{name}":
-                continue  # that part of the CLI is not built yet
-            raise
-        module.add_commands(sub)
+        importlib.import_module(f".{name}", __package__).add_commands(sub)
     return parser
 
 
