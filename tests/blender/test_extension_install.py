@@ -119,6 +119,8 @@ def test_the_built_package_validates_and_holds_the_sources(package_zip):
     names = set(zipfile.ZipFile(package_zip).namelist())
     assert {"blender_manifest.toml", "__init__.py", "blender/__init__.py", "blender/panel.py",
             "blender/preview.py", "core/__init__.py"} <= names
+    sources = {p.relative_to(PACKAGE).as_posix() for p in Path(PACKAGE).rglob("*.py") if "__pycache__" not in p.parts}
+    assert {"core/motion/vmd.py", "core/cli/dispatch.py"} <= sources and sources <= names, sources - names
     assert not [n for n in names if "__pycache__" in n or n.endswith(".pyc")]
 
 

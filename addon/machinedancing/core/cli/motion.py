@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Motion commands: ``vmd info``, ``vmd copy`` and ``bake`` (of a VMD; a BVH goes to :mod:`.cli_mocap`).
+"""Motion commands: ``vmd info``, ``vmd copy`` and ``bake`` (of a VMD; a BVH goes to :mod:`.mocap`).
 
 Every command reports bad input as one line on stderr (through the dispatcher in
 :mod:`.cli`) and exits with code 2.
@@ -50,7 +50,7 @@ def read_checked_vmd(path):
     """Read a VMD for a command, checking its structure before numpy is imported.
 
     A bad file (truncated, wrong header, impossible counts) is refused in
-    milliseconds with the same VmdFormatError :func:`.vmd.read_vmd` would raise.
+    milliseconds with the same VmdFormatError :func:`..motion.vmd_file.read_vmd` would raise.
     """
     from ..motion.vmd_layout import read_vmd_bytes, scan_vmd
 
