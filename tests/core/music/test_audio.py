@@ -139,7 +139,7 @@ def test_mfcc_matches_librosa(song):
 
 def test_ensure_numba_cache_sets_only_when_unset(tmp_path):
     code = ("import os, sys; sys.path.insert(0, sys.argv[1]);"
-            "from machinedancing.core import audio;"
+            "from machinedancing.core.music import audio;"
             "p = audio.ensure_numba_cache(sys.argv[2]); print(os.environ['NUMBA_CACHE_DIR'], p)")
     addon = os.path.join(os.path.dirname(audio.__file__), "..", "..", "..")
     env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
