@@ -12,7 +12,7 @@ the dense values at every frame:
   quaternion components one by one (then normalises).  Both give the same
   rotation when the components follow ``t = nlerp_parameter(e, θ)``, so the y
   handles of each rotation segment are refitted to that
-  (:func:`.core.motion.keyfit.nlerp_y_controls`), keeping MMD's x handles (the timing);
+  (:func:`..core.motion.keyfit.nlerp_y_controls`), keeping MMD's x handles (the timing);
 - a segment one bezier still cannot follow within the tolerance (a long turn)
   is halved at its middle frame, the easing kept exactly (de Casteljau), up to
   :data:`MAX_SPLITS` times; motion that is not the bone's own track (folded

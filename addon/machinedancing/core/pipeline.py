@@ -126,7 +126,7 @@ def generate_dance(audio_path, *, beats=None, bpm: float | None = None, downbeat
         fps: output frame rate (frames at i / fps, i = 0 .. floor(duration · fps)).
         seed: seeds the posterior samples (only used when ``variation`` > 0).
         variation: ≥ 0; 0 is the posterior mean, the same dance every run.
-        beat_accent: α in [0, 1] of the beat accent warp (:mod:`.beat_accent`; 0 = off);
+        beat_accent: α in [0, 1] of the beat accent warp (:mod:`.model.beat_accent`; 0 = off);
             None = the model's (``beat_accent.DEFAULT_BEAT_ACCENT``).
         progress: ``progress(fraction, message)``.
         timings: if a dict, the seconds of each stage are added to it (profiling).
@@ -213,8 +213,8 @@ def dance_to_vmd(dance: GeneratedDance, *, model_name: str = "MachineDancing", e
     センター (position) and the 19 pose bones (rotation), and a property frame at 0 switching
     the leg and toe IK bones off.
 
-    Keys are reduced (:func:`.dance_keys.reduce_pose`: sparse bezier keys, preferring the
-    song's beats and half-beats, within ``tolerance``, a :class:`.keyreduce.Tolerance`; default
+    Keys are reduced (:func:`.motion.dance_keys.reduce_pose`: sparse bezier keys, preferring the
+    song's beats and half-beats, within ``tolerance``, a :class:`.motion.keyreduce.Tolerance`; default
     1° and 0.02 units) unless ``every_frame``, which keys every frame with linear curves."""
     from .motion import dance_keys
     from .motion.skeleton import STANDARD
@@ -256,7 +256,7 @@ def write_dance_npz(dance: GeneratedDance, path) -> None:
 
 
 def capture_dance(bvh_path, *, fps: float = VMD_FPS, joint_map=None) -> GeneratedDance:
-    """A BVH motion capture on the standard skeleton (:mod:`.bvh_retarget`), sampled at i / fps s
+    """A BVH motion capture on the standard skeleton (:mod:`.motion.bvh_retarget`), sampled at i / fps s
     from its first frame: a :class:`GeneratedDance` without beats (``grid`` None, no bars), which
     :func:`write_dance_vmd` writes as FK keys with IK off.
 

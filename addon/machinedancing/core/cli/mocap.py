@@ -4,7 +4,7 @@
     python -m machinedancing convert IN.bvh -o OUT.vmd [--fps 30] [--map MAP.toml]
                                      [--every-frame | --rotation-tolerance DEG --position-tolerance UNITS]
 
-Bad input is one line on stderr and exit code 2 (the dispatcher in :mod:`.cli`);
+Bad input is one line on stderr and exit code 2 (the dispatcher in :mod:`.dispatch`);
 outputs are written through a temporary file and a rename.
 """
 from __future__ import annotations

@@ -6,7 +6,7 @@
                                         [--seed N] [--variation F] [--beat-accent A] [--npz OUT.npz]
     python -m machinedancing info [MODEL] [--json]
 
-Bad input is one line on stderr and exit code 2 (the dispatcher in :mod:`.cli`);
+Bad input is one line on stderr and exit code 2 (the dispatcher in :mod:`.dispatch`);
 outputs are written through a temporary file and a rename.
 """
 from __future__ import annotations
@@ -181,7 +181,7 @@ def add_key_arguments(parser, description: str) -> None:
 
 
 def key_tolerance(rotation_deg: float, position: float):
-    """The :class:`.keyreduce.Tolerance` of the CLI's options; bad values raise UserInputError."""
+    """The :class:`..motion.keyreduce.Tolerance` of the CLI's options; bad values raise UserInputError."""
     import math
 
     from ..errors import UserInputError

@@ -2,7 +2,7 @@
 """Motion commands: ``vmd info``, ``vmd copy`` and ``bake`` (of a VMD; a BVH goes to :mod:`.mocap`).
 
 Every command reports bad input as one line on stderr (through the dispatcher in
-:mod:`.cli`) and exits with code 2.
+:mod:`.dispatch`) and exits with code 2.
 """
 from __future__ import annotations
 

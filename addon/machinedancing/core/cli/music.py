@@ -10,7 +10,7 @@ reads a beats file (a ``.txt`` argument), applies the corrections asked for
 (``beat_edits``: tempo halved or doubled first, then bar starts shifted), and
 writes a beats file.  ``evaluate-beats`` scores the tracker against references
 (``beat_evaluation``).  Bad input (unreadable or silent audio, a song shorter
-than two bars, a bad tempo) is one line on stderr and exit code 2, through :mod:`.cli`.
+than two bars, a bad tempo) is one line on stderr and exit code 2, through :mod:`.dispatch`.
 """
 from __future__ import annotations
 

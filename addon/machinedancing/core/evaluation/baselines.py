@@ -5,7 +5,7 @@ Both baselines choose, for every bar n of the target beat grid, one window
 (dance d, bar m) of the training dances, take that dance's own motion over
 the window's normalised time t ∈ [-0.5, 1.0) (bar position m + t of *its*
 grid, so tempo differences disappear as they do for the model), and
-cross-fade consecutive windows with :mod:`.blend` exactly as generation does:
+cross-fade consecutive windows with :mod:`..model.blend` exactly as generation does:
 
 * :func:`random_cut_and_paste` — a uniformly random training window per bar
   (seeded);

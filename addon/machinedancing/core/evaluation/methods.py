@@ -57,14 +57,14 @@ class ModelMethod:
     :meth:`..model.generation.Model.generate` does (:meth:`~..model.generation.Model.choose_vocabularies`:
     Viterbi with no vocabulary recurring within a few bars, the speed prior at the
     target's tempo), and its windows are sampled at the beat-accented positions
-    (:func:`.beat_accent.accented_positions` with the model's ``beat_accent``).
+    (:func:`..model.beat_accent.accented_positions` with the model's ``beat_accent``).
     Without music (a music-free model or target) the music
     emission is the same for every vocabulary and the tempo and the HMM decide.
     ``sequence="prior sample"`` draws the sequence from the HMM prior (initial and
     transition probabilities) with the run's seed instead.  Each
     window's poses come from :meth:`~..model.generation.Model.window_poses` with one
     generator seeded by ``seed`` drawn window by window, cross-faded by
-    :mod:`.blend`, exactly as in generation.
+    :mod:`..model.blend`, exactly as in generation.
     """
 
     def __init__(self, key: str, label: str, trained: TrainedModel, target: EvalDance, *, seed: int,

@@ -4,7 +4,7 @@
 Protocol (``python -m machinedancing evaluate MANIFEST -o OUTDIR``):
 
 * **Folds** (:mod:`.folds`): leave-one-dance-out, and a time split of each dance with a song.
-* **Methods** (:mod:`.methods`), all cross-faded by :mod:`.blend` over beats 3–4 exactly as
+* **Methods** (:mod:`.methods`), all cross-faded by :mod:`..model.blend` over beats 3–4 exactly as
   generation does: the model (posterior means, ``variation`` 0), the model with
   seeded posterior samples (``variation`` > 0), random cut-and-paste of
   training windows, music-similarity retrieval (when the training set and the

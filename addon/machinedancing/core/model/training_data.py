@@ -30,7 +30,7 @@ def _last_bone_frame(motion) -> int:
 
 def _read_dance_motion(spec):
     """(motion, its last VMD frame): a ``vmd.VmdMotion``, or for a ``bvh`` dance its
-    :class:`.bvh_retarget.CaptureRetarget` (frames count 1/30 s from the capture's first frame)."""
+    :class:`..motion.bvh_retarget.CaptureRetarget` (frames count 1/30 s from the capture's first frame)."""
     if spec.bvh is not None:
         from ..motion.bvh_retarget import load_capture
 
@@ -44,7 +44,7 @@ def _read_dance_motion(spec):
 
 def dance_poses(motion, frames) -> np.ndarray:
     """``(K, 79)`` poses of a dance's motion at VMD ``frames (K,)`` (fractional): a VMD baked
-    (:func:`.bake.bake_poses`), a capture retargeted (:meth:`.bvh_retarget.CaptureRetarget.poses_at`)."""
+    (:func:`..motion.bake.bake_poses`), a capture retargeted (:meth:`..motion.bvh_retarget.CaptureRetarget.poses_at`)."""
     from ..motion.bvh_retarget import CaptureRetarget
 
     frames = np.asarray(frames, dtype=float).reshape(-1)
@@ -61,7 +61,7 @@ class DanceWindows:
 
     Attributes:
         name: the dance's name.
-        motion: its :class:`.vmd.VmdMotion`, or a capture's :class:`.bvh_retarget.CaptureRetarget`.
+        motion: its :class:`..motion.vmd.VmdMotion`, or a capture's :class:`..motion.bvh_retarget.CaptureRetarget`.
         grid: its beat grid on the time axis of :meth:`pose_at`: seconds from the song's
             time 0 for a dance with a song, else the dance's own seconds (VMD frame / 30).
         offset_frames: the VMD frame at which ``grid`` time 0 plays (``audio_offset_frames``
@@ -193,7 +193,7 @@ def dance_windows(spec, *, progress: Progress | None = None) -> DanceWindows:
 
 def _grid_from_motion(motion, first: float, last: float, spec):
     """The beat grid of a dance without audio, estimated from its motion (``motion_beats``; for a
-    capture from its retargeted poses at every VMD frame, :func:`.motion_beats.pose_evidence`)."""
+    capture from its retargeted poses at every VMD frame, :func:`..music.motion_beats.pose_evidence`)."""
     from ..music import motion_beats
     from ..motion.bvh_retarget import CaptureRetarget
 

@@ -22,7 +22,7 @@ Joints keep the file's order (parents before children).  Quaternions are
 x, y, z, w (see :mod:`.quat`).  Coordinates and units are the file's own: no
 axis is changed here (:mod:`.bvh_retarget` does that).
 
-Bad input raises :class:`~.errors.BvhFormatError`: one line naming the file,
+Bad input raises :class:`~..errors.BvhFormatError`: one line naming the file,
 the line and what to do.  Nothing is allocated from a count read from the file
 before the numbers are there.
 """

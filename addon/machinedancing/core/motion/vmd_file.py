@@ -22,7 +22,7 @@ end after any complete section (after the bone keys, after the morph keys, ...):
 such a file is valid and is written back the same way (``VmdMotion.section_count``).
 Bytes after the property frames are kept (``VmdMotion.trailing``).
 
-Errors: anything malformed raises :class:`~.errors.VmdFormatError` naming the
+Errors: anything malformed raises :class:`~..errors.VmdFormatError` naming the
 file, the section and the byte offset.  The structure is checked first by
 :func:`.vmd_layout.scan_vmd` (no numpy): counts are checked against the bytes
 left before anything proportional to them is allocated.

@@ -7,7 +7,7 @@ before anything proportional to it is touched, and returns where each section
 lies.  :mod:`.vmd` builds its arrays on this layout; the CLI calls it first so
 that a bad file is refused in milliseconds, before numpy is even imported.
 
-Errors raise :class:`~.errors.VmdFormatError` naming the file, the section and
+Errors raise :class:`~..errors.VmdFormatError` naming the file, the section and
 the byte offset.
 """
 from __future__ import annotations
