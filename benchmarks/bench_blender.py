@@ -61,11 +61,11 @@ def _insert_keys(obj, channels, frames) -> None:
 def bench_keyframe_writing() -> dict[str, float]:
     """A 3-minute dance (20 bones + the centre's location, 30 fps) written as keys.
 
-    foreach_set: ``keyframes.write_pose_keyframes`` (retargeting included) and the key
+    foreach_set: ``pose_keyframes.write_pose_keyframes`` (retargeting included) and the key
     writing alone (``keyframes.write_action`` on precomputed channels); keyframe_insert:
     the same channels key by key on a slice, scaled to the whole dance.
     """
-    from machinedancing.blender import keyframes
+    from machinedancing.blender import keyframes, pose_keyframes
     from machinedancing.blender.armature import create_standard_armature
     from machinedancing.blender.retarget import Retarget, RigRest, auto_map
 
@@ -76,7 +76,7 @@ def bench_keyframe_writing() -> dict[str, float]:
         _fresh_scene()
         obj = create_standard_armature(with_mannequin=False)
         t0 = time.perf_counter()
-        keyframes.write_pose_keyframes(obj, pose, frame_start=1, action_name="bench")
+        pose_keyframes.write_pose_keyframes(obj, pose, frame_start=1, action_name="bench")
         best_total = min(best_total, time.perf_counter() - t0)
         retarget = Retarget(RigRest.from_object(obj), auto_map(obj.data.bones.keys()))
         channels = retarget.solve_pose(pose)
@@ -90,7 +90,7 @@ def bench_keyframe_writing() -> dict[str, float]:
         _fresh_scene()
         obj = create_standard_armature(with_mannequin=False)
         t0 = time.perf_counter()
-        action = keyframes.write_pose_keyframes(obj, pose, frame_start=1, density="REDUCED", action_name="bench")
+        action = pose_keyframes.write_pose_keyframes(obj, pose, frame_start=1, density="REDUCED", action_name="bench")
         best_reduced = min(best_reduced, time.perf_counter() - t0)
     reduced_keys = sum(len(fc.keyframe_points) for fc in keyframes.action_fcurves(action, obj))
     _fresh_scene()

@@ -6,7 +6,7 @@ import pytest
 import bpy
 
 from dances import synthetic_pose
-from machinedancing.blender import keyframes
+from machinedancing.blender import keyframes, pose_keyframes
 from machinedancing.blender.armature import create_standard_armature, mmd_to_blender_positions
 from machinedancing.core.motion.skeleton import POSE_BONES, STANDARD
 from rigs import standard_with_rolls, world_heads
@@ -33,7 +33,7 @@ def _check_joints(obj, pose, frame_start, frames, tol):
 def test_one_quaternion_key_per_bone_per_frame_and_exact_fk(scene):
     obj = create_standard_armature()
     pose = synthetic_pose(75, seed=3)
-    action = keyframes.write_pose_keyframes(obj, pose, frame_start=11, action_name="my song")
+    action = pose_keyframes.write_pose_keyframes(obj, pose, frame_start=11, action_name="my song")
     assert action.name == "my song" and obj.animation_data.action == action
     curves = list(_fcurves(obj))
     paths = {(fc.data_path, fc.array_index) for fc in curves}
@@ -53,7 +53,7 @@ def test_one_quaternion_key_per_bone_per_frame_and_exact_fk(scene):
 def test_rolls_do_not_change_the_dance(scene):
     obj = standard_with_rolls()
     pose = synthetic_pose(40, seed=4)
-    keyframes.write_pose_keyframes(obj, pose, frame_start=1)
+    pose_keyframes.write_pose_keyframes(obj, pose, frame_start=1)
     _check_joints(obj, pose, 1, [1, 17, 40], 1e-5)
 
 
@@ -62,7 +62,7 @@ def test_object_transform_is_honoured(scene):
     obj.location = (1.0, -2.0, 0.5)
     obj.rotation_euler = (0.0, 0.0, 1.2)
     pose = synthetic_pose(20, seed=5)
-    keyframes.write_pose_keyframes(obj, pose, frame_start=1)
+    pose_keyframes.write_pose_keyframes(obj, pose, frame_start=1)
     expected = mmd_to_blender_positions(STANDARD.joints_from_pose(pose))
     idx = [STANDARD.index(n) for n in FK_JOINTS]
     bpy.context.scene.frame_set(7)
@@ -75,7 +75,7 @@ def test_object_transform_is_honoured(scene):
 def test_reduced_keys_are_sparse_bezier_keys_that_keep_the_pose(scene):
     obj = create_standard_armature()
     pose = synthetic_pose(90, seed=6)
-    keyframes.write_pose_keyframes(obj, pose, frame_start=1, density="REDUCED")
+    pose_keyframes.write_pose_keyframes(obj, pose, frame_start=1, density="REDUCED")
     curves = list(_fcurves(obj))
     rotation_w = [fc for fc in curves if fc.data_path.endswith("rotation_quaternion") and fc.array_index == 0]
     assert len(rotation_w) == 20
@@ -89,9 +89,9 @@ def test_reduced_keys_are_sparse_bezier_keys_that_keep_the_pose(scene):
 
 def test_previous_action_is_kept_and_generating_twice_keeps_both(scene):
     obj = create_standard_armature()
-    first = keyframes.write_pose_keyframes(obj, synthetic_pose(10, seed=1), action_name="dance")
-    second = keyframes.write_pose_keyframes(obj, synthetic_pose(12, seed=2), action_name="dance")
-    third = keyframes.write_pose_keyframes(obj, synthetic_pose(14, seed=3), action_name="dance")
+    first = pose_keyframes.write_pose_keyframes(obj, synthetic_pose(10, seed=1), action_name="dance")
+    second = pose_keyframes.write_pose_keyframes(obj, synthetic_pose(12, seed=2), action_name="dance")
+    third = pose_keyframes.write_pose_keyframes(obj, synthetic_pose(14, seed=3), action_name="dance")
     assert len({first.name, second.name, third.name}) == 3
     assert obj.animation_data.action == third
     assert first.use_fake_user and second.use_fake_user
@@ -109,7 +109,7 @@ def test_previous_action_is_kept_and_generating_twice_keeps_both(scene):
 
 def test_slotted_actions_on_new_blender(scene):
     obj = create_standard_armature()
-    action = keyframes.write_pose_keyframes(obj, synthetic_pose(5), action_name="x")
+    action = pose_keyframes.write_pose_keyframes(obj, synthetic_pose(5), action_name="x")
     if keyframes.SLOTTED_ACTIONS:
         assert obj.animation_data.action_slot is not None
         assert obj.animation_data.action_slot in list(action.slots)
@@ -122,7 +122,7 @@ def test_bad_pose_shape_is_rejected_before_anything_changes(scene, snapshot):
     obj = create_standard_armature()
     before = snapshot()
     with pytest.raises(ValueError):
-        keyframes.write_pose_keyframes(obj, np.zeros((10, 78)))
+        pose_keyframes.write_pose_keyframes(obj, np.zeros((10, 78)))
     assert snapshot() == before
 
 
@@ -132,7 +132,7 @@ def test_ik_constraints_on_keyed_bones_are_keyed_off_so_fk_drives_the_legs(scene
         c = obj.pose.bones[side + "ひざ"].constraints.new("IK")
         c.target, c.subtarget, c.chain_count = obj, side + "足ＩＫ", 2
     pose = synthetic_pose(30, seed=11)
-    action = keyframes.write_pose_keyframes(obj, pose, frame_start=1)
+    action = pose_keyframes.write_pose_keyframes(obj, pose, frame_start=1)
     paths = {fc.data_path for fc in keyframes.action_fcurves(action, obj)}
     assert 'pose.bones["左ひざ"].constraints["IK"].influence' in paths
     _check_joints(obj, pose, 1, [3, 20], 1e-5)

@@ -18,7 +18,7 @@ import bpy
 from dances import synthetic_pose
 from machinedancing.blender import preview, preview_framing, preview_media
 from machinedancing.blender.armature import create_standard_armature
-from machinedancing.blender.keyframes import write_pose_keyframes
+from machinedancing.blender.pose_keyframes import write_pose_keyframes
 from media import bounding_box, mp4_tracks, silhouette
 from songs import add_sound_strip, write_song
 

@@ -7,7 +7,7 @@ import pytest
 import bpy
 
 from dances import synthetic_pose
-from machinedancing.blender import keyframes, vmd_export, vmd_import
+from machinedancing.blender import keyframes, pose_keyframes, vmd_export, vmd_import
 from machinedancing.blender.armature import create_standard_armature
 from machinedancing.blender.retarget import Retarget, RigRest, auto_map
 from machinedancing.core.motion import bake, vmd_file
@@ -71,7 +71,7 @@ def _hand_made_like_pose(T=240, seed=4):
 def test_reduced_action_plays_the_dense_pose_within_tolerance_at_every_frame(scene, rig):
     obj = create_standard_armature(with_mannequin=False) if rig == "standard" else standard_with_rolls()
     pose = _hand_made_like_pose()
-    keyframes.write_pose_keyframes(obj, pose, frame_start=1, density="REDUCED")
+    pose_keyframes.write_pose_keyframes(obj, pose, frame_start=1, density="REDUCED")
     frames = np.arange(1, pose.shape[0] + 1)
     got_rot, got_loc = _action_channels(obj, frames)
     want_rot, want_loc = _dense_channels(obj, pose)
@@ -87,7 +87,7 @@ def test_reduced_action_plays_the_dense_pose_within_tolerance_at_every_frame(sce
 def test_moving_one_key_by_a_frame_changes_only_its_neighbourhood(scene):
     obj = create_standard_armature(with_mannequin=False)
     pose = synthetic_pose(150, seed=9)
-    action = keyframes.write_pose_keyframes(obj, pose, frame_start=1, density="REDUCED")
+    action = pose_keyframes.write_pose_keyframes(obj, pose, frame_start=1, density="REDUCED")
     bone = "左ひじ"
     path = keyframes.rotation_path(bone)
     curves = [fc for fc in keyframes.action_fcurves(action, obj) if fc.data_path == path]
@@ -123,7 +123,7 @@ def _round_trip(obj, tmp_path):
 def test_export_and_import_of_a_reduced_action_keeps_its_keys_and_pose(scene, tmp_path):
     obj = create_standard_armature(with_mannequin=False)
     pose = _hand_made_like_pose(seed=7)
-    keyframes.write_pose_keyframes(obj, pose, frame_start=1, density="REDUCED")
+    pose_keyframes.write_pose_keyframes(obj, pose, frame_start=1, density="REDUCED")
     out, again = _round_trip(obj, tmp_path)
     motion = vmd_file.read_vmd(out)
     counts = _key_counts(obj)
@@ -149,7 +149,7 @@ def test_export_and_import_of_a_reduced_action_keeps_its_keys_and_pose(scene, tm
 def test_export_of_an_action_keyed_every_frame_reduces_it(scene, tmp_path):
     obj = create_standard_armature(with_mannequin=False)
     pose = synthetic_pose(120, seed=5)
-    keyframes.write_pose_keyframes(obj, pose, frame_start=1)
+    pose_keyframes.write_pose_keyframes(obj, pose, frame_start=1)
     out = tmp_path / "dense.vmd"
     info = vmd_export.export_vmd(obj, out)
     assert info["reduced"] and info["keys"] < 0.3 * 20 * 120
@@ -163,7 +163,7 @@ def test_reduced_wavefile_in_blender(scene, shared_mmd, tmp_path):
     motion = vmd_file.read_vmd(shared_mmd / "wavefile_v2.vmd")
     pose = np.asarray(bake.bake_motion(motion, frames=np.arange(300, 900, dtype=float)).pose, dtype=float)
     obj = create_standard_armature(with_mannequin=False)
-    keyframes.write_pose_keyframes(obj, pose, frame_start=1, density="REDUCED")
+    pose_keyframes.write_pose_keyframes(obj, pose, frame_start=1, density="REDUCED")
     frames = np.arange(1, pose.shape[0] + 1)
     got_rot, got_loc = _action_channels(obj, frames)
     want_rot, want_loc = _dense_channels(obj, pose)

@@ -6,7 +6,7 @@ import pytest
 import bpy
 
 from dances import synthetic_pose
-from machinedancing.blender import keyframes
+from machinedancing.blender import pose_keyframes
 from machinedancing.blender.armature import create_standard_armature
 from machinedancing.blender.retarget import ROLES, BoneMappingError, auto_map
 from machinedancing.core.motion import quat
@@ -120,8 +120,8 @@ def test_tpose_mixamo_copy_dances_like_the_standard_armature(scene, object_rotat
     if object_rotation != (0.0, 0.0, 0.0):   # same world rest, bones stored Y-up inside a rotated object
         rig = _rotated_copy(rig, object_rotation)
     pose = synthetic_pose(30, seed=9, amplitude=0.9)
-    keyframes.write_pose_keyframes(std, pose)
-    keyframes.write_pose_keyframes(rig, pose)
+    pose_keyframes.write_pose_keyframes(std, pose)
+    pose_keyframes.write_pose_keyframes(rig, pose)
     roles = [r for r in MIXAMO_ROLES if r != "下半身"]
     for f in (1, 8, 19, 30):
         scene.frame_set(f)
@@ -159,8 +159,8 @@ def test_translation_scales_with_the_rigs_leg_length(scene):
     std = create_standard_armature(with_mannequin=False)
     big = mixamo_tpose(scale_body=1.5)
     pose = synthetic_pose(10, seed=2)
-    keyframes.write_pose_keyframes(std, pose)
-    keyframes.write_pose_keyframes(big, pose)
+    pose_keyframes.write_pose_keyframes(std, pose)
+    pose_keyframes.write_pose_keyframes(big, pose)
     scene.frame_set(5)
     rest_std = std.data.bones["センター"].head_local
     rest_big = big.data.bones["mixamorig:Hips"].head_local
@@ -190,8 +190,8 @@ def test_a_rig_without_the_optional_chest_bone_keeps_every_other_bone_direction(
     assert "上半身2" not in mapping.bones and not mapping.missing_required
     std = create_standard_armature(with_mannequin=False)
     pose = synthetic_pose(30, seed=9, amplitude=0.9)
-    keyframes.write_pose_keyframes(std, pose)
-    keyframes.write_pose_keyframes(rig, pose)
+    pose_keyframes.write_pose_keyframes(std, pose)
+    pose_keyframes.write_pose_keyframes(rig, pose)
     roles = [r for r in ROLES if r not in ("センター", "下半身", "上半身", "上半身2")]
     for f in (1, 12, 30):
         scene.frame_set(f)

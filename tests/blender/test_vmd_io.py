@@ -5,7 +5,7 @@ import pytest
 
 import bpy
 
-from machinedancing.blender import keyframes, mmd_fcurves, vmd_export, vmd_import
+from machinedancing.blender import keyframes, mmd_fcurves, pose_keyframes, vmd_export, vmd_import
 from machinedancing.blender.armature import create_standard_armature, mmd_to_blender_positions
 from machinedancing.core.motion import bake, vmd_file
 from machinedancing.core.motion.skeleton import POSE_BONES, STANDARD
@@ -168,7 +168,7 @@ def test_export_of_a_keyed_pose_sequence_plays_back_the_pose_in_the_core(scene, 
 
     obj = create_standard_armature()
     pose = synthetic_pose(60, seed=8)
-    keyframes.write_pose_keyframes(obj, pose, frame_start=1)
+    pose_keyframes.write_pose_keyframes(obj, pose, frame_start=1)
     out = tmp_path / "dance.vmd"
     vmd_export.export_vmd(obj, out, reduce_keys=False)     # keyed every frame, kept so: exact
     baked = bake.bake_motion(vmd_file.read_vmd(out), frames=np.arange(60.0))
@@ -211,7 +211,7 @@ def test_export_from_a_tpose_mixamo_rig_gives_back_the_mmd_pose(scene, tmp_path)
 
     rig = mixamo_tpose()
     pose = synthetic_pose(45, seed=12)
-    keyframes.write_pose_keyframes(rig, pose, frame_start=1)
+    pose_keyframes.write_pose_keyframes(rig, pose, frame_start=1)
     out = tmp_path / "from mixamo.vmd"
     vmd_export.export_vmd(rig, out, reduce_keys=False)
     baked = bake.bake_motion(vmd_file.read_vmd(out), frames=np.arange(45.0))

@@ -3,7 +3,8 @@
 
 Modules: ``armature`` (standard MMD rig + mannequin), ``retarget`` (bone names,
 rest-orientation conversion), ``keyframes`` (bulk keys, actions on 4.2 and
-4.4+), ``mmd_fcurves`` (VMD keys as F-curves), ``vmd_import`` / ``vmd_export``,
+4.4+), ``mmd_fcurves`` (VMD keys as F-curves), ``pose_keyframes`` (a pose sequence as keys),
+``vmd_import`` / ``vmd_export``,
 ``bvh_io`` (BVH import), ``markers`` (beat markers <-> BeatGrid), ``properties``,
 ``operators`` (with ``operator_support``), ``panel``, ``preview`` (Workbench previews;
 ``preview_framing``: meshes and camera, ``preview_media``: MP4 and contact sheet).

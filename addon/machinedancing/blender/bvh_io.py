@@ -4,7 +4,7 @@
 The core reads and retargets the capture (:mod:`..core.motion.bvh_retarget`: the
 capture's joints -> the standard skeleton's 79-d pose, by world direction and
 twist), then the pose goes onto the armature exactly as an imported VMD's does
-(:func:`.keyframes.write_pose_keyframes`, the armature's bone map): keys on every
+(:func:`.pose_keyframes.write_pose_keyframes`, the armature's bone map): keys on every
 scene frame in a new action, the previous action kept (fake user, muted NLA
 track).  The capture's first frame lands on scene frame 1; it is sampled at the
 scene's frame rate.  Everything that can fail is checked before the scene changes.
@@ -16,7 +16,7 @@ from pathlib import Path
 
 import bpy
 
-from . import keyframes
+from . import pose_keyframes
 from .armature import create_standard_armature
 from .vmd_import import _remove_armature as remove_created_armature  # the VMD import's own clean-up
 
@@ -77,7 +77,7 @@ def import_bvh(path, armature_obj=None, *, context=None, bone_map=None, joint_ma
         armature_obj = create_standard_armature(context)
         rig_map = bone_map_for(armature_obj)
     try:
-        action = keyframes.write_pose_keyframes(armature_obj, pose, frame_start=FRAME_START,
+        action = pose_keyframes.write_pose_keyframes(armature_obj, pose, frame_start=FRAME_START,
                                                 action_name=action_name or path.stem, bone_map=rig_map)
     except BaseException:
         if created:

@@ -245,7 +245,7 @@ class MACHINEDANCING_OT_generate_dance(bpy.types.Operator):
         try:
             from ..core import pipeline
             from ..core.motion.keyreduce import Tolerance
-            from .keyframes import write_pose_keyframes
+            from .pose_keyframes import write_pose_keyframes
 
             obj = target_armature(context)
             bone_map = bone_map_for(obj)

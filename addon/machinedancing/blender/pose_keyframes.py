@@ -1,0 +1,85 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""A 79-d pose sequence keyed onto any humanoid armature: every frame, or reduced keys.
+
+Built on :mod:`.keyframes` (actions, bulk key writing) and, for reduced keys, on
+:mod:`.mmd_fcurves` (MMD's curves as F-curve handles), so that neither of those two
+imports the other.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .keyframes import channel_curves, ik_influence_curves, prepare_bones, write_action
+from .retarget import BoneMap, Retarget, RigRest
+
+
+#: Key densities of :func:`write_pose_keyframes` (the panel's "Key density").
+KEY_DENSITIES = ("REDUCED", "EVERY_FRAME")
+
+
+def write_pose_keyframes(armature_obj, pose: np.ndarray, *, frame_start: int = 1, density: str = "EVERY_FRAME",
+                         fps: float = 30.0, grid=None, time_offset: float = 0.0, tolerance=None,
+                         action_name: str = "MachineDancing", bone_map: BoneMap | None = None,
+                         keep_previous: bool = True):
+    """Key a 79-d pose sequence onto an armature, in a new action.
+
+    Args:
+        armature_obj: any humanoid armature object (bones found by :func:`retarget.auto_map`
+            unless ``bone_map`` is given, or the mapping stored on the object from the panel).
+        pose: (T, 79) poses; pose i lands on scene frame ``frame_start + i``.
+        frame_start: scene frame of pose 0.
+        density: "EVERY_FRAME" (a linear key per bone per frame) or "REDUCED": sparse bezier
+            keys (:func:`..core.motion.dance_keys.reduce_pose` at ``fps``, preferring the beats and
+            half-beats of ``grid``, pose i being at time ``time_offset + i / fps`` on its axis),
+            within ``tolerance`` (a :class:`..core.motion.keyreduce.Tolerance`; default 1° and 0.02 MMD
+            units) of the poses at every frame, with free handles that play MMD's curves
+            (:func:`.mmd_fcurves.track_fcurves`), so the action exports to the same VMD keys.
+        action_name: the new action's name (Blender adds .001 when taken).
+        bone_map: the role -> bone mapping to use.
+        keep_previous: keep the previous action (fake user + muted NLA track).
+
+    Returns:
+        The new action: quaternion keys per mapped bone (4 curves each) plus the translation
+        bone's location (3 curves), and an IK influence key of 0 per IK constraint.
+    """
+    from .properties import bone_map_for
+
+    pose = np.asarray(pose, dtype=float)
+    if pose.ndim != 2 or pose.shape[0] < 1 or pose.shape[1] != 79:
+        raise ValueError(f"pose must be (T, 79) with T >= 1, got {pose.shape}")
+    if density not in KEY_DENSITIES:
+        raise ValueError(f"density must be one of {KEY_DENSITIES}, got {density!r}")
+    bone_map = bone_map or bone_map_for(armature_obj)
+    bone_map.check(armature_obj.name)
+    retarget = Retarget(RigRest.from_object(armature_obj), bone_map)
+    if density == "EVERY_FRAME":
+        channels = retarget.solve_pose(pose)
+        curves = channel_curves(channels, frame_start + np.arange(pose.shape[0], dtype=float))
+    else:
+        curves, channels = _reduced_curves(retarget, pose, frame_start, fps, grid, time_offset, tolerance)
+    curves += ik_influence_curves(armature_obj, channels.keys(), float(frame_start))
+    action = write_action(armature_obj, action_name, curves, keep_previous=keep_previous)
+    prepare_bones(armature_obj, channels.keys())    # after the keys: a failed write leaves the modes alone
+    return action
+
+
+def _reduced_curves(retarget, pose, frame_start, fps, grid, time_offset, tolerance):
+    """F-curve keys of the reduced dance and the rig channels they play (see write_pose_keyframes)."""
+    from dataclasses import replace
+
+    from ..core.motion import dance_keys
+    from ..core.motion.keyreduce import Tolerance
+    from . import mmd_fcurves
+
+    # the same keys must play in Blender: segments Blender's component-wise quaternion curves
+    # follow within the import's tolerance (see core.motion.keysegments), which the reduction leaves room for
+    tolerance = tolerance or Tolerance()
+    tolerance = replace(tolerance, rotation_deg=tolerance.rotation_deg - mmd_fcurves.ROTATION_TOLERANCE_DEG,
+                        position=tolerance.position - 2.0 * mmd_fcurves.LOCATION_TOLERANCE / retarget.scale,
+                        blender_deg=mmd_fcurves.ROTATION_TOLERANCE_DEG)
+    reduced = dance_keys.reduce_pose(pose, fps=fps, grid=grid, time_offset=time_offset, tolerance=tolerance)
+    tracks = {t.name: t for t in dance_keys.reduced_bone_tracks(reduced, pose)}
+    played = dance_keys.playback_pose(tracks, np.arange(pose.shape[0], dtype=float))
+    channels = retarget.solve_pose(played)
+    curves, _ = mmd_fcurves.track_fcurves(retarget, channels, tracks, played[:, :3], frame_offset=float(frame_start))
+    return curves, channels
