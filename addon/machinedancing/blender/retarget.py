@@ -281,13 +281,15 @@ class Retarget:
         out: dict[str, BoneChannels] = {}
         for k, i in enumerate(mapped):
             name = rig.names[i]
-            loc = self._translation(i, q, anchor, const, heads_mmd, T) if name == self.translation_bone else None
+            loc = (self._translation(i, lambda a: q[:, a], anchor, const, heads_mmd, T)
+                   if name == self.translation_bone else None)
             out[name] = BoneChannels(basis[:, k], loc)
         return out
 
-    def _translation(self, i: int, q: np.ndarray, anchor: dict, const: dict, heads_mmd: np.ndarray,
+    def _translation(self, i: int, q_of, anchor: dict, const: dict, heads_mmd: np.ndarray,
                      T: int) -> np.ndarray:
-        """(T, 3) ``location`` of the translation bone i: where the MMD centre puts its head."""
+        """(T, 3) ``location`` of the translation bone i: where the MMD centre puts its head
+        (``q_of(k)``: the pose orientation (T, 4) of mapped bone k)."""
         rig = self.rig
         chain = []
         j = i
@@ -298,7 +300,7 @@ class Retarget:
         for j in reversed(chain):              # heads down the chain (the bones' own rotations from q)
             c_rot, c_trans = self._chain(j, pose_rot, pose_head, T)
             a = anchor[j]
-            pose_rot[j] = np.broadcast_to(const[j], (T, 4)) if a < 0 else quat.multiply(q[:, a], const[j])
+            pose_rot[j] = np.broadcast_to(const[j], (T, 4)) if a < 0 else quat.multiply(q_of(a), const[j])
             pose_head[j] = c_trans
         j = STANDARD.index(self.translation_role)
         d_mmd = heads_mmd[:, j] - STANDARD.rest_heads[j]
@@ -306,27 +308,67 @@ class Retarget:
         head = rig.rest_head[i] + d_arm
         return quat.rotate(quat.conjugate(c_rot), head - c_trans)
 
-    def solve_pose(self, pose: np.ndarray) -> dict[str, BoneChannels]:
-        """Local channels from 79-d poses ``(T, 79)`` (see :meth:`solve`).
+    def _pose_plan(self):
+        """Constants of :meth:`solve_pose` (computed on first use).
 
-        The standard skeleton's world rotations are composed a hierarchy level at a time;
-        only the translation role's head is walked (the one head :meth:`solve` reads).
+        With ``q_k = G ⊗ B(W_k) ⊗ post_k`` (:meth:`_solve_plan`; B the axis change, a
+        homomorphism) a mapped bone's basis ``D⁻¹ ⊗ q_pa⁻¹ ⊗ q_k`` is
+        ``left_k ⊗ B(W_a⁻¹ ⊗ W_k) ⊗ post_k`` with ``left_k = D⁻¹ ⊗ post_pa⁻¹`` and ``a`` the
+        source role of its parent anchor ``pa`` (``left_k = D⁻¹ ⊗ G`` and ``W_k`` alone for a
+        root): only the standard rotation of a role relative to another is needed, which is the
+        product of the pose's local rotations between them.
+
+        Returns ``(left (n, 4), relative_to (n,) standard index or -1)``.
         """
+        if getattr(self, "_fused", None) is not None:
+            return self._fused
+        mapped, src, post, parent_anchor, d_inv, _, _ = self._solve_plan()
+        left, relative_to = [], []
+        for k in range(mapped.shape[0]):
+            pa = parent_anchor[k]
+            if pa < 0:
+                left.append(quat.multiply(d_inv[k], self._g))
+                relative_to.append(-1)
+            else:
+                left.append(quat.multiply(d_inv[k], quat.conjugate(post[pa])))
+                relative_to.append(int(src[pa]))
+        self._fused = (np.array(left).reshape(-1, 4), np.array(relative_to, dtype=int))
+        return self._fused
+
+    def solve_pose(self, pose: np.ndarray) -> dict[str, BoneChannels]:
+        """Local channels from 79-d poses ``(T, 79)``: what :meth:`solve` gives on the pose's
+        world rotations and heads, without composing them (see :meth:`_pose_plan`): each mapped
+        bone's basis from the pose's local rotations between its role and its parent's, two
+        constant products; the world rotations only along the translation role's chain."""
         pose = np.asarray(pose, dtype=float)
         T = pose.shape[0]
-        J = STANDARD.num_bones
-        local = quat.identity((T, J))
-        rotated = [STANDARD.index(n) for n in POSE_ROTATION_BONES]
-        local[:, rotated] = quat.normalize(pose[:, 3:].reshape(T, len(POSE_ROTATION_BONES), 4))
-        world = np.empty((T, J, 4))
-        for level in self._standard_levels():
-            parents = STANDARD.parents[level]
-            roots = parents < 0
-            world[:, level[roots]] = local[:, level[roots]]
-            inner = level[~roots]
-            if inner.shape[0]:
-                world[:, inner] = quat.multiply(world[:, STANDARD.parents[inner]], local[:, inner])
-        heads = np.zeros((T, J, 3))
+        local = _StandardRotations(pose)
+        mapped, src, post, _, _, anchor, const = self._solve_plan()
+        left, relative_to = self._pose_plan()
+        rel = np.empty((T, mapped.shape[0], 4))
+        for k in range(mapped.shape[0]):
+            rel[:, k] = local.relative(relative_to[k], int(src[k]))
+        basis = quat.multiply(quat.multiply(left, mmd_to_blender_quaternions(rel)), post)
+        basis = quat.make_continuous(quat.normalize(basis), axis=0)
+
+        def q_of(k):                     # pose orientation (T, 4) of mapped bone k (as :meth:`solve`)
+            world_b = mmd_to_blender_quaternions(local.relative(-1, int(src[k])))
+            return quat.multiply(quat.multiply(self._g, world_b), post[k])
+
+        out: dict[str, BoneChannels] = {}
+        for k, i in enumerate(mapped):
+            name = self.rig.names[i]
+            loc = None
+            if name == self.translation_bone:
+                loc = self._translation(int(i), q_of, anchor, const, self._translation_head(pose, local), T)
+            out[name] = BoneChannels(basis[:, k], loc)
+        return out
+
+    def _translation_head(self, pose: np.ndarray, local: "_StandardRotations") -> np.ndarray:
+        """(T, J, 3) heads with only the translation role's filled (MMD's rule
+        ``p_j = p_parent + R_parent (offset_j + t_j)`` down its chain)."""
+        T = pose.shape[0]
+        heads = np.zeros((T, STANDARD.num_bones, 3))
         j = STANDARD.index(self.translation_role)
         chain = []
         while j >= 0:
@@ -335,12 +377,13 @@ class Retarget:
         offsets = STANDARD.offsets()
         centre = STANDARD.index(POSE_POSITION_BONE)
         head = None
-        for j in reversed(chain):          # MMD's rule: p_j = p_parent + R_parent (offset_j + t_j)
+        for j in reversed(chain):
             off = offsets[j] + (pose[:, :3] if j == centre else 0.0)
             p = STANDARD.parents[j]
-            head = np.broadcast_to(off, (T, 3)).copy() if p < 0 else head + quat.rotate(world[:, p], off)
+            head = (np.broadcast_to(off, (T, 3)).copy() if p < 0
+                    else head + quat.rotate(local.relative(-1, int(p)), off))
             heads[:, j] = head
-        return self.solve(world, heads)
+        return heads
 
     # ---- rig -> MMD
     def pose_from_channels(self, rotations: dict[str, np.ndarray], locations: dict[str, np.ndarray],
@@ -384,3 +427,40 @@ class Retarget:
         # missing roles hang from their parent unchanged
         return pose_from_world_rotations(world_mmd, centre_offset)
 
+
+
+class _StandardRotations:
+    """The standard skeleton's rotations of a pose sequence, relative to one another.
+
+    ``relative(a, b)``: ``W_a⁻¹ ⊗ W_b`` (T, 4) for standard bones a, b (``a = -1``: the world
+    rotation ``W_b``), the product of the pose's local rotations from below ``a`` down to ``b``
+    when ``a`` is an ancestor of ``b`` (bones the pose does not rotate are skipped: identity);
+    otherwise from the two world rotations.  World rotations are kept once computed.
+    """
+
+    def __init__(self, pose: np.ndarray):
+        T = pose.shape[0]
+        rotations = quat.normalize(pose[:, 3:].reshape(T, len(POSE_ROTATION_BONES), 4))
+        self.local = {STANDARD.index(n): rotations[:, k] for k, n in enumerate(POSE_ROTATION_BONES)}
+        self.T = T
+        self._world: dict = {}
+
+    def relative(self, a: int, b: int) -> np.ndarray:
+        path = []
+        j = b
+        while j >= 0 and j != a:
+            path.append(j)
+            j = int(STANDARD.parents[j])
+        if j != a:                                   # a is not an ancestor of b
+            return quat.multiply(quat.conjugate(self.relative(-1, a)), self.relative(-1, b))
+        if a < 0 and b in self._world:
+            return self._world[b]
+        out = None
+        for j in reversed(path):
+            q = self.local.get(j)
+            if q is not None:
+                out = q if out is None else quat.multiply(out, q)
+        out = quat.identity((self.T,)) if out is None else out
+        if a < 0:
+            self._world[b] = out
+        return out

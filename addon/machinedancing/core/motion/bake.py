@@ -232,10 +232,7 @@ def _bake_chunk(rig: SourceRig, rig_tracks, frames: np.ndarray, ik_on: dict) -> 
     from . import curves
 
     src = rig.rig
-    loc, rot = curves.sample_tracks(rig_tracks, frames)      # (t, Jr, 3), (t, Jr, 4)
-    loc = np.ascontiguousarray(loc.transpose(1, 0, 2))
-    rot = np.ascontiguousarray(rot.transpose(1, 0, 2))
-    loc[~rig.movable] = 0.0
+    loc, rot = curves.sample_tracks_by_bone(rig_tracks, frames, located=rig.movable)   # (Jr, t, 3), (Jr, t, 4)
     for j, axis in rig.twist_axes:
         rot[j] = _twist_about(rot[j], axis)
     for j, source in rig.cancels:

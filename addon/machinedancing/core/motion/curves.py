@@ -24,7 +24,8 @@ import numpy as np
 
 from . import quat
 
-__all__ = ["bezier_ease", "bezier_parameter", "sample_track", "sample_tracks", "sample_morph_track"]
+__all__ = ["bezier_ease", "bezier_parameter", "sample_track", "sample_tracks", "sample_tracks_by_bone",
+           "sample_morph_track"]
 
 _S_TOL = 1e-12        # Newton/bisection stop: step or bracket below this (|error in y| << 1e-7)
 _MAX_ITER = 100
@@ -160,15 +161,26 @@ def sample_tracks(tracks: Sequence, frames) -> tuple[np.ndarray, np.ndarray]:
     ``tracks``: B items, each a :class:`.vmd.BoneTrack` (keys sorted by frame,
     one per frame, as ``VmdMotion.bone_tracks()`` gives) or None.  Returns
     ``locations (T, B, 3)`` and unit ``rotations (T, B, 4)``; a bone with no keys
-    gets zeros and the identity.
+    gets zeros and the identity.  (:func:`sample_tracks_by_bone` gives them bone-major.)
+    """
+    loc, rot = sample_tracks_by_bone(tracks, frames)
+    return loc.transpose(1, 0, 2), rot.transpose(1, 0, 2)
+
+
+def sample_tracks_by_bone(tracks: Sequence, frames, located=None) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`sample_tracks` bone-major: ``locations (B, T, 3)`` and ``rotations (B, T, 4)``.
+
+    ``located (B,)`` bool: the bones whose locations are sampled (the others get zeros,
+    with no work spent on them); all when None.  Every sample is computed on its own, so
+    its value does not depend on which other bones or frames are sampled with it.
     """
     frames = np.asarray(frames, dtype=float).reshape(-1)
     t_count, b_count = frames.shape[0], len(tracks)
+    loc = np.zeros((b_count, t_count, 3))
+    rot = np.zeros((b_count, t_count, 4))
+    rot[..., 3] = 1.0
     present = [b for b, t in enumerate(tracks) if t is not None and len(t) > 0]
     if not present or t_count == 0:
-        loc = np.zeros((t_count, b_count, 3))
-        rot = np.zeros((t_count, b_count, 4))
-        rot[..., 3] = 1.0
         return loc, rot
     key_frames = [np.asarray(tracks[b].frames, dtype=float).reshape(-1) for b in present]
     sizes = np.array([k.shape[0] for k in key_frames])
@@ -181,41 +193,49 @@ def sample_tracks(tracks: Sequence, frames) -> tuple[np.ndarray, np.ndarray]:
 
     seg = _segments(all_frames, all_loc, all_rot, all_curves, offsets)
 
-    # Bracketing keys of every (frame, bone) sample, flattened to (T * Bp,).
+    # Bracketing keys of every (bone, frame) sample, flattened to (Bp * T,).
     bp = len(present)
-    lo = np.empty((t_count, bp), dtype=np.int64)
+    lo = np.empty((bp, t_count), dtype=np.int64)
     hi = np.empty_like(lo)
     for j, kf in enumerate(key_frames):
         after = np.searchsorted(kf, frames, side="right")      # keys at or before each frame
         last = kf.shape[0] - 1
-        hi[:, j] = offsets[j] + np.minimum(after, last)
-        lo[:, j] = offsets[j] + np.clip(after - 1, 0, last)
+        hi[j] = offsets[j] + np.minimum(after, last)
+        lo[j] = offsets[j] + np.clip(after - 1, 0, last)
     lo, hi = lo.reshape(-1), hi.reshape(-1)
-    out_loc = all_loc[lo]                      # holds and the keys themselves
-    out_rot = all_rot[lo]
+    out_rot = all_rot[lo]                      # holds and the keys themselves
     inside = np.flatnonzero(hi != lo)          # samples strictly inside segment (hi - 1 -> hi)
-    if inside.shape[0]:
-        end = hi[inside]
-        u = (frames[inside // bp] - seg.start[end]) / seg.span[end]
-        eased = np.repeat(u[:, None], 4, axis=1)
-        rows, chans = np.nonzero(seg.needs_ease[end])
-        if rows.shape[0]:
-            eased[rows, chans] = bezier_ease(u[rows], all_curves[end[rows], chans])
-        out_loc[inside] += seg.d_loc[end] * eased[:, :3]
-        turn = np.flatnonzero(seg.turning[end])
-        if turn.shape[0]:
-            k = end[turn]
-            out_rot[inside[turn]] = _slerp_segments(seg, k, eased[turn, 3])
-    out_loc = out_loc.reshape(t_count, bp, 3)
-    out_rot = out_rot.reshape(t_count, bp, 4)
-    if bp == b_count:
-        return out_loc, out_rot
-    loc = np.zeros((t_count, b_count, 3))
-    rot = np.zeros((t_count, b_count, 4))
-    rot[..., 3] = 1.0
-    loc[:, present] = out_loc
-    rot[:, present] = out_rot
+    end = hi[inside]
+    u = (frames[inside % t_count] - seg.start[end]) / seg.span[end]
+    turn = np.flatnonzero(seg.turning[end])
+    if turn.shape[0]:
+        k = end[turn]
+        out_rot[inside[turn]] = _slerp_segments(seg, k, _eased(u[turn], k, seg, all_curves, 3))
+    rot[present] = out_rot.reshape(bp, t_count, 4)
+    wanted = np.ones(bp, dtype=bool) if located is None else np.asarray(located, dtype=bool)[present]
+    if not wanted.any():
+        return loc, rot
+    rows = np.flatnonzero(wanted)
+    samples = (rows[:, None] * t_count + np.arange(t_count)).reshape(-1)
+    out_loc = all_loc[lo[samples]]
+    inside_loc = np.flatnonzero(wanted[inside // t_count])
+    if inside_loc.shape[0]:
+        k = end[inside_loc]
+        eased = np.stack([_eased(u[inside_loc], k, seg, all_curves, c) for c in range(3)], axis=-1)
+        at = np.searchsorted(samples, inside[inside_loc])
+        out_loc[at] += seg.d_loc[k] * eased
+    loc[np.asarray(present)[rows]] = out_loc.reshape(rows.shape[0], t_count, 3)
     return loc, rot
+
+
+def _eased(u: np.ndarray, k: np.ndarray, seg: "_Segments", curves: np.ndarray, channel: int) -> np.ndarray:
+    """Eased parameters (M,) of channel ``channel`` for samples at linear progress ``u (M,)``
+    inside the segments ending on keys ``k (M,)`` (the progress itself where the curve is straight)."""
+    eased = u.copy()
+    rows = np.flatnonzero(seg.needs_ease[k, channel])
+    if rows.shape[0]:
+        eased[rows] = bezier_ease(u[rows], curves[k[rows], channel])
+    return eased
 
 
 class _Segments:
