@@ -154,7 +154,7 @@ def bake_poses(motion, frames, *, skeleton: Skeleton = STANDARD, tracks=None) ->
     so about 320 bytes per frame; the caller bounds T, e.g. by the windows of a dance).
     ``tracks``: ``motion.bone_tracks()`` when the caller has it already."""
     frames = _checked_frames(frames)
-    chunks = _baked_chunks(motion, frames, skeleton, tracks)
+    chunks = _baked_chunks(motion, frames, skeleton, tracks, joints=False)
     pose = np.empty((frames.shape[0], POSE_DIM), dtype=np.float32)
     for rows, chunk_pose, _ in chunks:
         pose[rows] = chunk_pose
@@ -168,8 +168,9 @@ def _checked_frames(frames) -> np.ndarray:
     return frames
 
 
-def _baked_chunks(motion, frames: np.ndarray, skeleton: Skeleton, tracks=None):
-    """Yield ``(rows, pose (t, 79) float64, joints (t, J, 3))`` for chunks of ``frames (T,)``.
+def _baked_chunks(motion, frames: np.ndarray, skeleton: Skeleton, tracks=None, *, joints: bool = True):
+    """Yield ``(rows, pose (t, 79) float64, joints (t, J, 3) or None)`` for chunks of ``frames (T,)``
+    (``joints`` False: none, and only the positions the pose needs are computed).
 
     Chunks go in time order (``rows`` a slice when ``frames`` is sorted, else indices), so
     that quaternion signs are made continuous chunk by chunk in float64 and no whole-length
@@ -190,7 +191,7 @@ def _baked_chunks(motion, frames: np.ndarray, skeleton: Skeleton, tracks=None):
         for start in range(0, T, _CHUNK):
             rows = slice(start, min(T, start + _CHUNK)) if in_order else order[start:start + _CHUNK]
             chunk_pose, chunk_joints = _bake_chunk(rig, rig_tracks, frames[rows],
-                                                   {n: v[rows] for n, v in ik_on.items()})
+                                                   {n: v[rows] for n, v in ik_on.items()}, joints)
             signs.apply(chunk_pose)
             yield rows, chunk_pose, chunk_joints
 
@@ -224,8 +225,10 @@ def _check_key_values(motion, rig_tracks) -> None:
                                  path=motion.path, section="bone keys", offset=offset)
 
 
-def _bake_chunk(rig: SourceRig, rig_tracks, frames: np.ndarray, ik_on: dict) -> tuple[np.ndarray, np.ndarray]:
-    """Pose (t, 79) and joints (t, J, 3) of one chunk of frames.
+def _bake_chunk(rig: SourceRig, rig_tracks, frames: np.ndarray, ik_on: dict, joints: bool = True
+                ) -> tuple[np.ndarray, np.ndarray | None]:
+    """Pose (t, 79) and joints (t, J, 3) of one chunk of frames (None when not ``joints``: then
+    only the heads the pose and IK read are computed, :func:`_pose_heads`).
 
     Works bone-major, ``(Jr, t, ...)``, so that each bone's samples are contiguous.
     """
@@ -239,7 +242,8 @@ def _bake_chunk(rig: SourceRig, rig_tracks, frames: np.ndarray, ik_on: dict) -> 
         rot[j] = quat.conjugate(rot[source])
     pos = np.empty_like(loc)
     wrot = np.empty_like(rot)
-    _forward(src, rot, loc, pos, wrot, range(src.num_bones), slice(None))
+    heads = None if joints else _pose_heads(rig)
+    _forward(src, rot, loc, pos, wrot, range(src.num_bones), slice(None), heads)
     for group in _chain_groups(src):
         work = []
         for chain in group:
@@ -249,7 +253,7 @@ def _bake_chunk(rig: SourceRig, rig_tracks, frames: np.ndarray, ik_on: dict) -> 
             elif on.any():
                 work.append((chain, np.flatnonzero(on)))
         if work:
-            _solve_chains(src, work, rot, loc, pos, wrot)
+            _solve_chains(src, work, rot, loc, pos, wrot, heads)
     skel = rig.pose_skeleton
     out = np.empty((frames.shape[0], POSE_DIM))
     anchor = "下半身" if skel.has("下半身") else POSE_POSITION_BONE
@@ -263,31 +267,60 @@ def _bake_chunk(rig: SourceRig, rig_tracks, frames: np.ndarray, ik_on: dict) -> 
         if p >= 0 and p != centre:
             q = quat.multiply(quat.conjugate(wrot[rig.frame_bone[p]]), q)
         out[:, pose_rotation_slice(k)] = q
-    return out, pos[rig.rig_index].transpose(1, 0, 2)
+    return out, (pos[rig.rig_index].transpose(1, 0, 2) if joints else None)
 
 
-def _forward(skel: Skeleton, rot, loc, pos, wrot, bones, sel) -> None:
+def _forward(skel: Skeleton, rot, loc, pos, wrot, bones, sel, positioned=None) -> None:
     """Forward kinematics of ``bones`` (parents first) on frames ``sel``, bone-major arrays in place.
 
     ``rot (Jr, t, 4)`` and ``loc (Jr, t, 3)`` local transforms; ``pos``, ``wrot`` the
     world heads and rotations (MMD's rule, as :meth:`.skeleton.Skeleton.forward_kinematics`).
     The bones are composed a hierarchy level at a time (every bone of a level in one step).
+    ``positioned (Jr,)`` bool: the bones whose heads are computed (all when None; a bone's
+    parent must be among them); the others' ``pos`` is left as it was.
     """
     heads = skel.rest_heads
     for level in _levels(skel, bones):
         p = skel.parents[level]
+        placed = level if positioned is None else level[positioned[level]]
+        pp = skel.parents[placed]
         if p[0] < 0:                                   # roots (a level holds roots only or none)
-            pos[level, sel] = heads[level][:, None] + loc[level, sel]
+            pos[placed, sel] = heads[placed][:, None] + loc[placed, sel]
             wrot[level, sel] = rot[level, sel]
             continue
         if isinstance(sel, slice):
-            pos[level, sel] = pos[p, sel] + quat.rotate(wrot[p, sel], (heads[level] - heads[p])[:, None]
-                                                        + loc[level, sel])
+            if placed.shape[0]:
+                pos[placed, sel] = pos[pp, sel] + quat.rotate(wrot[pp, sel], (heads[placed] - heads[pp])[:, None]
+                                                              + loc[placed, sel])
             wrot[level, sel] = quat.multiply(wrot[p, sel], rot[level, sel])
         else:
+            if placed.shape[0]:
+                at, pat = np.ix_(placed, sel), np.ix_(pp, sel)
+                pos[at] = pos[pat] + quat.rotate(wrot[pat], (heads[placed] - heads[pp])[:, None] + loc[at])
             at, pat = np.ix_(level, sel), np.ix_(p, sel)
-            pos[at] = pos[pat] + quat.rotate(wrot[pat], (heads[level] - heads[p])[:, None] + loc[at])
             wrot[at] = quat.multiply(wrot[pat], rot[at])
+
+
+_POSE_HEADS: dict = {}
+
+
+def _pose_heads(rig: SourceRig) -> np.ndarray:
+    """(Jr,) bool: the source rig's bones whose heads the pose needs: the IK chains' links,
+    effectors and goals, the pose's anchor (下半身, else the centre) and their ancestors."""
+    key = id(rig)
+    if key not in _POSE_HEADS:
+        src, skel = rig.rig, rig.pose_skeleton
+        wanted = [rig.rig_index[skel.index("下半身" if skel.has("下半身") else POSE_POSITION_BONE)]]
+        for chain in src.ik_chains:
+            links, effector, goal = _chain_bones(src, chain)
+            wanted += links + [effector, goal]
+        mask = np.zeros(src.num_bones, dtype=bool)
+        for j in wanted:
+            while j >= 0 and not mask[j]:
+                mask[j] = True
+                j = int(src.parents[j])
+        _POSE_HEADS[key] = (rig, mask)
+    return _POSE_HEADS[key][1]
 
 
 def _levels(skel: Skeleton, bones) -> list:
@@ -352,10 +385,10 @@ def _can_share(skel: Skeleton, a, b) -> bool:
     return not (used_b & set(_descendants(skel, la[0]).tolist()) or used_a & set(_descendants(skel, lb[0]).tolist()))
 
 
-def _solve_chains(skel: Skeleton, work, rot, loc, pos, wrot) -> None:
+def _solve_chains(skel: Skeleton, work, rot, loc, pos, wrot, positioned=None) -> None:
     """Run IK chains of one :func:`_chain_groups` group, each on its frames ``sel`` (``work``: pairs
     (chain, slice or indices)), in one solve over all their frames; update the bone-major arrays
-    in place."""
+    in place (the heads of the bones ``positioned``, all when None)."""
     heads = skel.rest_heads
     inputs = []
     for chain, sel in work:
@@ -383,7 +416,7 @@ def _solve_chains(skel: Skeleton, work, rot, loc, pos, wrot) -> None:
         for i, j in enumerate(links):
             rot[j, sel] = result.rotations[start:start + n, i]
         start += n
-        _forward(skel, rot, loc, pos, wrot, _descendants(skel, links[0]), sel)
+        _forward(skel, rot, loc, pos, wrot, _descendants(skel, links[0]), sel, positioned)
 
 
 class _SignContinuity:

@@ -34,9 +34,13 @@ def identity(shape=()) -> np.ndarray:
 def normalize(q: np.ndarray) -> np.ndarray:
     """Unit quaternions ``(..., 4)``; a zero quaternion becomes the identity."""
     q = np.asarray(q, dtype=float)
-    n = np.linalg.norm(q, axis=-1, keepdims=True)
-    out = np.where(n > _EPS, q / np.maximum(n, _EPS), 0.0)
-    out[..., 3] = np.where(n[..., 0] > _EPS, out[..., 3], 1.0)
+    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    n = np.sqrt(x * x + y * y + z * z + w * w)[..., None]     # = np.linalg.norm, without its temporaries
+    ok = n > _EPS
+    if ok.all():
+        return q / n
+    out = np.where(ok, q / np.maximum(n, _EPS), 0.0)
+    out[..., 3] = np.where(ok[..., 0], out[..., 3], 1.0)
     return out
 
 
