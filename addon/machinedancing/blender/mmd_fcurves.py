@@ -50,23 +50,32 @@ LINEAR_CONTROLS = LINEAR_CURVE / 127.0
 def _segment_errors(dense, key_frames, controls, segs, is_quaternion) -> np.ndarray:
     """Worst error (S,) of the F-curves of segments ``segs`` (segment k runs from key k-1 to key k)
     against ``dense (T, C)`` at every frame inside: degrees for quaternions (w, x, y, z), the
-    largest component difference otherwise."""
+    largest component difference otherwise (0 for a segment with no frame inside).
+
+    Per sample only the cosine of the rotation's half-angle error is taken; the worst (smallest)
+    one of each segment becomes degrees."""
     out = np.zeros(segs.shape[0])
     f0, f1 = key_frames[segs - 1], key_frames[segs]
     c = controls[segs]
     row, u, s = segment_parameters(f1 - f0, c[:, 0], c[:, 2], steps=1)
     if row.shape[0] == 0:
         return out
-    frame = f0[row] + np.rint(u * (f1 - f0)[row]).astype(np.int64)
+    start = f0[row]
+    frame = start + np.rint(u * (f1 - f0)[row]).astype(np.int64)
     t = bezier_y(s, c[row, 1], c[row, 3])
-    v0, v1 = dense[f0][row], dense[f1][row]
-    pred = v0 + t[:, None] * (v1 - v0)
+    v0 = dense[start]
+    pred = v0 + t[:, None] * (dense[f1[row]] - v0)
+    target = dense[frame]
+    counts = np.bincount(row, minlength=segs.shape[0])
+    inside = counts > 0
+    first = (np.cumsum(counts) - counts)[inside]          # samples come segment by segment
     if is_quaternion:
-        pred /= np.linalg.norm(pred, axis=-1, keepdims=True)
-        err = np.degrees(2.0 * np.arccos(np.clip(np.abs(np.sum(pred * dense[frame], axis=-1)), 0.0, 1.0)))
+        dot = np.abs(np.einsum("ij,ij->i", pred, target))
+        cosine = dot / np.sqrt(np.einsum("ij,ij->i", pred, pred))
+        worst = np.minimum.reduceat(cosine, first)
+        out[inside] = np.degrees(2.0 * np.arccos(np.clip(worst, 0.0, 1.0)))
     else:
-        err = np.max(np.abs(pred - dense[frame]), axis=-1)
-    np.maximum.at(out, row, err)
+        out[inside] = np.maximum.reduceat(np.max(np.abs(pred - target), axis=-1), first)
     return out
 
 
@@ -291,21 +300,20 @@ def fcurve_keys(data_path: str, index: int, group: str, frames: np.ndarray, valu
     n = frames.shape[0]
     f = frames.astype(float) + frame_offset
     v = values.astype(float)
+    c = controls[1:]
+    straight = (c[:, 0] == c[:, 1]) & (c[:, 2] == c[:, 3])
+    if straight.all():                  # no handle is ever used: let Blender place them
+        return FCurveKeys(data_path, index, group, f, v, "LINEAR")
+    interp = np.full(n, keyframes.INTERPOLATION["LINEAR"], dtype=np.int32)
+    interp[:-1] = np.where(straight, keyframes.INTERPOLATION["LINEAR"], keyframes.INTERPOLATION["BEZIER"])
     hl = np.stack([f - 1.0, v], axis=-1)
     hr = np.stack([f + 1.0, v], axis=-1)
-    interp = np.full(n, keyframes.INTERPOLATION["LINEAR"], dtype=np.int32)
-    if n > 1:
-        df = f[1:] - f[:-1]
-        dv = v[1:] - v[:-1]
-        c = controls[1:]
-        hr[:-1, 0] = f[:-1] + c[:, 0] * df
-        hr[:-1, 1] = v[:-1] + c[:, 1] * dv
-        hl[1:, 0] = f[:-1] + c[:, 2] * df
-        hl[1:, 1] = v[:-1] + c[:, 3] * dv
-        straight = (c[:, 0] == c[:, 1]) & (c[:, 2] == c[:, 3])
-        interp[:-1] = np.where(straight, keyframes.INTERPOLATION["LINEAR"], keyframes.INTERPOLATION["BEZIER"])
-    if np.all(interp == keyframes.INTERPOLATION["LINEAR"]):      # no handle is ever used: let Blender place them
-        return FCurveKeys(data_path, index, group, f, v, "LINEAR")
+    df = f[1:] - f[:-1]
+    dv = v[1:] - v[:-1]
+    hr[:-1, 0] = f[:-1] + c[:, 0] * df
+    hr[:-1, 1] = v[:-1] + c[:, 1] * dv
+    hl[1:, 0] = f[:-1] + c[:, 2] * df
+    hl[1:, 1] = v[:-1] + c[:, 3] * dv
     return FCurveKeys(data_path, index, group, f, v, interp, hl, hr)
 
 

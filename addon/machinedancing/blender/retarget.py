@@ -318,21 +318,26 @@ class Retarget:
         root): only the standard rotation of a role relative to another is needed, which is the
         product of the pose's local rotations between them.
 
-        Returns ``(left (n, 4), relative_to (n,) standard index or -1)``.
+        The map ``r -> left_k ⊗ B(r) ⊗ post_k`` is linear in r's components: ``linear[k]``
+        (4, 4) is its matrix (column j: the image of the j-th unit quaternion).
+
+        Returns ``(linear (n, 4, 4), relative_to (n,) standard index or -1)``.
         """
         if getattr(self, "_fused", None) is not None:
             return self._fused
         mapped, src, post, parent_anchor, d_inv, _, _ = self._solve_plan()
-        left, relative_to = [], []
+        linear, relative_to = [], []
+        units = mmd_to_blender_quaternions(np.eye(4))
         for k in range(mapped.shape[0]):
             pa = parent_anchor[k]
             if pa < 0:
-                left.append(quat.multiply(d_inv[k], self._g))
+                left = quat.multiply(d_inv[k], self._g)
                 relative_to.append(-1)
             else:
-                left.append(quat.multiply(d_inv[k], quat.conjugate(post[pa])))
+                left = quat.multiply(d_inv[k], quat.conjugate(post[pa]))
                 relative_to.append(int(src[pa]))
-        self._fused = (np.array(left).reshape(-1, 4), np.array(relative_to, dtype=int))
+            linear.append(quat.multiply(quat.multiply(left, units), post[k]).T)
+        self._fused = (np.array(linear).reshape(-1, 4, 4), np.array(relative_to, dtype=int))
         return self._fused
 
     def solve_pose(self, pose: np.ndarray) -> dict[str, BoneChannels]:
@@ -344,11 +349,13 @@ class Retarget:
         T = pose.shape[0]
         local = _StandardRotations(pose)
         mapped, src, post, _, _, anchor, const = self._solve_plan()
-        left, relative_to = self._pose_plan()
+        linear, relative_to = self._pose_plan()
         rel = np.empty((T, mapped.shape[0], 4))
         for k in range(mapped.shape[0]):
             rel[:, k] = local.relative(relative_to[k], int(src[k]))
-        basis = quat.multiply(quat.multiply(left, mmd_to_blender_quaternions(rel)), post)
+        basis = rel[..., 0, None] * linear[:, :, 0]
+        for j in range(1, 4):
+            basis += rel[..., j, None] * linear[:, :, j]
         basis = quat.make_continuous(quat.normalize(basis), axis=0)
 
         def q_of(k):                     # pose orientation (T, 4) of mapped bone k (as :meth:`solve`)

@@ -442,7 +442,7 @@ class _SignContinuity:
         else:
             previous = self.last[None]
             start = self.sign
-        d = np.sum(q * np.concatenate([previous, q[:-1]], axis=0), axis=-1)    # (t, 19)
+        d = np.einsum("tbi,tbi->tb", q, np.concatenate([previous, q[:-1]], axis=0))    # (t, 19)
         flips = np.cumsum(d < 0.0, axis=0)
         sign = start * np.where(flips % 2 == 1, -1.0, 1.0)
         self.last = q[-1].copy()

@@ -212,7 +212,7 @@ def make_continuous(q: np.ndarray, axis: int = 0) -> np.ndarray:
     q = np.moveaxis(np.asarray(q, dtype=float), axis, 0)
     if q.shape[0] < 2:
         return np.moveaxis(q.copy(), 0, axis)
-    d = np.sum(q[1:] * q[:-1], axis=-1)
+    d = np.einsum("...i,...i->...", q[1:], q[:-1])      # (np.sum over the last axis is slow)
     flips = np.concatenate([np.zeros((1,) + d.shape[1:], dtype=np.int64),
                             np.cumsum(d < 0.0, axis=0)], axis=0)
     sign = np.where(flips % 2 == 1, -1.0, 1.0)[..., None]
