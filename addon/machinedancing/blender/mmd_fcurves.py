@@ -122,7 +122,7 @@ def _blender_controls(dense, key_frames, controls, is_quaternion, segs=None, pre
     out[segs] = np.asarray(controls, dtype=float)[segs]
     turning = theta > 0.5 * np.radians(UNFITTED_TURN_DEG)
     segs, theta = segs[turning], theta[turning]
-    y, _ = nlerp_y_controls(key_frames[segs] - key_frames[segs - 1], theta, out[segs])
+    y, _ = nlerp_y_controls(key_frames[segs] - key_frames[segs - 1], theta, out[segs], worst=False)
     out[segs, 1], out[segs, 3] = y[:, 0], y[:, 1]
     return out
 

@@ -28,6 +28,7 @@ Anything else: a joint map file (:func:`read_bone_map_file`), TOML::
 """
 from __future__ import annotations
 
+import functools
 import re
 import tomllib
 from dataclasses import dataclass
@@ -205,11 +206,17 @@ class BoneMap:
                 f"{fix or 'pick them in the MachineDancing panel' + chr(39) + 's bone mapping'}")
 
 
+@functools.lru_cache(maxsize=None)
+def _candidate_keys(family: str, role: str) -> tuple[str, ...]:
+    """:func:`_key` of each of :func:`_family_candidates` (fixed tables: made once)."""
+    return tuple(_key(c) for c in _family_candidates(family, role))
+
+
 def _match_family(family: str, by_key: dict[str, str], used: set[str]) -> dict[str, str]:
     found: dict[str, str] = {}
     for role in ROLES:
-        for cand in _family_candidates(family, role):
-            name = by_key.get(_key(cand))
+        for key in _candidate_keys(family, role):
+            name = by_key.get(key)
             if name is not None and name not in used and name not in found.values():
                 found[role] = name
                 break

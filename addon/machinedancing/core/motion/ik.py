@@ -227,20 +227,24 @@ def solve_ccd(root_head: np.ndarray, parent_rotation: np.ndarray, local_rotation
     w_rot, w_theta = rotations, theta
     w_root, w_par, w_off, w_goal = root_head, parent_rotation, offsets, goal
     best = np.full(n, np.inf)
+    fk = None                      # the chain's FK of the current state, when known
     for sweep in range(iterations):
         for l in range(L - 1, -1, -1):
-            heads, worlds, eff = _chain_fk(w_root, w_par, w_rot, w_off)
+            heads, worlds, eff = fk if fk is not None else _chain_fk(w_root, w_par, w_rot, w_off)
+            fk = None
             inv = quat.conjugate(worlds[:, l])
             e_loc = quat.rotate(inv, eff - heads[:, l])
-            t_loc = quat.rotate(inv, w_goal - heads[:, l])
             limit = step_limit[l]
+            if hinge[l] and hinge_step == "reach" and l > 0:
+                target_theta = _reach_angle(w_off[:, l - 1], e_loc, np.linalg.norm(w_goal - heads[:, l - 1], axis=-1),
+                                            w_theta[:, l], lo, hi)
+                phi = np.clip(target_theta - w_theta[:, l], -limit, limit)
+                w_theta[:, l] = np.clip(w_theta[:, l] + phi, lo, hi)
+                w_rot[:, l] = rotation_x(w_theta[:, l])
+                continue
+            t_loc = quat.rotate(inv, w_goal - heads[:, l])
             if hinge[l]:
-                if hinge_step == "reach" and l > 0:
-                    target_theta = _reach_angle(
-                        w_off[:, l - 1], quat.rotate(inv, eff - heads[:, l]),
-                        np.linalg.norm(w_goal - heads[:, l - 1], axis=-1), w_theta[:, l], lo, hi)
-                    phi = np.clip(target_theta - w_theta[:, l], -limit, limit)
-                elif sweep == 0:
+                if sweep == 0:
                     ang, _ = _angle_between(e_loc, t_loc)
                     phi = -np.minimum(ang, limit)
                 else:
@@ -255,7 +259,8 @@ def solve_ccd(root_head: np.ndarray, parent_rotation: np.ndarray, local_rotation
                 ang = np.where(np.linalg.norm(cross, axis=-1) > _TINY, np.minimum(ang, limit), 0.0)
                 step = quat.from_axis_angle(cross, ang)
                 w_rot[:, l] = quat.normalize(quat.multiply(w_rot[:, l], step))
-        _, _, eff = _chain_fk(w_root, w_par, w_rot, w_off)
+        fk = _chain_fk(w_root, w_par, w_rot, w_off)      # (also the next sweep's first FK)
+        eff = fk[2]
         err = np.linalg.norm(eff - w_goal, axis=-1)
         prev = best[idx]
         better = err < prev
@@ -273,5 +278,6 @@ def solve_ccd(root_head: np.ndarray, parent_rotation: np.ndarray, local_rotation
             w_rot, w_theta = w_rot[keep_going], w_theta[keep_going]
             w_root, w_par = w_root[keep_going], w_par[keep_going]
             w_off, w_goal = w_off[keep_going], w_goal[keep_going]
+            fk = tuple(a[keep_going] for a in fk)
     _, _, eff = _chain_fk(root_head, parent_rotation, out_rot, offsets)
     return CcdResult(out_rot, eff, np.linalg.norm(eff - goal, axis=-1), out_sweeps)

@@ -342,8 +342,8 @@ def segment_parameters(lengths: np.ndarray, x1: np.ndarray, x2: np.ndarray, step
     return seg, u, s
 
 
-def nlerp_y_controls(lengths: np.ndarray, theta: np.ndarray, controls: np.ndarray
-                     ) -> tuple[np.ndarray, np.ndarray]:
+def nlerp_y_controls(lengths: np.ndarray, theta: np.ndarray, controls: np.ndarray, *, worst: bool = True
+                     ) -> tuple[np.ndarray, np.ndarray | None]:
     """Y controls for Blender's component-wise quaternion playback of MMD slerp segments.
 
     Args:
@@ -356,7 +356,8 @@ def nlerp_y_controls(lengths: np.ndarray, theta: np.ndarray, controls: np.ndarra
         ``y (S, 2)``: y1, y2 with which a bezier F-curve having the MMD x controls follows
         slerp's rotation best (least squares at every frame inside, and every half frame of
         segments up to :data:`HALF_FRAMES_UP_TO` frames long, where the whole frames are too few),
-        and ``worst (S,)``: the largest rotation angle (radians) between the two playbacks there.
+        and ``worst (S,)``: the largest rotation angle (radians) between the two playbacks there
+        (None when ``worst`` is False: not computed, for a caller that checks the curves itself).
     """
     controls = np.asarray(controls, dtype=float)
     theta = np.asarray(theta, dtype=float)
@@ -372,7 +373,8 @@ def nlerp_y_controls(lengths: np.ndarray, theta: np.ndarray, controls: np.ndarra
     t = nlerp_parameter(e, th)
     starts = np.searchsorted(seg, np.arange(S))
     y = fit_y_controls(seg, s, t, np.ones_like(s), controls[:, [1, 3]], starts)
+    if not worst:
+        return y, None
     t_fit = bezier_y(s, y[seg, 0], y[seg, 1])
     err = 2.0 * th * np.abs(slerp_parameter(t_fit, th) - e)
-    worst = np.maximum.reduceat(err, starts)
-    return y, worst
+    return y, np.maximum.reduceat(err, starts)
