@@ -326,18 +326,13 @@ class Retarget:
         if getattr(self, "_fused", None) is not None:
             return self._fused
         mapped, src, post, parent_anchor, d_inv, _, _ = self._solve_plan()
-        linear, relative_to = [], []
-        units = mmd_to_blender_quaternions(np.eye(4))
-        for k in range(mapped.shape[0]):
-            pa = parent_anchor[k]
-            if pa < 0:
-                left = quat.multiply(d_inv[k], self._g)
-                relative_to.append(-1)
-            else:
-                left = quat.multiply(d_inv[k], quat.conjugate(post[pa]))
-                relative_to.append(int(src[pa]))
-            linear.append(quat.multiply(quat.multiply(left, units), post[k]).T)
-        self._fused = (np.array(linear).reshape(-1, 4, 4), np.array(relative_to, dtype=int))
+        root = parent_anchor < 0
+        pa = np.maximum(parent_anchor, 0)
+        left = quat.multiply(d_inv, np.where(root[:, None], self._g, quat.conjugate(post[pa])))      # (n, 4)
+        units = mmd_to_blender_quaternions(np.eye(4))                                                 # (4, 4)
+        linear = quat.multiply(quat.multiply(left[:, None], units[None]), post[:, None]).transpose(0, 2, 1)
+        relative_to = np.where(root, -1, src[pa])
+        self._fused = (linear, relative_to)
         return self._fused
 
     def solve_pose(self, pose: np.ndarray) -> dict[str, BoneChannels]:
