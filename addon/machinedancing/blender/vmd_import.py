@@ -53,11 +53,11 @@ class ImportResult:
 def _bake_all_frames(motion, path):
     from ..core.motion import bake
 
-    tracks = motion.bone_tracks()
-    if not tracks:
+    if motion.bones.shape[0] == 0:
         raise VmdFormatError("the file has no bone keys; choose a dance motion (not a camera or face motion)",
                              path=path)
-    last = max(int(np.max(t.frames)) for t in tracks.values() if len(t))
+    last = int(motion.bones["frame"].max())         # the last key of any bone (fingers too)
+    tracks = motion.bone_tracks(names=bake.source_bone_names())    # the bones the bake and the keys read
     if last + 1 > bake.MAX_SAMPLES:   # checked before allocating anything per frame
         raise VmdFormatError(f"its last bone key is at frame {last} ({last / 30.0 / 3600.0:.1f} h at 30 fps), "
                              f"longer than one import takes ({bake.MAX_SAMPLES} frames); cut the motion in MMD "

@@ -56,7 +56,8 @@ from .skeleton import (POSE_DIM, POSE_POSITION_BONE, POSE_ROTATION_BONES, STANDA
                        pose_rotation_slice)
 from .source_rig import SourceRig, _rig_for
 
-__all__ = ["BakedMotion", "bake_motion", "bake_poses", "default_frames", "save_baked", "MAX_SAMPLES"]
+__all__ = ["BakedMotion", "bake_motion", "bake_poses", "default_frames", "save_baked", "source_bone_names",
+           "MAX_SAMPLES"]
 
 #: Most samples one bake makes: two hours at MMD's 30 fps (no dance a user bakes or imports is
 #: longer; the training pipeline itself takes at most an hour per dance).  A longer request is
@@ -159,6 +160,12 @@ def bake_poses(motion, frames, *, skeleton: Skeleton = STANDARD, tracks=None) ->
     for rows, chunk_pose, _ in chunks:
         pose[rows] = chunk_pose
     return pose
+
+
+def source_bone_names(skeleton: Skeleton = STANDARD) -> frozenset:
+    """The bone names whose tracks a bake onto ``skeleton`` reads (its source rig's bones):
+    ``motion.bone_tracks(names=...)`` of these is all :func:`bake_poses` needs."""
+    return frozenset(_rig_for(skeleton).rig.names)
 
 
 def _checked_frames(frames) -> np.ndarray:

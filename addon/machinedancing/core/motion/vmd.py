@@ -320,22 +320,25 @@ class VmdMotion:
         return _count_names(self.morphs["name"])
 
     # -- tracks
-    def bone_tracks(self) -> dict[str, BoneTrack]:
+    def bone_tracks(self, names=None) -> dict[str, BoneTrack]:
         """One :class:`BoneTrack` per decoded bone name (first-appearance order).
 
         Keys are sorted by frame; if a bone has two keys on one frame, the later
-        one in the file wins.
+        one in the file wins.  ``names``: only the tracks of these bones (a set or
+        any container of decoded names), when the caller needs no others.
         """
         bones = self.bones
         if bones.shape[0] == 0:
             return {}
         raw = _raw_names(bones)
-        curves = curves_from_blocks(bones["interpolation"])
         tracks = {}
         for name, raw_name, idx in _group_by_name(bones["name"], raw, bones["frame"]):
+            if names is not None and name not in names:
+                continue
             rec = bones[idx]
             tracks[name] = BoneTrack(name, rec["frame"].astype(np.int64), rec["location"].astype(np.float64),
-                                     rec["rotation"].astype(np.float64), curves[idx], raw_name)
+                                     rec["rotation"].astype(np.float64), curves_from_blocks(rec["interpolation"]),
+                                     raw_name)
         return tracks
 
     def morph_tracks(self) -> dict[str, MorphTrack]:
