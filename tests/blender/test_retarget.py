@@ -169,9 +169,8 @@ def test_translation_scales_with_the_rigs_leg_length(scene):
     np.testing.assert_allclose(d_big, 1.5 * d_std, rtol=1e-4, atol=1e-6)
 
 
-def test_a_rig_without_the_optional_chest_bone_keeps_every_other_bone_direction(scene):
-    """上半身2 missing: its turn is folded into 上半身 (the spine reaches the neck), and every
-    other mapped bone still points where it points on the standard armature."""
+def _no_chest_rig():
+    """The standard bones without 上半身2 (上半身 reaches the neck)."""
     from machinedancing.blender.armature import STANDARD_TAILS_MMD, mmd_to_blender_positions
     from machinedancing.core.motion.skeleton import STANDARD
 
@@ -185,7 +184,13 @@ def test_a_rig_without_the_optional_chest_bone_keeps_every_other_bone_direction(
         parent = "上半身" if parent == "上半身2" else parent
         tail = heads[STANDARD.index("首")] if name == "上半身" else tails[j]
         bones.append((name, parent, heads[j], tail, 0.3))
-    rig = build_armature("NoChest", bones)
+    return build_armature("NoChest", bones)
+
+
+def test_a_rig_without_the_optional_chest_bone_keeps_every_other_bone_direction(scene):
+    """上半身2 missing: its turn is folded into 上半身 (the spine reaches the neck), and every
+    other mapped bone still points where it points on the standard armature."""
+    rig = _no_chest_rig()
     mapping = auto_map(rig.data.bones.keys())
     assert "上半身2" not in mapping.bones and not mapping.missing_required
     std = create_standard_armature(with_mannequin=False)
@@ -196,3 +201,27 @@ def test_a_rig_without_the_optional_chest_bone_keeps_every_other_bone_direction(
     for f in (1, 12, 30):
         scene.frame_set(f)
         assert _angle_deg(world_directions(std, roles), world_directions(rig, roles)).max() < 2.0, f
+
+
+@pytest.mark.parametrize("make_rig", [lambda: create_standard_armature(with_mannequin=False),
+                                      lambda: mixamo_tpose(object_rotation=(0.3, 0.0, 0.5)), _no_chest_rig],
+                         ids=["standard", "mixamo T-pose turned", "no chest"])
+def test_solve_pose_equals_solving_the_world_rotations_and_heads(scene, make_rig):
+    """solve_pose's shortcut (each basis from the pose's rotations between two roles, one constant
+    map per bone) gives what solve() gives on the pose's world rotations and heads."""
+    from machinedancing.blender.properties import bone_map_for
+    from machinedancing.blender.retarget import Retarget, RigRest
+    from machinedancing.core.motion.retarget import pose_to_world
+
+    rig = make_rig()
+    pose = synthetic_pose(40, seed=4, amplitude=1.4)
+    retarget = Retarget(RigRest.from_object(rig), bone_map_for(rig))
+    fast = retarget.solve_pose(pose)
+    full = retarget.solve(*pose_to_world(pose))
+    assert fast.keys() == full.keys() and len(fast) >= 15
+    for bone, ch in full.items():
+        np.testing.assert_allclose(fast[bone].rotation, ch.rotation, rtol=0, atol=1e-12, err_msg=bone)
+        if ch.location is None:
+            assert fast[bone].location is None
+        else:
+            np.testing.assert_allclose(fast[bone].location, ch.location, rtol=0, atol=1e-12, err_msg=bone)

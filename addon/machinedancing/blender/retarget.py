@@ -210,15 +210,6 @@ class Retarget:
                 pose_head[p] + quat.rotate(rel, rig.rest_head[i] - rig.rest_head[p]))
 
     # ---- MMD -> rig
-    @staticmethod
-    def _standard_levels() -> list[np.ndarray]:
-        """The standard bones grouped by depth (roots first): each level's parents are in earlier ones."""
-        depth = np.zeros(STANDARD.num_bones, dtype=int)
-        for j in range(STANDARD.num_bones):
-            p = STANDARD.parents[j]
-            depth[j] = 0 if p < 0 else depth[p] + 1
-        return [np.flatnonzero(depth == d) for d in range(depth.max() + 1)]
-
     def _solve_plan(self):
         """Constants of :meth:`solve`, for all mapped bones at once (computed on first use).
 

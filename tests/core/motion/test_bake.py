@@ -386,6 +386,24 @@ def test_bake_poses_equals_bake_motion_and_takes_any_number_of_frames(monkeypatc
     np.testing.assert_allclose(bake.bake_poses(motion, wanted), reference, rtol=0, atol=1e-12)   # signs joined over chunks
 
 
+def test_bake_poses_computing_only_the_heads_it_needs_equals_bake_motion_with_ik():
+    """bake_poses leaves out the heads no IK chain or pose reads (arms, head): the same poses, bit
+    for bit, with every IK chain, the parent bones and the twist bones keyed."""
+    rng = np.random.default_rng(11)
+    frames = np.arange(0, 40, 4)
+    n = frames.shape[0]
+    keys = {name: (frames, None, random_rotations(rng, n, 35.0))
+            for name in ("全ての親", "グルーブ", "腰", "下半身", "上半身", "左足", "右ひざ", "左腕", "左腕捩", "右手捩",
+                         "頭", "左足首")}
+    keys["センター"] = (frames, rng.normal(scale=0.5, size=(n, 3)), None)
+    keys["全ての親"] = (frames, rng.normal(scale=0.5, size=(n, 3)), keys["全ての親"][2])
+    for ik_bone, at in (("左足ＩＫ", [1.0, 2.0, -1.0]), ("右足ＩＫ", [-1.0, 1.5, 0.5]), ("左つま先ＩＫ", [1.0, 0.2, -2.0])):
+        keys[ik_bone] = (frames, np.array(at) + rng.normal(scale=0.6, size=(n, 3)), None)
+    motion = make_motion(keys)
+    at = np.arange(0.0, 37.0, 0.5)
+    np.testing.assert_array_equal(bake.bake_poses(motion, at), bake.bake_motion(motion, frames=at).pose)
+
+
 def test_unknown_bones_change_nothing():
     rng = np.random.default_rng(3)
     base = {"センター": ([0, 5], rng.normal(size=(2, 3)), random_rotations(rng, 2, 40)),

@@ -185,6 +185,27 @@ def test_sample_tracks_matches_single_tracks_and_rests_missing_bones():
         np.testing.assert_allclose(rot[:, col], r1, atol=1e-12)
 
 
+def test_bone_major_sampling_gives_the_same_samples_and_only_the_locations_asked_for():
+    """sample_tracks_by_bone: sample_tracks' values bone-major, bit for bit, the locations of the
+    bones not ``located`` zero (and the others' unchanged by which bones are located)."""
+    rng = np.random.default_rng(8)
+    tracks = [None]
+    for b in range(5):
+        k = 2 + 3 * b
+        frames = np.sort(rng.choice(80, size=k, replace=False))
+        tracks.append(vmd.BoneTrack(f"b{b}", frames, rng.normal(size=(k, 3)), quat.normalize(rng.normal(size=(k, 4))),
+                                    rng.integers(0, 128, size=(k, 4, 4)).astype(np.uint8)))
+    frames = np.concatenate([np.arange(-3.0, 84.0), rng.uniform(0, 80, size=30)])
+    loc, rot = curves.sample_tracks(tracks, frames)
+    located = np.array([True, False, True, False, False, True])
+    by_loc, by_rot = curves.sample_tracks_by_bone(tracks, frames, located=located)
+    assert by_loc.shape == (6, frames.shape[0], 3) and by_rot.shape == (6, frames.shape[0], 4)
+    np.testing.assert_array_equal(by_rot, rot.transpose(1, 0, 2))
+    np.testing.assert_array_equal(by_loc[located], loc.transpose(1, 0, 2)[located])
+    np.testing.assert_array_equal(by_loc[~located], 0.0)
+    assert np.abs(loc[:, [3, 4]]).max() > 0.1          # the bones not located do move
+
+
 def test_sampling_equals_a_scalar_reference_at_fractional_frames():
     """Each sample checked against the definition (locate segment, ease per channel, slerp)."""
     rng = np.random.default_rng(4)
