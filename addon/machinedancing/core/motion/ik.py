@@ -125,30 +125,122 @@ def _chain_fk(root_head, parent_rotation, rotations, offsets):
     return heads, worlds, p
 
 
+# The solver works component-major: a quaternion array is (4, n), a vector array (3, n), so that
+# every component is contiguous (quaternion products twice as fast as on (n, 4) views).  The
+# formulas are :mod:`.quat`'s and numpy's (np.cross, np.linalg.norm, np.sum over 3 or 4
+# components), term for term, so the results are the same bits as the (n, 4) layout gives.
+
+def _cm_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """:func:`.quat.multiply` of component-major quaternions (4, ...)."""
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[0] = aw * bx + ax * bw + ay * bz - az * by
+    out[1] = aw * by - ax * bz + ay * bw + az * bx
+    out[2] = aw * bz + ax * by - ay * bx + az * bw
+    out[3] = aw * bw - ax * bx - ay * by - az * bz
+    return out
+
+
+def _cm_conjugate(q: np.ndarray) -> np.ndarray:
+    out = q.copy()
+    np.negative(out[:3], out=out[:3])
+    return out
+
+
+def _cm_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """:func:`.quat.rotate` of component-major vectors (3, n) by quaternions (4, n)."""
+    x, y, z, w = q
+    vx, vy, vz = v
+    tx = 2.0 * (y * vz - z * vy)
+    ty = 2.0 * (z * vx - x * vz)
+    tz = 2.0 * (x * vy - y * vx)
+    out = np.empty((3,) + np.broadcast_shapes(q.shape[1:], v.shape[1:]))
+    out[0] = vx + w * tx + (y * tz - z * ty)
+    out[1] = vy + w * ty + (z * tx - x * tz)
+    out[2] = vz + w * tz + (x * ty - y * tx)
+    return out
+
+
+def _cm_norm(v: np.ndarray) -> np.ndarray:
+    """Length (n,) of vectors (3, n) (as np.linalg.norm)."""
+    return np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+
+
+def _cm_normalize(q: np.ndarray) -> np.ndarray:
+    """:func:`.quat.normalize` of quaternions (4, n)."""
+    x, y, z, w = q
+    n = np.sqrt(x * x + y * y + z * z + w * w)
+    ok = n > 1e-12
+    if ok.all():
+        return q / n
+    out = np.where(ok, q / np.maximum(n, 1e-12), 0.0)
+    out[3] = np.where(ok, out[3], 1.0)
+    return out
+
+
+def _cm_rotation_x(theta: np.ndarray) -> np.ndarray:
+    """:func:`rotation_x` component-major (4, n)."""
+    out = np.zeros((4,) + theta.shape)
+    out[0] = np.sin(0.5 * theta)
+    out[3] = np.cos(0.5 * theta)
+    return out
+
+
+def _cm_chain_fk(root_head, parent_rotation, rotations, offsets):
+    """:func:`_chain_fk` component-major: heads (3, L, n), world rotations (4, L, n) of the links
+    and the effector (3, n), from root (3, n), parent (4, n), rotations (4, L, n), offsets (3, L, n)."""
+    L = rotations.shape[1]
+    heads = np.empty((3,) + rotations.shape[1:])
+    worlds = np.empty(rotations.shape)
+    w = parent_rotation
+    p = root_head
+    for l in range(L):
+        w = _cm_multiply(w, rotations[:, l])
+        heads[:, l] = p
+        worlds[:, l] = w
+        p = p + _cm_rotate(w, offsets[:, l])
+    return heads, worlds, p
+
+
 def _angle_between(u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Angle (N,) between vectors u, v (N, 3) and their cross product (N, 3)."""
-    cross = np.cross(u, v)
-    return np.arctan2(np.linalg.norm(cross, axis=-1), np.sum(u * v, axis=-1)), cross
+    """Angle (n,) between vectors u, v (3, n) and their cross product (3, n)."""
+    cross = np.empty(np.broadcast_shapes(u.shape, v.shape))
+    cross[0] = u[1] * v[2] - u[2] * v[1]
+    cross[1] = u[2] * v[0] - u[0] * v[2]
+    cross[2] = u[0] * v[1] - u[1] * v[0]
+    return np.arctan2(_cm_norm(cross), u[0] * v[0] + u[1] * v[1] + u[2] * v[2]), cross
+
+
+def _from_axis_angle(axis: np.ndarray, angle_rad: np.ndarray) -> np.ndarray:
+    """:func:`.quat.from_axis_angle` component-major: (4, n) from axes (3, n), angles (n,)."""
+    n = _cm_norm(axis)
+    unit = np.where(n > 1e-12, axis / np.maximum(n, 1e-12), 0.0)
+    half = 0.5 * angle_rad
+    out = np.empty((4,) + n.shape)
+    out[:3] = unit * np.sin(half)
+    out[3] = np.cos(half) * np.ones_like(n)
+    return out
 
 
 def _reach_angle(u: np.ndarray, v: np.ndarray, r: np.ndarray, current: np.ndarray,
                  lo: float, hi: float) -> np.ndarray:
     """Hinge angle θ in [lo, hi] making |u + Rx(θ)·v| as close to r as possible.
 
-    u (N, 3): the hinge's head seen from its parent link's head, in the parent
-    link's frame; v (N, 3): the effector seen from the hinge head, in the
+    u (3, N): the hinge's head seen from its parent link's head, in the parent
+    link's frame; v (3, N): the effector seen from the hinge head, in the
     hinge's own frame; r (N,): the distance wanted.  |u + Rx(θ) v|² =
     |u|² + |v|² + 2 (u_x v_x + ρ_u ρ_v cos(θ + α_v - α_u)) with (ρ, α) the polar
     form of the YZ components; of the two roots the one (after clamping into
     the limits) with the smaller distance error wins, ties going to the root
     nearer the current angle.
     """
-    rho_u = np.hypot(u[:, 1], u[:, 2])
-    rho_v = np.hypot(v[:, 1], v[:, 2])
-    base = np.sum(u * u, axis=-1) + np.sum(v * v, axis=-1) + 2.0 * u[:, 0] * v[:, 0]
+    rho_u = np.hypot(u[1], u[2])
+    rho_v = np.hypot(v[1], v[2])
+    base = (u[0] * u[0] + u[1] * u[1] + u[2] * u[2]) + (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]) + 2.0 * u[0] * v[0]
     denom = 2.0 * rho_u * rho_v
     c = np.clip((r * r - base) / np.maximum(denom, _TINY), -1.0, 1.0)
-    delta = np.arctan2(v[:, 2], v[:, 1]) - np.arctan2(u[:, 2], u[:, 1])
+    delta = np.arctan2(v[2], v[1]) - np.arctan2(u[2], u[1])
     a = np.arccos(c)
     best = current.copy()
     best_err = np.full(current.shape, np.inf)
@@ -222,52 +314,54 @@ def solve_ccd(root_head: np.ndarray, parent_rotation: np.ndarray, local_rotation
         _, _, eff = _chain_fk(root_head, parent_rotation, rotations, offsets)
         return CcdResult(out_rot, eff, np.linalg.norm(eff - goal, axis=-1), out_sweeps)
 
-    # working set: the frames still iterating (compacted as frames stop)
+    # working set, component-major: the frames still iterating (compacted as frames stop)
     idx = np.arange(n)
-    w_rot, w_theta = rotations, theta
-    w_root, w_par, w_off, w_goal = root_head, parent_rotation, offsets, goal
+    w_rot = np.ascontiguousarray(rotations.transpose(2, 1, 0))       # (4, L, n)
+    w_theta = np.ascontiguousarray(theta.T)                          # (L, n)
+    w_root, w_par, w_goal = root_head.T.copy(), parent_rotation.T.copy(), goal.T.copy()
+    w_off = np.ascontiguousarray(offsets.transpose(2, 1, 0))         # (3, L, n)
+    best_rot = w_rot.copy()
     best = np.full(n, np.inf)
     fk = None                      # the chain's FK of the current state, when known
     for sweep in range(iterations):
         for l in range(L - 1, -1, -1):
-            heads, worlds, eff = fk if fk is not None else _chain_fk(w_root, w_par, w_rot, w_off)
+            heads, worlds, eff = fk if fk is not None else _cm_chain_fk(w_root, w_par, w_rot, w_off)
             fk = None
-            inv = quat.conjugate(worlds[:, l])
-            e_loc = quat.rotate(inv, eff - heads[:, l])
+            inv = _cm_conjugate(worlds[:, l])
+            e_loc = _cm_rotate(inv, eff - heads[:, l])
             limit = step_limit[l]
             if hinge[l] and hinge_step == "reach" and l > 0:
-                target_theta = _reach_angle(w_off[:, l - 1], e_loc, np.linalg.norm(w_goal - heads[:, l - 1], axis=-1),
-                                            w_theta[:, l], lo, hi)
-                phi = np.clip(target_theta - w_theta[:, l], -limit, limit)
-                w_theta[:, l] = np.clip(w_theta[:, l] + phi, lo, hi)
-                w_rot[:, l] = rotation_x(w_theta[:, l])
+                target_theta = _reach_angle(w_off[:, l - 1], e_loc, _cm_norm(w_goal - heads[:, l - 1]),
+                                            w_theta[l], lo, hi)
+                phi = np.clip(target_theta - w_theta[l], -limit, limit)
+                w_theta[l] = np.clip(w_theta[l] + phi, lo, hi)
+                w_rot[:, l] = _cm_rotation_x(w_theta[l])
                 continue
-            t_loc = quat.rotate(inv, w_goal - heads[:, l])
+            t_loc = _cm_rotate(inv, w_goal - heads[:, l])
             if hinge[l]:
                 if sweep == 0:
                     ang, _ = _angle_between(e_loc, t_loc)
                     phi = -np.minimum(ang, limit)
                 else:
-                    t_yz = np.hypot(t_loc[:, 1], t_loc[:, 2])
-                    e_yz = np.hypot(e_loc[:, 1], e_loc[:, 2])
-                    phi = _wrap(np.arctan2(t_loc[:, 2], t_loc[:, 1]) - np.arctan2(e_loc[:, 2], e_loc[:, 1]))
+                    t_yz = np.hypot(t_loc[1], t_loc[2])
+                    e_yz = np.hypot(e_loc[1], e_loc[2])
+                    phi = _wrap(np.arctan2(t_loc[2], t_loc[1]) - np.arctan2(e_loc[2], e_loc[1]))
                     phi = np.where((t_yz > _TINY) & (e_yz > _TINY), np.clip(phi, -limit, limit), 0.0)
-                w_theta[:, l] = np.clip(w_theta[:, l] + phi, lo, hi)
-                w_rot[:, l] = rotation_x(w_theta[:, l])
+                w_theta[l] = np.clip(w_theta[l] + phi, lo, hi)
+                w_rot[:, l] = _cm_rotation_x(w_theta[l])
             else:
                 ang, cross = _angle_between(e_loc, t_loc)
-                ang = np.where(np.linalg.norm(cross, axis=-1) > _TINY, np.minimum(ang, limit), 0.0)
-                step = quat.from_axis_angle(cross, ang)
-                w_rot[:, l] = quat.normalize(quat.multiply(w_rot[:, l], step))
-        fk = _chain_fk(w_root, w_par, w_rot, w_off)      # (also the next sweep's first FK)
-        eff = fk[2]
-        err = np.linalg.norm(eff - w_goal, axis=-1)
+                ang = np.where(_cm_norm(cross) > _TINY, np.minimum(ang, limit), 0.0)
+                step = _from_axis_angle(cross, ang)
+                w_rot[:, l] = _cm_normalize(_cm_multiply(w_rot[:, l], step))
+        fk = _cm_chain_fk(w_root, w_par, w_rot, w_off)      # (also the next sweep's first FK)
+        err = _cm_norm(fk[2] - w_goal)
         prev = best[idx]
         better = err < prev
         keep_going = better & (err > tolerance) & (err < prev - MIN_IMPROVEMENT)
         # frames that improved store their state; the others keep their best one
         sel = idx[better]
-        out_rot[sel] = w_rot[better]
+        best_rot[:, :, sel] = w_rot[:, :, better]
         out_err[sel] = err[better]
         best[sel] = err[better]
         out_sweeps[idx] = sweep + 1
@@ -275,9 +369,10 @@ def solve_ccd(root_head: np.ndarray, parent_rotation: np.ndarray, local_rotation
             idx = idx[keep_going]
             if idx.size == 0:
                 break
-            w_rot, w_theta = w_rot[keep_going], w_theta[keep_going]
-            w_root, w_par = w_root[keep_going], w_par[keep_going]
-            w_off, w_goal = w_off[keep_going], w_goal[keep_going]
-            fk = tuple(a[keep_going] for a in fk)
+            w_rot, w_theta = w_rot[:, :, keep_going], w_theta[:, keep_going]
+            w_root, w_par = w_root[:, keep_going], w_par[:, keep_going]
+            w_off, w_goal = w_off[:, :, keep_going], w_goal[:, keep_going]
+            fk = (fk[0][:, :, keep_going], fk[1][:, :, keep_going], fk[2][:, keep_going])
+    out_rot = np.ascontiguousarray(best_rot.transpose(2, 1, 0))
     _, _, eff = _chain_fk(root_head, parent_rotation, out_rot, offsets)
     return CcdResult(out_rot, eff, np.linalg.norm(eff - goal, axis=-1), out_sweeps)
