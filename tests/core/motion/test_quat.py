@@ -71,3 +71,17 @@ def test_nlerp_is_unit_and_takes_short_arc():
     out = quat.nlerp(a, b, 0.5)
     np.testing.assert_allclose(np.linalg.norm(out, axis=-1), 1.0, atol=1e-12)
     np.testing.assert_allclose(quat.angle_between(out, a), 0.0, atol=1e-6)
+
+
+def test_component_major_forms_give_the_same_bits():
+    """multiply_cm / conjugate_cm / rotate_cm on (4, ...) / (3, ...) arrays equal multiply /
+    conjugate / rotate on (..., 4) / (..., 3), bit for bit (the IK and the bake rely on it)."""
+    rng = np.random.default_rng(7)
+    a = quat.normalize(rng.normal(size=(5, 30, 4)))
+    b = quat.normalize(rng.normal(size=(5, 30, 4)))
+    v = rng.normal(size=(5, 30, 3))
+    cm = lambda x: np.ascontiguousarray(np.moveaxis(x, -1, 0))
+    np.testing.assert_array_equal(np.moveaxis(quat.multiply_cm(cm(a), cm(b)), 0, -1), quat.multiply(a, b))
+    np.testing.assert_array_equal(np.moveaxis(quat.conjugate_cm(cm(a)), 0, -1), quat.conjugate(a))
+    np.testing.assert_array_equal(np.moveaxis(quat.rotate_cm(cm(a), cm(v)), 0, -1), quat.rotate(a, v))
+    np.testing.assert_array_equal(np.moveaxis(quat.multiply_cm(cm(a), cm(b[:1])), 0, -1), quat.multiply(a, b[:1]))

@@ -237,7 +237,9 @@ def _bake_chunk(rig: SourceRig, rig_tracks, frames: np.ndarray, ik_on: dict, joi
     """Pose (t, 79) and joints (t, J, 3) of one chunk of frames (None when not ``joints``: then
     only the heads the pose and IK read are computed, :func:`_pose_heads`).
 
-    Works bone-major, ``(Jr, t, ...)``, so that each bone's samples are contiguous.
+    Samples bone-major, ``(Jr, t, ...)``; the kinematics work component-major, ``(4, Jr, t)``
+    rotations and ``(3, Jr, t)`` positions, each component of each bone contiguous
+    (:func:`.quat.multiply_cm`: the same formulas, so the same bits).
     """
     from . import curves
 
@@ -247,6 +249,8 @@ def _bake_chunk(rig: SourceRig, rig_tracks, frames: np.ndarray, ik_on: dict, joi
         rot[j] = _twist_about(rot[j], axis)
     for j, source in rig.cancels:
         rot[j] = quat.conjugate(rot[source])
+    loc = np.ascontiguousarray(loc.transpose(2, 0, 1))       # (3, Jr, t)
+    rot = np.ascontiguousarray(rot.transpose(2, 0, 1))       # (4, Jr, t)
     pos = np.empty_like(loc)
     wrot = np.empty_like(rot)
     heads = None if joints else _pose_heads(rig)
@@ -265,23 +269,23 @@ def _bake_chunk(rig: SourceRig, rig_tracks, frames: np.ndarray, ik_on: dict, joi
     out = np.empty((frames.shape[0], POSE_DIM))
     anchor = "下半身" if skel.has("下半身") else POSE_POSITION_BONE
     a = skel.index(anchor)
-    out[:, :3] = pos[rig.rig_index[a]] - skel.rest_heads[a]
+    out[:, :3] = pos[:, rig.rig_index[a]].T - skel.rest_heads[a]
     centre = skel.index(POSE_POSITION_BONE)
     for k, name in enumerate(POSE_ROTATION_BONES):
         j = skel.index(name)
         p = skel.parents[j]
-        q = wrot[rig.frame_bone[j]]
+        q = wrot[:, rig.frame_bone[j]]
         if p >= 0 and p != centre:
-            q = quat.multiply(quat.conjugate(wrot[rig.frame_bone[p]]), q)
-        out[:, pose_rotation_slice(k)] = q
-    return out, (pos[rig.rig_index].transpose(1, 0, 2) if joints else None)
+            q = quat.multiply_cm(quat.conjugate_cm(wrot[:, rig.frame_bone[p]]), q)
+        out[:, pose_rotation_slice(k)] = q.T
+    return out, (pos[:, rig.rig_index].transpose(2, 1, 0) if joints else None)
 
 
 def _forward(skel: Skeleton, rot, loc, pos, wrot, bones, sel, positioned=None) -> None:
-    """Forward kinematics of ``bones`` (parents first) on frames ``sel``, bone-major arrays in place.
+    """Forward kinematics of ``bones`` (parents first) on frames ``sel``, component-major arrays in place.
 
-    ``rot (Jr, t, 4)`` and ``loc (Jr, t, 3)`` local transforms; ``pos``, ``wrot`` the
-    world heads and rotations (MMD's rule, as :meth:`.skeleton.Skeleton.forward_kinematics`).
+    ``rot (4, Jr, t)`` and ``loc (3, Jr, t)`` local transforms; ``pos (3, Jr, t)``, ``wrot (4, Jr, t)``
+    the world heads and rotations (MMD's rule, as :meth:`.skeleton.Skeleton.forward_kinematics`).
     The bones are composed a hierarchy level at a time (every bone of a level in one step).
     ``positioned (Jr,)`` bool: the bones whose heads are computed (all when None; a bone's
     parent must be among them); the others' ``pos`` is left as it was.
@@ -291,21 +295,19 @@ def _forward(skel: Skeleton, rot, loc, pos, wrot, bones, sel, positioned=None) -
         p = skel.parents[level]
         placed = level if positioned is None else level[positioned[level]]
         pp = skel.parents[placed]
-        if p[0] < 0:                                   # roots (a level holds roots only or none)
-            pos[placed, sel] = heads[placed][:, None] + loc[placed, sel]
-            wrot[level, sel] = rot[level, sel]
-            continue
         if isinstance(sel, slice):
-            if placed.shape[0]:
-                pos[placed, sel] = pos[pp, sel] + quat.rotate(wrot[pp, sel], (heads[placed] - heads[pp])[:, None]
-                                                              + loc[placed, sel])
-            wrot[level, sel] = quat.multiply(wrot[p, sel], rot[level, sel])
+            at, pat, wat, wpat = (slice(None), placed, sel), (slice(None), pp, sel), (slice(None), level, sel), \
+                (slice(None), p, sel)
         else:
-            if placed.shape[0]:
-                at, pat = np.ix_(placed, sel), np.ix_(pp, sel)
-                pos[at] = pos[pat] + quat.rotate(wrot[pat], (heads[placed] - heads[pp])[:, None] + loc[at])
-            at, pat = np.ix_(level, sel), np.ix_(p, sel)
-            wrot[at] = quat.multiply(wrot[pat], rot[at])
+            at, pat = (slice(None),) + np.ix_(placed, sel), (slice(None),) + np.ix_(pp, sel)
+            wat, wpat = (slice(None),) + np.ix_(level, sel), (slice(None),) + np.ix_(p, sel)
+        if p[0] < 0:                                   # roots (a level holds roots only or none)
+            pos[at] = heads[placed].T[:, :, None] + loc[at]
+            wrot[wat] = rot[wat]
+            continue
+        if placed.shape[0]:
+            pos[at] = pos[pat] + quat.rotate_cm(wrot[pat], (heads[placed] - heads[pp]).T[:, :, None] + loc[at])
+        wrot[wat] = quat.multiply_cm(wrot[wpat], rot[wat])
 
 
 _POSE_HEADS: dict = {}
@@ -394,8 +396,8 @@ def _can_share(skel: Skeleton, a, b) -> bool:
 
 def _solve_chains(skel: Skeleton, work, rot, loc, pos, wrot, positioned=None) -> None:
     """Run IK chains of one :func:`_chain_groups` group, each on its frames ``sel`` (``work``: pairs
-    (chain, slice or indices)), in one solve over all their frames; update the bone-major arrays
-    in place (the heads of the bones ``positioned``, all when None)."""
+    (chain, slice or indices)), in one solve over all their frames; update the component-major
+    arrays in place (the heads of the bones ``positioned``, all when None)."""
     heads = skel.rest_heads
     inputs = []
     for chain, sel in work:
@@ -407,10 +409,10 @@ def _solve_chains(skel: Skeleton, work, rot, loc, pos, wrot, positioned=None) ->
         offsets = np.array([heads[b] - heads[a] for a, b in zip(links, links[1:] + [effector])])
         root = links[0]
         parent = skel.parents[root]
-        n = pos[root, sel].shape[0]
-        inputs.append((links, pos[root, sel], wrot[parent, sel] if parent >= 0 else quat.identity(n),
-                       rot[links][:, sel].transpose(1, 0, 2), np.broadcast_to(offsets, (n,) + offsets.shape),
-                       pos[goal_bone, sel]))
+        n = pos[0, root, sel].shape[0]
+        inputs.append((links, pos[:, root, sel].T, wrot[:, parent, sel].T if parent >= 0 else quat.identity(n),
+                       rot[:, links][:, :, sel].transpose(2, 1, 0), np.broadcast_to(offsets, (n,) + offsets.shape),
+                       pos[:, goal_bone, sel].T))
     chain = work[0][0]
     hinge = tuple(n in chain.knee_links for n in reversed(chain.chain))
     result = ik.solve_ccd(np.concatenate([x[1] for x in inputs]), np.concatenate([x[2] for x in inputs]),
@@ -421,7 +423,7 @@ def _solve_chains(skel: Skeleton, work, rot, loc, pos, wrot, positioned=None) ->
     for (_, sel), (links, root_head, *_) in zip(work, inputs):
         n = root_head.shape[0]
         for i, j in enumerate(links):
-            rot[j, sel] = result.rotations[start:start + n, i]
+            rot[:, j, sel] = result.rotations[start:start + n, i].T
         start += n
         _forward(skel, rot, loc, pos, wrot, _descendants(skel, links[0]), sel, positioned)
 

@@ -127,40 +127,8 @@ def _chain_fk(root_head, parent_rotation, rotations, offsets):
 
 # The solver works component-major: a quaternion array is (4, n), a vector array (3, n), so that
 # every component is contiguous (quaternion products twice as fast as on (n, 4) views).  The
-# formulas are :mod:`.quat`'s and numpy's (np.cross, np.linalg.norm, np.sum over 3 or 4
+# formulas are :mod:`.quat`'s (its ``*_cm`` functions) and numpy's (np.cross, np.linalg.norm, np.sum over 3 or 4
 # components), term for term, so the results are the same bits as the (n, 4) layout gives.
-
-def _cm_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """:func:`.quat.multiply` of component-major quaternions (4, ...)."""
-    ax, ay, az, aw = a
-    bx, by, bz, bw = b
-    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
-    out[0] = aw * bx + ax * bw + ay * bz - az * by
-    out[1] = aw * by - ax * bz + ay * bw + az * bx
-    out[2] = aw * bz + ax * by - ay * bx + az * bw
-    out[3] = aw * bw - ax * bx - ay * by - az * bz
-    return out
-
-
-def _cm_conjugate(q: np.ndarray) -> np.ndarray:
-    out = q.copy()
-    np.negative(out[:3], out=out[:3])
-    return out
-
-
-def _cm_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """:func:`.quat.rotate` of component-major vectors (3, n) by quaternions (4, n)."""
-    x, y, z, w = q
-    vx, vy, vz = v
-    tx = 2.0 * (y * vz - z * vy)
-    ty = 2.0 * (z * vx - x * vz)
-    tz = 2.0 * (x * vy - y * vx)
-    out = np.empty((3,) + np.broadcast_shapes(q.shape[1:], v.shape[1:]))
-    out[0] = vx + w * tx + (y * tz - z * ty)
-    out[1] = vy + w * ty + (z * tx - x * tz)
-    out[2] = vz + w * tz + (x * ty - y * tx)
-    return out
-
 
 def _cm_norm(v: np.ndarray) -> np.ndarray:
     """Length (n,) of vectors (3, n) (as np.linalg.norm)."""
@@ -196,10 +164,10 @@ def _cm_chain_fk(root_head, parent_rotation, rotations, offsets):
     w = parent_rotation
     p = root_head
     for l in range(L):
-        w = _cm_multiply(w, rotations[:, l])
+        w = quat.multiply_cm(w, rotations[:, l])
         heads[:, l] = p
         worlds[:, l] = w
-        p = p + _cm_rotate(w, offsets[:, l])
+        p = p + quat.rotate_cm(w, offsets[:, l])
     return heads, worlds, p
 
 
@@ -327,8 +295,8 @@ def solve_ccd(root_head: np.ndarray, parent_rotation: np.ndarray, local_rotation
         for l in range(L - 1, -1, -1):
             heads, worlds, eff = fk if fk is not None else _cm_chain_fk(w_root, w_par, w_rot, w_off)
             fk = None
-            inv = _cm_conjugate(worlds[:, l])
-            e_loc = _cm_rotate(inv, eff - heads[:, l])
+            inv = quat.conjugate_cm(worlds[:, l])
+            e_loc = quat.rotate_cm(inv, eff - heads[:, l])
             limit = step_limit[l]
             if hinge[l] and hinge_step == "reach" and l > 0:
                 target_theta = _reach_angle(w_off[:, l - 1], e_loc, _cm_norm(w_goal - heads[:, l - 1]),
@@ -337,7 +305,7 @@ def solve_ccd(root_head: np.ndarray, parent_rotation: np.ndarray, local_rotation
                 w_theta[l] = np.clip(w_theta[l] + phi, lo, hi)
                 w_rot[:, l] = _cm_rotation_x(w_theta[l])
                 continue
-            t_loc = _cm_rotate(inv, w_goal - heads[:, l])
+            t_loc = quat.rotate_cm(inv, w_goal - heads[:, l])
             if hinge[l]:
                 if sweep == 0:
                     ang, _ = _angle_between(e_loc, t_loc)
@@ -353,7 +321,7 @@ def solve_ccd(root_head: np.ndarray, parent_rotation: np.ndarray, local_rotation
                 ang, cross = _angle_between(e_loc, t_loc)
                 ang = np.where(_cm_norm(cross) > _TINY, np.minimum(ang, limit), 0.0)
                 step = _from_axis_angle(cross, ang)
-                w_rot[:, l] = _cm_normalize(_cm_multiply(w_rot[:, l], step))
+                w_rot[:, l] = _cm_normalize(quat.multiply_cm(w_rot[:, l], step))
         fk = _cm_chain_fk(w_root, w_par, w_rot, w_off)      # (also the next sweep's first FK)
         err = _cm_norm(fk[2] - w_goal)
         prev = best[idx]

@@ -15,7 +15,8 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = [
-    "identity", "normalize", "multiply", "conjugate", "rotate", "from_axis_angle",
+    "identity", "normalize", "multiply", "conjugate", "rotate", "multiply_cm", "conjugate_cm", "rotate_cm",
+    "from_axis_angle",
     "to_axis_angle", "to_matrix", "from_matrix", "rotation_between", "slerp",
     "nlerp", "align_to", "make_continuous", "angle_between", "angle",
 ]
@@ -79,6 +80,40 @@ def rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     out[..., 0] = vx + w * tx + (y * tz - z * ty)
     out[..., 1] = vy + w * ty + (z * tx - x * tz)
     out[..., 2] = vz + w * tz + (x * ty - y * tx)
+    return out
+
+
+def multiply_cm(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """:func:`multiply` of component-major quaternions ``(4, ...)`` (each component contiguous:
+    twice as fast as on ``(..., 4)`` views), the same formula term for term."""
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[0] = aw * bx + ax * bw + ay * bz - az * by
+    out[1] = aw * by - ax * bz + ay * bw + az * bx
+    out[2] = aw * bz + ax * by - ay * bx + az * bw
+    out[3] = aw * bw - ax * bx - ay * by - az * bz
+    return out
+
+
+def conjugate_cm(q: np.ndarray) -> np.ndarray:
+    """:func:`conjugate` of component-major quaternions ``(4, ...)``."""
+    out = q.copy()
+    np.negative(out[:3], out=out[:3])
+    return out
+
+
+def rotate_cm(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """:func:`rotate` of component-major vectors ``(3, ...)`` by quaternions ``(4, ...)``."""
+    x, y, z, w = q
+    vx, vy, vz = v
+    tx = 2.0 * (y * vz - z * vy)
+    ty = 2.0 * (z * vx - x * vz)
+    tz = 2.0 * (x * vy - y * vx)
+    out = np.empty((3,) + np.broadcast_shapes(q.shape[1:], v.shape[1:]))
+    out[0] = vx + w * tx + (y * tz - z * ty)
+    out[1] = vy + w * ty + (z * tx - x * tz)
+    out[2] = vz + w * tz + (x * ty - y * tx)
     return out
 
 
