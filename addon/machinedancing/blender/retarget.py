@@ -336,16 +336,21 @@ class Retarget:
         local = _StandardRotations(pose)
         mapped, src, post, _, _, anchor, const = self._solve_plan()
         linear, relative_to = self._pose_plan()
-        rel = np.empty((T, mapped.shape[0], 4))
+        rel = np.empty((4, mapped.shape[0], T))                 # component-major
         for k in range(mapped.shape[0]):
             rel[:, k] = local.relative(relative_to[k], int(src[k]))
-        basis = rel[..., 0, None] * linear[:, :, 0]
+        maps = linear.transpose(2, 1, 0)[:, :, :, None]          # (4 in, 4 out, n, 1)
+        basis = maps[0] * rel[0]
         for j in range(1, 4):
-            basis += rel[..., j, None] * linear[:, :, j]
-        basis = quat.make_continuous(quat.normalize(basis), axis=0)
+            basis += maps[j] * rel[j]
+        basis = quat.normalize_cm(basis)
+        d = np.einsum("cnt,cnt->nt", basis[:, :, 1:], basis[:, :, :-1])    # signs continuous in time
+        flips = np.cumsum(d < 0.0, axis=-1)
+        basis[:, :, 1:] *= np.where(flips % 2 == 1, -1.0, 1.0)
+        basis = np.ascontiguousarray(basis.transpose(1, 2, 0))   # (n, T, 4)
 
         def q_of(k):                     # pose orientation (T, 4) of mapped bone k (as :meth:`solve`)
-            world_b = mmd_to_blender_quaternions(local.relative(-1, int(src[k])))
+            world_b = mmd_to_blender_quaternions(local.relative(-1, int(src[k])).T)
             return quat.multiply(quat.multiply(self._g, world_b), post[k])
 
         out: dict[str, BoneChannels] = {}
@@ -354,7 +359,7 @@ class Retarget:
             loc = None
             if name == self.translation_bone:
                 loc = self._translation(int(i), q_of, anchor, const, self._translation_head(pose, local), T)
-            out[name] = BoneChannels(basis[:, k], loc)
+            out[name] = BoneChannels(basis[k], loc)
         return out
 
     def _translation_head(self, pose: np.ndarray, local: "_StandardRotations") -> np.ndarray:
@@ -374,7 +379,7 @@ class Retarget:
             off = offsets[j] + (pose[:, :3] if j == centre else 0.0)
             p = STANDARD.parents[j]
             head = (np.broadcast_to(off, (T, 3)).copy() if p < 0
-                    else head + quat.rotate(local.relative(-1, int(p)), off))
+                    else head + quat.rotate(local.relative(-1, int(p)).T, off))
             heads[:, j] = head
         return heads
 
@@ -423,9 +428,9 @@ class Retarget:
 
 
 class _StandardRotations:
-    """The standard skeleton's rotations of a pose sequence, relative to one another.
+    """The standard skeleton's rotations of a pose sequence, relative to one another, component-major.
 
-    ``relative(a, b)``: ``W_a⁻¹ ⊗ W_b`` (T, 4) for standard bones a, b (``a = -1``: the world
+    ``relative(a, b)``: ``W_a⁻¹ ⊗ W_b`` (4, T) for standard bones a, b (``a = -1``: the world
     rotation ``W_b``), the product of the pose's local rotations from below ``a`` down to ``b``
     when ``a`` is an ancestor of ``b`` (bones the pose does not rotate are skipped: identity);
     otherwise from the two world rotations.  World rotations are kept once computed.
@@ -433,7 +438,8 @@ class _StandardRotations:
 
     def __init__(self, pose: np.ndarray):
         T = pose.shape[0]
-        rotations = quat.normalize(pose[:, 3:].reshape(T, len(POSE_ROTATION_BONES), 4))
+        rotations = quat.normalize_cm(np.ascontiguousarray(
+            pose[:, 3:].reshape(T, len(POSE_ROTATION_BONES), 4).transpose(2, 1, 0)))      # (4, 19, T)
         self.local = {STANDARD.index(n): rotations[:, k] for k, n in enumerate(POSE_ROTATION_BONES)}
         self.T = T
         self._world: dict = {}
@@ -445,15 +451,15 @@ class _StandardRotations:
             path.append(j)
             j = int(STANDARD.parents[j])
         if j != a:                                   # a is not an ancestor of b
-            return quat.multiply(quat.conjugate(self.relative(-1, a)), self.relative(-1, b))
+            return quat.multiply_cm(quat.conjugate_cm(self.relative(-1, a)), self.relative(-1, b))
         if a < 0 and b in self._world:
             return self._world[b]
         out = None
         for j in reversed(path):
             q = self.local.get(j)
             if q is not None:
-                out = q if out is None else quat.multiply(out, q)
-        out = quat.identity((self.T,)) if out is None else out
+                out = q if out is None else quat.multiply_cm(out, q)
+        out = np.ascontiguousarray(quat.identity((self.T,)).T) if out is None else out
         if a < 0:
             self._world[b] = out
         return out

@@ -135,18 +135,6 @@ def _cm_norm(v: np.ndarray) -> np.ndarray:
     return np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
 
 
-def _cm_normalize(q: np.ndarray) -> np.ndarray:
-    """:func:`.quat.normalize` of quaternions (4, n)."""
-    x, y, z, w = q
-    n = np.sqrt(x * x + y * y + z * z + w * w)
-    ok = n > 1e-12
-    if ok.all():
-        return q / n
-    out = np.where(ok, q / np.maximum(n, 1e-12), 0.0)
-    out[3] = np.where(ok, out[3], 1.0)
-    return out
-
-
 def _cm_rotation_x(theta: np.ndarray) -> np.ndarray:
     """:func:`rotation_x` component-major (4, n)."""
     out = np.zeros((4,) + theta.shape)
@@ -321,7 +309,7 @@ def solve_ccd(root_head: np.ndarray, parent_rotation: np.ndarray, local_rotation
                 ang, cross = _angle_between(e_loc, t_loc)
                 ang = np.where(_cm_norm(cross) > _TINY, np.minimum(ang, limit), 0.0)
                 step = _from_axis_angle(cross, ang)
-                w_rot[:, l] = _cm_normalize(quat.multiply_cm(w_rot[:, l], step))
+                w_rot[:, l] = quat.normalize_cm(quat.multiply_cm(w_rot[:, l], step))
         fk = _cm_chain_fk(w_root, w_par, w_rot, w_off)      # (also the next sweep's first FK)
         err = _cm_norm(fk[2] - w_goal)
         prev = best[idx]

@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = [
-    "identity", "normalize", "multiply", "conjugate", "rotate", "multiply_cm", "conjugate_cm", "rotate_cm",
+    "identity", "normalize", "multiply", "conjugate", "rotate", "multiply_cm", "conjugate_cm", "rotate_cm", "normalize_cm",
     "from_axis_angle",
     "to_axis_angle", "to_matrix", "from_matrix", "rotation_between", "slerp",
     "nlerp", "align_to", "make_continuous", "angle_between", "angle",
@@ -93,6 +93,18 @@ def multiply_cm(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     out[1] = aw * by - ax * bz + ay * bw + az * bx
     out[2] = aw * bz + ax * by - ay * bx + az * bw
     out[3] = aw * bw - ax * bx - ay * by - az * bz
+    return out
+
+
+def normalize_cm(q: np.ndarray) -> np.ndarray:
+    """:func:`normalize` of component-major quaternions ``(4, ...)``."""
+    x, y, z, w = q
+    n = np.sqrt(x * x + y * y + z * z + w * w)
+    ok = n > _EPS
+    if ok.all():
+        return q / n
+    out = np.where(ok, q / np.maximum(n, _EPS), 0.0)
+    out[3] = np.where(ok, out[3], 1.0)
     return out
 
 
