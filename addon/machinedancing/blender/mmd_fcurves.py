@@ -28,7 +28,8 @@ from __future__ import annotations
 import numpy as np
 
 from ..core.motion.curves import bezier_parameter
-from ..core.motion.keyfit import bezier_y, nlerp_parameter, nlerp_y_controls, segment_parameters
+from ..core.motion.keyfit import (bezier_y, nlerp_parameter, nlerp_y_controls, segment_parameters,
+                                   segment_samples)
 from ..core.motion.skeleton import POSE_POSITION_BONE
 from . import keyframes
 from .keyframes import FCurveKeys, location_path, rotation_path
@@ -57,12 +58,19 @@ def _segment_errors(dense, key_frames, controls, segs, is_quaternion) -> np.ndar
     out = np.zeros(segs.shape[0])
     f0, f1 = key_frames[segs - 1], key_frames[segs]
     c = controls[segs]
-    row, u, s = segment_parameters(f1 - f0, c[:, 0], c[:, 2], steps=1)
+    row, u = segment_samples(f1 - f0, steps=1)
     if row.shape[0] == 0:
         return out
     start = f0[row]
     frame = start + np.rint(u * (f1 - f0)[row]).astype(np.int64)
-    t = bezier_y(s, c[row, 1], c[row, 3])
+    # a straight curve (x1 = y1, x2 = y2: most MMD curves, and the pieces of split ones) eases
+    # nothing, t = u; the others solve Bx(s) = u
+    t = u.copy()
+    curved = (c[:, 0] != c[:, 1]) | (c[:, 2] != c[:, 3])
+    if curved.any():
+        cc = c[curved]
+        seg_c, _, s = segment_parameters((f1 - f0)[curved], cc[:, 0], cc[:, 2], steps=1)
+        t[curved[row]] = bezier_y(s, cc[seg_c, 1], cc[seg_c, 3])     # (samples come segment by segment)
     v0 = dense[start]
     pred = v0 + t[:, None] * (dense[f1[row]] - v0)
     target = dense[frame]
