@@ -176,11 +176,11 @@ def sample_tracks_by_bone(tracks: Sequence, frames, located=None) -> tuple[np.nd
     """
     frames = np.asarray(frames, dtype=float).reshape(-1)
     t_count, b_count = frames.shape[0], len(tracks)
-    loc = np.zeros((b_count, t_count, 3))
-    rot = np.zeros((b_count, t_count, 4))
-    rot[..., 3] = 1.0
     present = [b for b, t in enumerate(tracks) if t is not None and len(t) > 0]
     if not present or t_count == 0:
+        loc = np.zeros((b_count, t_count, 3))
+        rot = np.zeros((b_count, t_count, 4))
+        rot[..., 3] = 1.0
         return loc, rot
     key_frames = [np.asarray(tracks[b].frames, dtype=float).reshape(-1) for b in present]
     sizes = np.array([k.shape[0] for k in key_frames])
@@ -193,26 +193,31 @@ def sample_tracks_by_bone(tracks: Sequence, frames, located=None) -> tuple[np.nd
 
     seg = _segments(all_frames, all_loc, all_rot, all_curves, offsets)
 
-    # Bracketing keys of every (bone, frame) sample, flattened to (Bp * T,).
-    bp = len(present)
-    lo = np.empty((bp, t_count), dtype=np.int64)
-    hi = np.empty_like(lo)
-    for j, kf in enumerate(key_frames):
+    # Bracketing keys of every (bone, frame) sample, flattened to (B * T,); a bone without keys
+    # points at an extra rest key (zero location, identity) past the others.
+    rest = all_frames.shape[0]
+    all_loc = np.concatenate([all_loc, np.zeros((1, 3))])
+    all_rot = np.concatenate([all_rot, quat.identity((1,))])
+    lo = np.full((b_count, t_count), rest, dtype=np.int64)
+    hi = lo.copy()
+    for j, (b, kf) in enumerate(zip(present, key_frames)):
         after = np.searchsorted(kf, frames, side="right")      # keys at or before each frame
         last = kf.shape[0] - 1
-        hi[j] = offsets[j] + np.minimum(after, last)
-        lo[j] = offsets[j] + np.clip(after - 1, 0, last)
+        hi[b] = offsets[j] + np.minimum(after, last)
+        lo[b] = offsets[j] + np.clip(after - 1, 0, last)
     lo, hi = lo.reshape(-1), hi.reshape(-1)
-    out_rot = all_rot[lo]                      # holds and the keys themselves
+    rot = all_rot[lo]                          # holds and the keys themselves
     inside = np.flatnonzero(hi != lo)          # samples strictly inside segment (hi - 1 -> hi)
     end = hi[inside]
     u = (frames[inside % t_count] - seg.start[end]) / seg.span[end]
     turn = np.flatnonzero(seg.turning[end])
     if turn.shape[0]:
         k = end[turn]
-        out_rot[inside[turn]] = _slerp_segments(seg, k, _eased(u[turn], k, seg, all_curves, 3))
-    rot[present] = out_rot.reshape(bp, t_count, 4)
-    wanted = np.ones(bp, dtype=bool) if located is None else np.asarray(located, dtype=bool)[present]
+        rot[inside[turn]] = _slerp_segments(seg, k, _eased(u[turn], k, seg, all_curves, 3))
+    rot = rot.reshape(b_count, t_count, 4)
+    wanted = np.ones(b_count, dtype=bool) if located is None else np.asarray(located, dtype=bool).copy()
+    wanted &= np.isin(np.arange(b_count), present)
+    loc = np.zeros((b_count, t_count, 3))
     if not wanted.any():
         return loc, rot
     rows = np.flatnonzero(wanted)
@@ -224,7 +229,7 @@ def sample_tracks_by_bone(tracks: Sequence, frames, located=None) -> tuple[np.nd
         eased = np.stack([_eased(u[inside_loc], k, seg, all_curves, c) for c in range(3)], axis=-1)
         at = np.searchsorted(samples, inside[inside_loc])
         out_loc[at] += seg.d_loc[k] * eased
-    loc[np.asarray(present)[rows]] = out_loc.reshape(rows.shape[0], t_count, 3)
+    loc[rows] = out_loc.reshape(rows.shape[0], t_count, 3)
     return loc, rot
 
 
@@ -276,7 +281,8 @@ def _slerp_segments(seg: _Segments, k: np.ndarray, t: np.ndarray) -> np.ndarray:
     wa = np.where(near, 1.0 - t, np.sin((1.0 - t) * theta) * inv_sin)
     wb = np.where(near, t, np.sin(t * theta) * inv_sin)
     q = wa[:, None] * seg.r_from[k] + wb[:, None] * seg.r_to[k]
-    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+    x, y, z, w = q.T
+    return q / np.sqrt(x * x + y * y + z * z + w * w)[:, None]        # = np.linalg.norm, bit for bit
 
 
 def sample_morph_track(track, frames) -> np.ndarray:
