@@ -110,21 +110,6 @@ def rotation_x(theta: np.ndarray) -> np.ndarray:
     return out
 
 
-def _chain_fk(root_head, parent_rotation, rotations, offsets):
-    """Heads (N, L, 3), world rotations (N, L, 4) of the links and the effector (N, 3)."""
-    n, L = rotations.shape[:2]
-    heads = np.empty((n, L, 3))
-    worlds = np.empty((n, L, 4))
-    w = parent_rotation
-    p = root_head
-    for l in range(L):
-        w = quat.multiply(w, rotations[:, l])
-        heads[:, l] = p
-        worlds[:, l] = w
-        p = p + quat.rotate(w, offsets[:, l])
-    return heads, worlds, p
-
-
 # The solver works component-major: a quaternion array is (4, n), a vector array (3, n), so that
 # every component is contiguous (quaternion products twice as fast as on (n, 4) views).  The
 # formulas are :mod:`.quat`'s (its ``*_cm`` functions) and numpy's (np.cross, np.linalg.norm, np.sum over 3 or 4
@@ -143,9 +128,9 @@ def _cm_rotation_x(theta: np.ndarray) -> np.ndarray:
     return out
 
 
-def _cm_chain_fk(root_head, parent_rotation, rotations, offsets):
-    """:func:`_chain_fk` component-major: heads (3, L, n), world rotations (4, L, n) of the links
-    and the effector (3, n), from root (3, n), parent (4, n), rotations (4, L, n), offsets (3, L, n)."""
+def _chain_fk(root_head, parent_rotation, rotations, offsets):
+    """Heads (3, L, n), world rotations (4, L, n) of the links and the effector (3, n) of a chain,
+    from root (3, n), parent (4, n), rotations (4, L, n), offsets (3, L, n) (component-major)."""
     L = rotations.shape[1]
     heads = np.empty((3,) + rotations.shape[1:])
     worlds = np.empty(rotations.shape)
@@ -157,6 +142,15 @@ def _cm_chain_fk(root_head, parent_rotation, rotations, offsets):
         worlds[:, l] = w
         p = p + quat.rotate_cm(w, offsets[:, l])
     return heads, worlds, p
+
+
+def _effector(root_head, parent_rotation, rotations, offsets) -> np.ndarray:
+    """The effector (N, 3) of the chain posed by ``rotations (N, L, 4)`` (root (N, 3), parent (N, 4),
+    offsets (N, L, 3))."""
+    cm = [np.ascontiguousarray(np.moveaxis(x, -1, 0)) for x in (root_head, parent_rotation)]
+    _, _, eff = _chain_fk(cm[0], cm[1], np.ascontiguousarray(rotations.transpose(2, 1, 0)),
+                             np.ascontiguousarray(offsets.transpose(2, 1, 0)))
+    return eff.T
 
 
 def _angle_between(u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -267,7 +261,7 @@ def solve_ccd(root_head: np.ndarray, parent_rotation: np.ndarray, local_rotation
     out_err = np.full(n, np.inf)
     out_sweeps = np.zeros(n, dtype=np.int64)
     if n == 0 or L == 0 or iterations <= 0:
-        _, _, eff = _chain_fk(root_head, parent_rotation, rotations, offsets)
+        eff = _effector(root_head, parent_rotation, rotations, offsets)
         return CcdResult(out_rot, eff, np.linalg.norm(eff - goal, axis=-1), out_sweeps)
 
     # working set, component-major: the frames still iterating (compacted as frames stop)
@@ -281,7 +275,7 @@ def solve_ccd(root_head: np.ndarray, parent_rotation: np.ndarray, local_rotation
     fk = None                      # the chain's FK of the current state, when known
     for sweep in range(iterations):
         for l in range(L - 1, -1, -1):
-            heads, worlds, eff = fk if fk is not None else _cm_chain_fk(w_root, w_par, w_rot, w_off)
+            heads, worlds, eff = fk if fk is not None else _chain_fk(w_root, w_par, w_rot, w_off)
             fk = None
             inv = quat.conjugate_cm(worlds[:, l])
             e_loc = quat.rotate_cm(inv, eff - heads[:, l])
@@ -310,7 +304,7 @@ def solve_ccd(root_head: np.ndarray, parent_rotation: np.ndarray, local_rotation
                 ang = np.where(_cm_norm(cross) > _TINY, np.minimum(ang, limit), 0.0)
                 step = _from_axis_angle(cross, ang)
                 w_rot[:, l] = quat.normalize_cm(quat.multiply_cm(w_rot[:, l], step))
-        fk = _cm_chain_fk(w_root, w_par, w_rot, w_off)      # (also the next sweep's first FK)
+        fk = _chain_fk(w_root, w_par, w_rot, w_off)      # (also the next sweep's first FK)
         err = _cm_norm(fk[2] - w_goal)
         prev = best[idx]
         better = err < prev
@@ -330,5 +324,5 @@ def solve_ccd(root_head: np.ndarray, parent_rotation: np.ndarray, local_rotation
             w_off, w_goal = w_off[:, :, keep_going], w_goal[:, keep_going]
             fk = (fk[0][:, :, keep_going], fk[1][:, :, keep_going], fk[2][:, keep_going])
     out_rot = np.ascontiguousarray(best_rot.transpose(2, 1, 0))
-    _, _, eff = _chain_fk(root_head, parent_rotation, out_rot, offsets)
+    eff = _effector(root_head, parent_rotation, out_rot, offsets)
     return CcdResult(out_rot, eff, np.linalg.norm(eff - goal, axis=-1), out_sweeps)
