@@ -56,7 +56,8 @@ from .skeleton import (POSE_DIM, POSE_POSITION_BONE, POSE_ROTATION_BONES, STANDA
                        pose_rotation_slice)
 from .source_rig import SourceRig, _rig_for
 
-__all__ = ["BakedMotion", "bake_motion", "bake_poses", "default_frames", "save_baked", "MAX_SAMPLES"]
+__all__ = ["BakedMotion", "bake_motion", "bake_poses", "default_frames", "save_baked", "source_bone_names",
+           "MAX_SAMPLES"]
 
 #: Most samples one bake makes: two hours at MMD's 30 fps (no dance a user bakes or imports is
 #: longer; the training pipeline itself takes at most an hour per dance).  A longer request is
@@ -154,11 +155,17 @@ def bake_poses(motion, frames, *, skeleton: Skeleton = STANDARD, tracks=None) ->
     so about 320 bytes per frame; the caller bounds T, e.g. by the windows of a dance).
     ``tracks``: ``motion.bone_tracks()`` when the caller has it already."""
     frames = _checked_frames(frames)
-    chunks = _baked_chunks(motion, frames, skeleton, tracks)
+    chunks = _baked_chunks(motion, frames, skeleton, tracks, joints=False)
     pose = np.empty((frames.shape[0], POSE_DIM), dtype=np.float32)
     for rows, chunk_pose, _ in chunks:
         pose[rows] = chunk_pose
     return pose
+
+
+def source_bone_names(skeleton: Skeleton = STANDARD) -> frozenset:
+    """The bone names whose tracks a bake onto ``skeleton`` reads (its source rig's bones):
+    ``motion.bone_tracks(names=...)`` of these is all :func:`bake_poses` needs."""
+    return frozenset(_rig_for(skeleton).rig.names)
 
 
 def _checked_frames(frames) -> np.ndarray:
@@ -168,8 +175,9 @@ def _checked_frames(frames) -> np.ndarray:
     return frames
 
 
-def _baked_chunks(motion, frames: np.ndarray, skeleton: Skeleton, tracks=None):
-    """Yield ``(rows, pose (t, 79) float64, joints (t, J, 3))`` for chunks of ``frames (T,)``.
+def _baked_chunks(motion, frames: np.ndarray, skeleton: Skeleton, tracks=None, *, joints: bool = True):
+    """Yield ``(rows, pose (t, 79) float64, joints (t, J, 3) or None)`` for chunks of ``frames (T,)``
+    (``joints`` False: none, and only the positions the pose needs are computed).
 
     Chunks go in time order (``rows`` a slice when ``frames`` is sorted, else indices), so
     that quaternion signs are made continuous chunk by chunk in float64 and no whole-length
@@ -190,7 +198,7 @@ def _baked_chunks(motion, frames: np.ndarray, skeleton: Skeleton, tracks=None):
         for start in range(0, T, _CHUNK):
             rows = slice(start, min(T, start + _CHUNK)) if in_order else order[start:start + _CHUNK]
             chunk_pose, chunk_joints = _bake_chunk(rig, rig_tracks, frames[rows],
-                                                   {n: v[rows] for n, v in ik_on.items()})
+                                                   {n: v[rows] for n, v in ik_on.items()}, joints)
             signs.apply(chunk_pose)
             yield rows, chunk_pose, chunk_joints
 
@@ -224,25 +232,29 @@ def _check_key_values(motion, rig_tracks) -> None:
                                  path=motion.path, section="bone keys", offset=offset)
 
 
-def _bake_chunk(rig: SourceRig, rig_tracks, frames: np.ndarray, ik_on: dict) -> tuple[np.ndarray, np.ndarray]:
-    """Pose (t, 79) and joints (t, J, 3) of one chunk of frames.
+def _bake_chunk(rig: SourceRig, rig_tracks, frames: np.ndarray, ik_on: dict, joints: bool = True
+                ) -> tuple[np.ndarray, np.ndarray | None]:
+    """Pose (t, 79) and joints (t, J, 3) of one chunk of frames (None when not ``joints``: then
+    only the heads the pose and IK read are computed, :func:`_pose_heads`).
 
-    Works bone-major, ``(Jr, t, ...)``, so that each bone's samples are contiguous.
+    Samples bone-major, ``(Jr, t, ...)``; the kinematics work component-major, ``(4, Jr, t)``
+    rotations and ``(3, Jr, t)`` positions, each component of each bone contiguous
+    (:func:`.quat.multiply_cm`: the same formulas, so the same bits).
     """
     from . import curves
 
     src = rig.rig
-    loc, rot = curves.sample_tracks(rig_tracks, frames)      # (t, Jr, 3), (t, Jr, 4)
-    loc = np.ascontiguousarray(loc.transpose(1, 0, 2))
-    rot = np.ascontiguousarray(rot.transpose(1, 0, 2))
-    loc[~rig.movable] = 0.0
+    loc, rot = curves.sample_tracks_by_bone(rig_tracks, frames, located=rig.movable)   # (Jr, t, 3), (Jr, t, 4)
     for j, axis in rig.twist_axes:
         rot[j] = _twist_about(rot[j], axis)
     for j, source in rig.cancels:
         rot[j] = quat.conjugate(rot[source])
+    loc = np.ascontiguousarray(loc.transpose(2, 0, 1))       # (3, Jr, t)
+    rot = np.ascontiguousarray(rot.transpose(2, 0, 1))       # (4, Jr, t)
     pos = np.empty_like(loc)
     wrot = np.empty_like(rot)
-    _forward(src, rot, loc, pos, wrot, range(src.num_bones), slice(None))
+    heads = None if joints else _pose_heads(rig)
+    _forward(src, rot, loc, pos, wrot, range(src.num_bones), slice(None), heads)
     for group in _chain_groups(src):
         work = []
         for chain in group:
@@ -252,45 +264,72 @@ def _bake_chunk(rig: SourceRig, rig_tracks, frames: np.ndarray, ik_on: dict) -> 
             elif on.any():
                 work.append((chain, np.flatnonzero(on)))
         if work:
-            _solve_chains(src, work, rot, loc, pos, wrot)
+            _solve_chains(src, work, rot, loc, pos, wrot, heads)
     skel = rig.pose_skeleton
     out = np.empty((frames.shape[0], POSE_DIM))
     anchor = "下半身" if skel.has("下半身") else POSE_POSITION_BONE
     a = skel.index(anchor)
-    out[:, :3] = pos[rig.rig_index[a]] - skel.rest_heads[a]
+    out[:, :3] = pos[:, rig.rig_index[a]].T - skel.rest_heads[a]
     centre = skel.index(POSE_POSITION_BONE)
     for k, name in enumerate(POSE_ROTATION_BONES):
         j = skel.index(name)
         p = skel.parents[j]
-        q = wrot[rig.frame_bone[j]]
+        q = wrot[:, rig.frame_bone[j]]
         if p >= 0 and p != centre:
-            q = quat.multiply(quat.conjugate(wrot[rig.frame_bone[p]]), q)
-        out[:, pose_rotation_slice(k)] = q
-    return out, pos[rig.rig_index].transpose(1, 0, 2)
+            q = quat.multiply_cm(quat.conjugate_cm(wrot[:, rig.frame_bone[p]]), q)
+        out[:, pose_rotation_slice(k)] = q.T
+    return out, (pos[:, rig.rig_index].transpose(2, 1, 0) if joints else None)
 
 
-def _forward(skel: Skeleton, rot, loc, pos, wrot, bones, sel) -> None:
-    """Forward kinematics of ``bones`` (parents first) on frames ``sel``, bone-major arrays in place.
+def _forward(skel: Skeleton, rot, loc, pos, wrot, bones, sel, positioned=None) -> None:
+    """Forward kinematics of ``bones`` (parents first) on frames ``sel``, component-major arrays in place.
 
-    ``rot (Jr, t, 4)`` and ``loc (Jr, t, 3)`` local transforms; ``pos``, ``wrot`` the
-    world heads and rotations (MMD's rule, as :meth:`.skeleton.Skeleton.forward_kinematics`).
+    ``rot (4, Jr, t)`` and ``loc (3, Jr, t)`` local transforms; ``pos (3, Jr, t)``, ``wrot (4, Jr, t)``
+    the world heads and rotations (MMD's rule, as :meth:`.skeleton.Skeleton.forward_kinematics`).
     The bones are composed a hierarchy level at a time (every bone of a level in one step).
+    ``positioned (Jr,)`` bool: the bones whose heads are computed (all when None; a bone's
+    parent must be among them); the others' ``pos`` is left as it was.
     """
     heads = skel.rest_heads
     for level in _levels(skel, bones):
         p = skel.parents[level]
-        if p[0] < 0:                                   # roots (a level holds roots only or none)
-            pos[level, sel] = heads[level][:, None] + loc[level, sel]
-            wrot[level, sel] = rot[level, sel]
-            continue
+        placed = level if positioned is None else level[positioned[level]]
+        pp = skel.parents[placed]
         if isinstance(sel, slice):
-            pos[level, sel] = pos[p, sel] + quat.rotate(wrot[p, sel], (heads[level] - heads[p])[:, None]
-                                                        + loc[level, sel])
-            wrot[level, sel] = quat.multiply(wrot[p, sel], rot[level, sel])
+            at, pat, wat, wpat = (slice(None), placed, sel), (slice(None), pp, sel), (slice(None), level, sel), \
+                (slice(None), p, sel)
         else:
-            at, pat = np.ix_(level, sel), np.ix_(p, sel)
-            pos[at] = pos[pat] + quat.rotate(wrot[pat], (heads[level] - heads[p])[:, None] + loc[at])
-            wrot[at] = quat.multiply(wrot[pat], rot[at])
+            at, pat = (slice(None),) + np.ix_(placed, sel), (slice(None),) + np.ix_(pp, sel)
+            wat, wpat = (slice(None),) + np.ix_(level, sel), (slice(None),) + np.ix_(p, sel)
+        if p[0] < 0:                                   # roots (a level holds roots only or none)
+            pos[at] = heads[placed].T[:, :, None] + loc[at]
+            wrot[wat] = rot[wat]
+            continue
+        if placed.shape[0]:
+            pos[at] = pos[pat] + quat.rotate_cm(wrot[pat], (heads[placed] - heads[pp]).T[:, :, None] + loc[at])
+        wrot[wat] = quat.multiply_cm(wrot[wpat], rot[wat])
+
+
+_POSE_HEADS: dict = {}
+
+
+def _pose_heads(rig: SourceRig) -> np.ndarray:
+    """(Jr,) bool: the source rig's bones whose heads the pose needs: the IK chains' links,
+    effectors and goals, the pose's anchor (下半身, else the centre) and their ancestors."""
+    key = id(rig)
+    if key not in _POSE_HEADS:
+        src, skel = rig.rig, rig.pose_skeleton
+        wanted = [rig.rig_index[skel.index("下半身" if skel.has("下半身") else POSE_POSITION_BONE)]]
+        for chain in src.ik_chains:
+            links, effector, goal = _chain_bones(src, chain)
+            wanted += links + [effector, goal]
+        mask = np.zeros(src.num_bones, dtype=bool)
+        for j in wanted:
+            while j >= 0 and not mask[j]:
+                mask[j] = True
+                j = int(src.parents[j])
+        _POSE_HEADS[key] = (rig, mask)
+    return _POSE_HEADS[key][1]
 
 
 def _levels(skel: Skeleton, bones) -> list:
@@ -355,10 +394,10 @@ def _can_share(skel: Skeleton, a, b) -> bool:
     return not (used_b & set(_descendants(skel, la[0]).tolist()) or used_a & set(_descendants(skel, lb[0]).tolist()))
 
 
-def _solve_chains(skel: Skeleton, work, rot, loc, pos, wrot) -> None:
+def _solve_chains(skel: Skeleton, work, rot, loc, pos, wrot, positioned=None) -> None:
     """Run IK chains of one :func:`_chain_groups` group, each on its frames ``sel`` (``work``: pairs
-    (chain, slice or indices)), in one solve over all their frames; update the bone-major arrays
-    in place."""
+    (chain, slice or indices)), in one solve over all their frames; update the component-major
+    arrays in place (the heads of the bones ``positioned``, all when None)."""
     heads = skel.rest_heads
     inputs = []
     for chain, sel in work:
@@ -370,10 +409,10 @@ def _solve_chains(skel: Skeleton, work, rot, loc, pos, wrot) -> None:
         offsets = np.array([heads[b] - heads[a] for a, b in zip(links, links[1:] + [effector])])
         root = links[0]
         parent = skel.parents[root]
-        n = pos[root, sel].shape[0]
-        inputs.append((links, pos[root, sel], wrot[parent, sel] if parent >= 0 else quat.identity(n),
-                       rot[links][:, sel].transpose(1, 0, 2), np.broadcast_to(offsets, (n,) + offsets.shape),
-                       pos[goal_bone, sel]))
+        n = pos[0, root, sel].shape[0]
+        inputs.append((links, pos[:, root, sel].T, wrot[:, parent, sel].T if parent >= 0 else quat.identity(n),
+                       rot[:, links][:, :, sel].transpose(2, 1, 0), np.broadcast_to(offsets, (n,) + offsets.shape),
+                       pos[:, goal_bone, sel].T))
     chain = work[0][0]
     hinge = tuple(n in chain.knee_links for n in reversed(chain.chain))
     result = ik.solve_ccd(np.concatenate([x[1] for x in inputs]), np.concatenate([x[2] for x in inputs]),
@@ -384,9 +423,9 @@ def _solve_chains(skel: Skeleton, work, rot, loc, pos, wrot) -> None:
     for (_, sel), (links, root_head, *_) in zip(work, inputs):
         n = root_head.shape[0]
         for i, j in enumerate(links):
-            rot[j, sel] = result.rotations[start:start + n, i]
+            rot[:, j, sel] = result.rotations[start:start + n, i].T
         start += n
-        _forward(skel, rot, loc, pos, wrot, _descendants(skel, links[0]), sel)
+        _forward(skel, rot, loc, pos, wrot, _descendants(skel, links[0]), sel, positioned)
 
 
 class _SignContinuity:
@@ -412,7 +451,7 @@ class _SignContinuity:
         else:
             previous = self.last[None]
             start = self.sign
-        d = np.sum(q * np.concatenate([previous, q[:-1]], axis=0), axis=-1)    # (t, 19)
+        d = np.einsum("tbi,tbi->tb", q, np.concatenate([previous, q[:-1]], axis=0))    # (t, 19)
         flips = np.cumsum(d < 0.0, axis=0)
         sign = start * np.where(flips % 2 == 1, -1.0, 1.0)
         self.last = q[-1].copy()

@@ -15,7 +15,8 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = [
-    "identity", "normalize", "multiply", "conjugate", "rotate", "from_axis_angle",
+    "identity", "normalize", "multiply", "conjugate", "rotate", "multiply_cm", "conjugate_cm", "rotate_cm", "normalize_cm",
+    "from_axis_angle",
     "to_axis_angle", "to_matrix", "from_matrix", "rotation_between", "slerp",
     "nlerp", "align_to", "make_continuous", "angle_between", "angle",
 ]
@@ -34,9 +35,13 @@ def identity(shape=()) -> np.ndarray:
 def normalize(q: np.ndarray) -> np.ndarray:
     """Unit quaternions ``(..., 4)``; a zero quaternion becomes the identity."""
     q = np.asarray(q, dtype=float)
-    n = np.linalg.norm(q, axis=-1, keepdims=True)
-    out = np.where(n > _EPS, q / np.maximum(n, _EPS), 0.0)
-    out[..., 3] = np.where(n[..., 0] > _EPS, out[..., 3], 1.0)
+    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    n = np.sqrt(x * x + y * y + z * z + w * w)[..., None]     # = np.linalg.norm, without its temporaries
+    ok = n > _EPS
+    if ok.all():
+        return q / n
+    out = np.where(ok, q / np.maximum(n, _EPS), 0.0)
+    out[..., 3] = np.where(ok[..., 0], out[..., 3], 1.0)
     return out
 
 
@@ -75,6 +80,52 @@ def rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     out[..., 0] = vx + w * tx + (y * tz - z * ty)
     out[..., 1] = vy + w * ty + (z * tx - x * tz)
     out[..., 2] = vz + w * tz + (x * ty - y * tx)
+    return out
+
+
+def multiply_cm(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """:func:`multiply` of component-major quaternions ``(4, ...)`` (each component contiguous:
+    twice as fast as on ``(..., 4)`` views), the same formula term for term."""
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[0] = aw * bx + ax * bw + ay * bz - az * by
+    out[1] = aw * by - ax * bz + ay * bw + az * bx
+    out[2] = aw * bz + ax * by - ay * bx + az * bw
+    out[3] = aw * bw - ax * bx - ay * by - az * bz
+    return out
+
+
+def normalize_cm(q: np.ndarray) -> np.ndarray:
+    """:func:`normalize` of component-major quaternions ``(4, ...)``."""
+    x, y, z, w = q
+    n = np.sqrt(x * x + y * y + z * z + w * w)
+    ok = n > _EPS
+    if ok.all():
+        return q / n
+    out = np.where(ok, q / np.maximum(n, _EPS), 0.0)
+    out[3] = np.where(ok, out[3], 1.0)
+    return out
+
+
+def conjugate_cm(q: np.ndarray) -> np.ndarray:
+    """:func:`conjugate` of component-major quaternions ``(4, ...)``."""
+    out = q.copy()
+    np.negative(out[:3], out=out[:3])
+    return out
+
+
+def rotate_cm(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """:func:`rotate` of component-major vectors ``(3, ...)`` by quaternions ``(4, ...)``."""
+    x, y, z, w = q
+    vx, vy, vz = v
+    tx = 2.0 * (y * vz - z * vy)
+    ty = 2.0 * (z * vx - x * vz)
+    tz = 2.0 * (x * vy - y * vx)
+    out = np.empty((3,) + np.broadcast_shapes(q.shape[1:], v.shape[1:]))
+    out[0] = vx + w * tx + (y * tz - z * ty)
+    out[1] = vy + w * ty + (z * tx - x * tz)
+    out[2] = vz + w * tz + (x * ty - y * tx)
     return out
 
 
@@ -208,7 +259,7 @@ def make_continuous(q: np.ndarray, axis: int = 0) -> np.ndarray:
     q = np.moveaxis(np.asarray(q, dtype=float), axis, 0)
     if q.shape[0] < 2:
         return np.moveaxis(q.copy(), 0, axis)
-    d = np.sum(q[1:] * q[:-1], axis=-1)
+    d = np.einsum("...i,...i->...", q[1:], q[:-1])      # (np.sum over the last axis is slow)
     flips = np.concatenate([np.zeros((1,) + d.shape[1:], dtype=np.int64),
                             np.cumsum(d < 0.0, axis=0)], axis=0)
     sign = np.where(flips % 2 == 1, -1.0, 1.0)[..., None]
