@@ -33,30 +33,16 @@ def identity(shape=()) -> np.ndarray:
 
 
 def normalize(q: np.ndarray) -> np.ndarray:
-    """Unit quaternions ``(..., 4)``; a zero quaternion becomes the identity."""
-    q = np.asarray(q, dtype=float)
-    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    n = np.sqrt(x * x + y * y + z * z + w * w)[..., None]     # = np.linalg.norm, without its temporaries
-    ok = n > _EPS
-    if ok.all():
-        return q / n
-    out = np.where(ok, q / np.maximum(n, _EPS), 0.0)
-    out[..., 3] = np.where(ok[..., 0], out[..., 3], 1.0)
-    return out
+    """Unit quaternions ``(..., 4)``; a zero quaternion becomes the identity (:func:`normalize_cm`'s arithmetic)."""
+    return np.moveaxis(normalize_cm(np.moveaxis(np.asarray(q, dtype=float), -1, 0)), 0, -1)
 
 
 def multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product ``a ⊗ b`` (apply b first, then a). Shapes broadcast, ``(..., 4)``."""
-    a = np.asarray(a, dtype=float)
-    b = np.asarray(b, dtype=float)
-    ax, ay, az, aw = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
-    bx, by, bz, bw = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
-    out = np.empty(np.broadcast_shapes(a.shape, b.shape))     # filled per component (np.stack is slow)
-    out[..., 0] = aw * bx + ax * bw + ay * bz - az * by
-    out[..., 1] = aw * by - ax * bz + ay * bw + az * bx
-    out[..., 2] = aw * bz + ax * by - ay * bx + az * bw
-    out[..., 3] = aw * bw - ax * bx - ay * by - az * bz
-    return out
+    """Hamilton product ``a ⊗ b`` (apply b first, then a). Shapes broadcast, ``(..., 4)``
+    (:func:`multiply_cm`'s arithmetic)."""
+    a = np.moveaxis(np.asarray(a, dtype=float), -1, 0)
+    b = np.moveaxis(np.asarray(b, dtype=float), -1, 0)
+    return np.moveaxis(multiply_cm(a, b), 0, -1)
 
 
 def conjugate(q: np.ndarray) -> np.ndarray:
@@ -67,28 +53,19 @@ def conjugate(q: np.ndarray) -> np.ndarray:
 
 
 def rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Rotate vectors ``v (..., 3)`` by unit quaternions ``q (..., 4)``; shapes broadcast."""
-    q = np.asarray(q, dtype=float)
-    v = np.asarray(v, dtype=float)
-    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    vx, vy, vz = v[..., 0], v[..., 1], v[..., 2]
-    # t = 2 u × v, result v + w t + u × t, written out per component (np.cross is slow)
-    tx = 2.0 * (y * vz - z * vy)
-    ty = 2.0 * (z * vx - x * vz)
-    tz = 2.0 * (x * vy - y * vx)
-    out = np.empty(np.broadcast_shapes(q.shape[:-1], v.shape[:-1]) + (3,))
-    out[..., 0] = vx + w * tx + (y * tz - z * ty)
-    out[..., 1] = vy + w * ty + (z * tx - x * tz)
-    out[..., 2] = vz + w * tz + (x * ty - y * tx)
-    return out
+    """Rotate vectors ``v (..., 3)`` by unit quaternions ``q (..., 4)``; shapes broadcast
+    (:func:`rotate_cm`'s arithmetic)."""
+    q = np.moveaxis(np.asarray(q, dtype=float), -1, 0)
+    v = np.moveaxis(np.asarray(v, dtype=float), -1, 0)
+    return np.moveaxis(rotate_cm(q, v), 0, -1)
 
 
 def multiply_cm(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """:func:`multiply` of component-major quaternions ``(4, ...)`` (each component contiguous:
-    twice as fast as on ``(..., 4)`` views), the same formula term for term."""
+    """Hamilton product ``a ⊗ b`` of component-major quaternions ``(4, ...)`` (each component
+    contiguous: twice as fast as on ``(..., 4)`` views); the shapes after the first broadcast."""
     ax, ay, az, aw = a
     bx, by, bz, bw = b
-    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out = np.empty((4,) + np.broadcast_shapes(a.shape[1:], b.shape[1:]))
     out[0] = aw * bx + ax * bw + ay * bz - az * by
     out[1] = aw * by - ax * bz + ay * bw + az * bx
     out[2] = aw * bz + ax * by - ay * bx + az * bw
@@ -97,7 +74,7 @@ def multiply_cm(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def normalize_cm(q: np.ndarray) -> np.ndarray:
-    """:func:`normalize` of component-major quaternions ``(4, ...)``."""
+    """Unit component-major quaternions ``(4, ...)``; a zero quaternion becomes the identity."""
     x, y, z, w = q
     n = np.sqrt(x * x + y * y + z * z + w * w)
     ok = n > _EPS
@@ -116,9 +93,10 @@ def conjugate_cm(q: np.ndarray) -> np.ndarray:
 
 
 def rotate_cm(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """:func:`rotate` of component-major vectors ``(3, ...)`` by quaternions ``(4, ...)``."""
+    """Rotate component-major vectors ``v (3, ...)`` by unit quaternions ``q (4, ...)``."""
     x, y, z, w = q
     vx, vy, vz = v
+    # t = 2 u × v, result v + w t + u × t, written out per component (np.cross is slow)
     tx = 2.0 * (y * vz - z * vy)
     ty = 2.0 * (z * vx - x * vz)
     tz = 2.0 * (x * vy - y * vx)
