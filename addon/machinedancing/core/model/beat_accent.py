@@ -59,20 +59,14 @@ def warp_beat_phase(u, alpha: float):
 def accented_positions(grid, times, alpha: float):
     """Bar positions ``(T,)`` at which the dance is evaluated at song ``times (T,)`` seconds.
 
-    ``grid`` is a ``beats.BeatGrid`` (``times (B,)``, ``positions (B,)``).  At α = 0
-    this is ``grid.time_to_position(times)``; otherwise each time's beat coordinate
-    is warped by :func:`warp_beat_phase` and mapped to its bar position, so beats stay
-    beats, bar lines stay bar lines, and the result is non-decreasing in time.
+    ``grid`` is a ``beats.BeatGrid``.  At α = 0 this is ``grid.time_to_position(times)``;
+    otherwise each time's beat coordinate (``grid.time_to_beat``) is warped by
+    :func:`warp_beat_phase` and mapped to its bar position (``grid.beat_to_position``), so
+    beats stay beats, bar lines stay bar lines, and the result is non-decreasing in time.
     """
     import numpy as np
 
-    from ..music.beats import _extrapolating_interp
-
-    times = np.asarray(times, dtype=float)
     a = check_beat_accent(alpha)
     if a == 0.0:
         return np.asarray(grid.time_to_position(times), dtype=float)
-    beat_times = np.asarray(grid.times, dtype=float)
-    index = np.arange(beat_times.size, dtype=float)
-    u = _extrapolating_interp(times, beat_times, index)
-    return _extrapolating_interp(warp_beat_phase(u, a), index, np.asarray(grid.positions, dtype=float))
+    return np.asarray(grid.beat_to_position(warp_beat_phase(grid.time_to_beat(times), a)), dtype=float)

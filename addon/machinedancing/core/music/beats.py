@@ -179,6 +179,15 @@ class BeatGrid:
         """Times in seconds of positions ``p`` (any shape) in bars."""
         return _extrapolating_interp(p, self.positions, self.times)
 
+    def time_to_beat(self, t):
+        """Beat coordinates of times ``t`` (any shape) in seconds: beat k at k, linear between beats and
+        beyond both ends."""
+        return _extrapolating_interp(t, self.times, np.arange(self.times.size, dtype=float))
+
+    def beat_to_position(self, u):
+        """Positions in bars of beat coordinates ``u`` (any shape; see :meth:`time_to_beat`)."""
+        return _extrapolating_interp(u, np.arange(self.times.size, dtype=float), self.positions)
+
     # -- bars ---------------------------------------------------------------------------
     def bar_numbers(self) -> np.ndarray:
         """(K,) int: the bars whose start lies within the beats (first..last beat)."""
