@@ -400,13 +400,13 @@ def track(features: SongFeatures, settings: TrackerSettings = TrackerSettings(),
                                 rate, settings.fine_tempo_step)
     near = near.subset(np.unique(np.round(np.log(used / near.bpm[0]) / np.log1p(settings.fine_tempo_step)).astype(int)),
                        int(np.ceil(3 * settings.tempo_step / settings.fine_tempo_step)))
-    path = viterbi_beats(evidence + prior[:, None], near,
-                         tempo_change_cost=settings.tempo_change_cost * settings.fine_tempo_step / 0.02, **decode)
+    held = evidence + prior[:, None]
+    fine = dict(decode, tempo_change_cost=settings.tempo_change_cost * settings.fine_tempo_step / 0.02)
+    path = viterbi_beats(held, near, **fine)
     if len(path.frames) < 2:
         return None
     if changes_bar_phase(path):
-        steady = viterbi_beats(evidence + prior[:, None], near, tempo_change_cost=settings.tempo_change_cost
-                               * settings.fine_tempo_step / 0.02, **dict(decode, skip_cost=None, short_bar_cost=None))
+        steady = viterbi_beats(held, near, **dict(fine, skip_cost=None, short_bar_cost=None))
         path = prefer_repeating(features.timbre, rate, path, steady)
     halved = False
     tempo = steady_tempo_bpm(refine_subframe(beat, path.frames) / rate)
