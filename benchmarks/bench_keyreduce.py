@@ -10,7 +10,9 @@ like moves.  Best of three, wall and CPU time.
 worst errors and the share of keys on beats, for the bundled model's dances of
 wavefile_short.mp3 and the four songs of ../shared/data/music (their beats files), and for
 the six hand-made dances of ../shared/data/mmd baked at 30 fps (their authors' keys per bone
-per second alongside: the legs' come from IK there).
+per second alongside: the legs' come from IK there).  Keys per bone per *beat* too (the
+songs' beats files; the hand-made dances' tempi from training/manifest.toml): a dance at
+a faster tempo makes the same moves in less time and needs more keys per second for them.
 """
 from __future__ import annotations
 
@@ -87,7 +89,24 @@ def _vmd_bytes(tracks) -> int:
     return len(vmd_file.serialize_vmd(vmd.VmdMotion.from_bone_tracks(tracks)))
 
 
-def _figures(name: str, pose: np.ndarray, grid, figures: dict, authored: float | None = None) -> None:
+def _manifest_tempi() -> dict[str, float]:
+    """Beats per minute of each training dance of training/manifest.toml, by VMD file stem."""
+    from machinedancing.core.manifest import read_manifest
+    from machinedancing.core.music.beats import read_beats_file
+
+    tempi = {}
+    for spec in read_manifest(ROOT / "training" / "manifest.toml").dances:
+        if spec.vmd is None:
+            continue
+        if spec.bpm is not None:
+            tempi[spec.vmd.stem] = float(spec.bpm)
+        elif spec.beats_file is not None:
+            tempi[spec.vmd.stem] = read_beats_file(spec.beats_file).tempo_bpm()
+    return tempi
+
+
+def _figures(name: str, pose: np.ndarray, grid, figures: dict, authored: float | None = None,
+             bpm: float | None = None) -> None:
     from machinedancing.core.motion import dance_keys
 
     t0 = time.perf_counter()
@@ -96,6 +115,10 @@ def _figures(name: str, pose: np.ndarray, grid, figures: dict, authored: float |
     size = _vmd_bytes(dance_keys.reduced_bone_tracks(reduced, pose))
     dense = _vmd_bytes(dance_keys.every_frame_bone_tracks(pose))
     figures[f"{name}: keys per bone per second"] = reduced.keys_per_bone_per_second()
+    if bpm is None and grid is not None:
+        bpm = grid.tempo_bpm()
+    if bpm is not None:
+        figures[f"{name}:   keys per bone per beat (at {bpm:.0f} BPM)"] = reduced.keys_per_bone_per_second() * 60.0 / bpm
     if authored is not None:
         figures[f"{name}:   its author's keys per bone per second (pose bones)"] = authored
     figures[f"{name}:   VMD size / every-frame VMD"] = size / dense
@@ -121,10 +144,11 @@ def bench_reduced_dances() -> dict[str, float]:
         if song.is_file():
             dance = _bundled_dance(song, beats)
             _figures(f"bundled model, {song.stem}", np.asarray(dance.pose, dtype=float), dance.grid, figures)
+    tempi = _manifest_tempi()
     for path in sorted((data / "mmd").glob("*.vmd")):
         motion = vmd_file.read_vmd(path)
         pose = np.asarray(bake.bake_motion(motion, fps=30.0).pose, dtype=float)
         counts = motion.bone_key_counts()
         authored = np.mean([counts.get(b, 0) for b in POSE_BONES]) / (pose.shape[0] / 30.0)
-        _figures(f"hand-made {path.stem} (baked)", pose, None, figures, authored)
+        _figures(f"hand-made {path.stem} (baked)", pose, None, figures, authored, tempi.get(path.stem))
     return figures
