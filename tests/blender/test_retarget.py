@@ -203,12 +203,38 @@ def test_a_rig_without_the_optional_chest_bone_keeps_every_other_bone_direction(
         assert _angle_deg(world_directions(std, roles), world_directions(rig, roles)).max() < 2.0, f
 
 
+def _solve_from_world(retarget, world_rot_mmd, heads_mmd):
+    """The reference for ``Retarget.solve_pose``: every mapped bone's channels composed from the MMD
+    world rotations ``(T, J, 4)`` and heads ``(T, J, 3)`` (the orientation
+    ``G ⊗ W_src ⊗ G⁻¹ ⊗ align ⊗ rest`` of each mapped bone, its basis relative to its parent
+    anchor's; see ``Retarget._solve_plan``), the translation bone's location from its chain's heads."""
+    from machinedancing.blender.armature import mmd_to_blender_quaternions
+    from machinedancing.blender.retarget import BoneChannels
+
+    rig = retarget.rig
+    T = world_rot_mmd.shape[0]
+    mapped, src, post, parent_anchor, d_inv, anchor, const = retarget._solve_plan()
+    world_b = mmd_to_blender_quaternions(world_rot_mmd[:, src])              # (T, n, 4), Blender world
+    q = quat.multiply(quat.multiply(retarget._g, world_b), post)             # pose orientations (T, n, 4)
+    q_parent = np.where((parent_anchor >= 0)[None, :, None], q[:, np.maximum(parent_anchor, 0)],
+                        quat.identity())
+    basis = quat.multiply(d_inv, quat.multiply(quat.conjugate(q_parent), q))
+    basis = quat.make_continuous(quat.normalize(basis), axis=0)
+    out = {}
+    for k, i in enumerate(mapped):
+        name = rig.names[i]
+        loc = (retarget._translation(i, lambda a: q[:, a], anchor, const, heads_mmd, T)
+               if name == retarget.translation_bone else None)
+        out[name] = BoneChannels(basis[:, k], loc)
+    return out
+
+
 @pytest.mark.parametrize("make_rig", [lambda: create_standard_armature(with_mannequin=False),
                                       lambda: mixamo_tpose(object_rotation=(0.3, 0.0, 0.5)), _no_chest_rig],
                          ids=["standard", "mixamo T-pose turned", "no chest"])
 def test_solve_pose_equals_solving_the_world_rotations_and_heads(scene, make_rig):
     """solve_pose's shortcut (each basis from the pose's rotations between two roles, one constant
-    map per bone) gives what solve() gives on the pose's world rotations and heads."""
+    map per bone) gives what composing the pose's world rotations and heads gives."""
     from machinedancing.blender.properties import bone_map_for
     from machinedancing.blender.retarget import Retarget, RigRest
     from machinedancing.core.motion.retarget import pose_to_world
@@ -217,7 +243,7 @@ def test_solve_pose_equals_solving_the_world_rotations_and_heads(scene, make_rig
     pose = synthetic_pose(40, seed=4, amplitude=1.4)
     retarget = Retarget(RigRest.from_object(rig), bone_map_for(rig))
     fast = retarget.solve_pose(pose)
-    full = retarget.solve(*pose_to_world(pose))
+    full = _solve_from_world(retarget, *pose_to_world(pose))
     assert fast.keys() == full.keys() and len(fast) >= 15
     for bone, ch in full.items():
         np.testing.assert_allclose(fast[bone].rotation, ch.rotation, rtol=0, atol=1e-12, err_msg=bone)

@@ -211,7 +211,7 @@ class Retarget:
 
     # ---- MMD -> rig
     def _solve_plan(self):
-        """Constants of :meth:`solve`, for all mapped bones at once (computed on first use).
+        """Constants of :meth:`solve_pose`, for all mapped bones at once (computed on first use).
 
         Walking the rig parents first, every needed bone's pose orientation is
         ``q[anchor] ⊗ C`` with ``anchor`` its nearest mapped ancestor-or-self (the bones
@@ -246,36 +246,6 @@ class Retarget:
         self._plan = (np.array(mapped, dtype=int), np.array(src, dtype=int), np.array(post).reshape(-1, 4),
                       np.array(parent_anchor, dtype=int), np.array(d_inv).reshape(-1, 4), anchor, const)
         return self._plan
-
-    def solve(self, world_rot_mmd: np.ndarray, heads_mmd: np.ndarray) -> dict[str, BoneChannels]:
-        """Local channels of every mapped bone from MMD world rotations and joint heads.
-
-        All mapped bones at once (see :meth:`_solve_plan`); the translation bone's location
-        from its chain's heads.
-
-        Args:
-            world_rot_mmd: (T, J, 4) world rotations of the standard bones (MMD frame; rest = identity).
-            heads_mmd: (T, J, 3) world heads of the standard bones (MMD units).
-
-        Returns:
-            rig bone name -> :class:`BoneChannels` (location only on the translation bone).
-        """
-        rig = self.rig
-        T = world_rot_mmd.shape[0]
-        mapped, src, post, parent_anchor, d_inv, anchor, const = self._solve_plan()
-        world_b = mmd_to_blender_quaternions(world_rot_mmd[:, src])           # (T, n, 4), Blender world
-        q = quat.multiply(quat.multiply(self._g, world_b), post)              # pose orientations (T, n, 4)
-        q_parent = np.where((parent_anchor >= 0)[None, :, None], q[:, np.maximum(parent_anchor, 0)],
-                            quat.identity())
-        basis = quat.multiply(d_inv, quat.multiply(quat.conjugate(q_parent), q))
-        basis = quat.make_continuous(quat.normalize(basis), axis=0)
-        out: dict[str, BoneChannels] = {}
-        for k, i in enumerate(mapped):
-            name = rig.names[i]
-            loc = (self._translation(i, lambda a: q[:, a], anchor, const, heads_mmd, T)
-                   if name == self.translation_bone else None)
-            out[name] = BoneChannels(basis[:, k], loc)
-        return out
 
     def _translation(self, i: int, q_of, anchor: dict, const: dict, heads_mmd: np.ndarray,
                      T: int) -> np.ndarray:
@@ -327,10 +297,10 @@ class Retarget:
         return self._fused
 
     def solve_pose(self, pose: np.ndarray) -> dict[str, BoneChannels]:
-        """Local channels from 79-d poses ``(T, 79)``: what :meth:`solve` gives on the pose's
-        world rotations and heads, without composing them (see :meth:`_pose_plan`): each mapped
-        bone's basis from the pose's local rotations between its role and its parent's, two
-        constant products; the world rotations only along the translation role's chain."""
+        """Local channels ``rig bone -> BoneChannels`` from 79-d poses ``(T, 79)`` (location only
+        on the translation bone): each mapped bone's basis from the pose's local rotations between
+        its role and its parent's, two constant products (see :meth:`_pose_plan`); world
+        rotations only along the translation role's chain."""
         pose = np.asarray(pose, dtype=float)
         T = pose.shape[0]
         local = _StandardRotations(pose)
@@ -349,7 +319,7 @@ class Retarget:
         basis[:, :, 1:] *= np.where(flips % 2 == 1, -1.0, 1.0)
         basis = np.ascontiguousarray(basis.transpose(1, 2, 0))   # (n, T, 4)
 
-        def q_of(k):                     # pose orientation (T, 4) of mapped bone k (as :meth:`solve`)
+        def q_of(k):                     # pose orientation (T, 4) of mapped bone k
             world_b = mmd_to_blender_quaternions(local.relative(-1, int(src[k])).T)
             return quat.multiply(quat.multiply(self._g, world_b), post[k])
 
@@ -386,7 +356,7 @@ class Retarget:
     # ---- rig -> MMD
     def pose_from_channels(self, rotations: dict[str, np.ndarray], locations: dict[str, np.ndarray],
                            T: int) -> np.ndarray:
-        """79-d poses of the rig's own animation (the inverse of :meth:`solve`).
+        """79-d poses of the rig's own animation (the inverse of :meth:`solve_pose`).
 
         Args:
             rotations: bone name -> (T, 4) ``rotation_quaternion`` x,y,z,w (bones absent: rest).
