@@ -28,8 +28,8 @@ from __future__ import annotations
 import numpy as np
 
 from ..core.motion.curves import bezier_parameter
-from ..core.motion.keyfit import (bezier_y, nlerp_parameter, nlerp_y_controls, segment_parameters,
-                                   segment_samples)
+from ..core.motion.keyfit import (HALF_FRAMES_UP_TO, bezier_y, fit_y_controls, nlerp_parameter,
+                                   segment_parameters, segment_samples)
 from ..core.motion.skeleton import POSE_POSITION_BONE
 from . import keyframes
 from .keyframes import FCurveKeys, location_path, rotation_path
@@ -48,29 +48,62 @@ LINEAR_CURVE = np.array([20, 20, 107, 107], dtype=np.uint8)
 LINEAR_CONTROLS = LINEAR_CURVE / 127.0
 
 
-def _segment_errors(dense, key_frames, controls, segs, is_quaternion) -> np.ndarray:
-    """Worst error (S,) of the F-curves of segments ``segs`` (segment k runs from key k-1 to key k)
-    against ``dense (T, C)`` at every frame inside: degrees for quaternions (w, x, y, z), the
-    largest component difference otherwise (0 for a segment with no frame inside).
+def _fitted_errors(dense, key_frames, controls, segs, is_quaternion, previous) -> tuple[np.ndarray, np.ndarray]:
+    """F-curve controls (K, 4) and the worst errors (S,) of segments ``segs`` (segment k runs from
+    key k-1 to key k) against ``dense (T, C)`` at every frame inside.
 
-    Per sample only the cosine of the rotation's half-angle error is taken; the worst (smallest)
-    one of each segment becomes degrees."""
-    out = np.zeros(segs.shape[0])
+    The segments take their MMD ``controls (K, 4)``, the rotation y handles refitted to Blender's
+    nlerp where they turn more than :data:`UNFITTED_TURN_DEG`
+    (:func:`..core.motion.keyfit.fit_y_controls` on the samples of
+    :func:`..core.motion.keyfit.nlerp_y_controls`); the other rows keep ``previous (K, 4)``.
+    Errors: degrees for quaternions (w, x, y, z), the largest component difference otherwise (0
+    for a segment with no frame inside).  The curve parameters are solved once, for the fit and
+    the check together (the check's whole frames are among the fit's samples).
+    """
+    out = previous.copy()
+    out[segs] = controls[segs]
+    errors = np.zeros(segs.shape[0])
+    if segs.shape[0] == 0:
+        return out, errors
     f0, f1 = key_frames[segs - 1], key_frames[segs]
-    c = controls[segs]
-    row, u = segment_samples(f1 - f0, steps=1)
-    if row.shape[0] == 0:
-        return out
-    start = f0[row]
-    frame = start + np.rint(u * (f1 - f0)[row]).astype(np.int64)
+    lengths = f1 - f0
+    c = out[segs]
+    if is_quaternion:
+        theta = np.arccos(np.clip(np.abs(np.sum(dense[f0] * dense[f1], axis=-1)), 0.0, 1.0))
+        turning = theta > 0.5 * np.radians(UNFITTED_TURN_DEG)
+    else:
+        turning = np.zeros(segs.shape[0], dtype=bool)
     # a straight curve (x1 = y1, x2 = y2: most MMD curves, and the pieces of split ones) eases
-    # nothing, t = u; the others solve Bx(s) = u
+    # nothing, t = u; the others (and every refitted one) solve Bx(s) = u
+    solved = np.flatnonzero(turning | (c[:, 0] != c[:, 1]) | (c[:, 2] != c[:, 3]))
+    steps = np.where(turning[solved] & (lengths[solved] <= HALF_FRAMES_UP_TO), 2, 1)
+    seg_s, _, s = segment_parameters(lengths[solved], c[solved, 0], c[solved, 2], steps)
+    fit = turning[solved]
+    if fit.any():
+        fitted = solved[fit]
+        problem = (np.cumsum(fit) - 1)[seg_s]
+        at = fit[seg_s]
+        problem, s_fit = problem[at], s[at]
+        cf = c[fitted]
+        t = nlerp_parameter(bezier_y(s_fit, cf[problem, 1], cf[problem, 3]), theta[fitted][problem])
+        starts = np.searchsorted(problem, np.arange(fitted.shape[0]))
+        y = fit_y_controls(problem, s_fit, t, np.ones_like(s_fit), cf[:, [1, 3]], starts)
+        c[fitted, 1], c[fitted, 3] = y[:, 0], y[:, 1]
+        out[segs[fitted], 1], out[segs[fitted], 3] = y[:, 0], y[:, 1]
+    row, u = segment_samples(lengths, steps=1)
+    if row.shape[0] == 0:
+        return out, errors
+    start = f0[row]
+    frame = start + np.rint(u * lengths[row]).astype(np.int64)
     t = u.copy()
-    curved = (c[:, 0] != c[:, 1]) | (c[:, 2] != c[:, 3])
-    if curved.any():
-        cc = c[curved]
-        seg_c, _, s = segment_parameters((f1 - f0)[curved], cc[:, 0], cc[:, 2], steps=1)
-        t[curved[row]] = bezier_y(s, cc[seg_c, 1], cc[seg_c, 3])     # (samples come segment by segment)
+    if solved.shape[0]:
+        counts = steps * lengths[solved] - 1
+        j = np.arange(seg_s.shape[0]) - (np.cumsum(counts) - counts)[seg_s] + 1
+        whole = j % steps[seg_s] == 0                       # the whole frames among the samples
+        owner = solved[seg_s[whole]]
+        in_solved = np.zeros(segs.shape[0], dtype=bool)
+        in_solved[solved] = True
+        t[in_solved[row]] = bezier_y(s[whole], c[owner, 1], c[owner, 3])   # (samples come segment by segment)
     v0 = dense[start]
     pred = v0 + t[:, None] * (dense[f1[row]] - v0)
     target = dense[frame]
@@ -81,10 +114,10 @@ def _segment_errors(dense, key_frames, controls, segs, is_quaternion) -> np.ndar
         dot = np.abs(np.einsum("ij,ij->i", pred, target))
         cosine = dot / np.sqrt(np.einsum("ij,ij->i", pred, pred))
         worst = np.minimum.reduceat(cosine, first)
-        out[inside] = np.degrees(2.0 * np.arccos(np.clip(worst, 0.0, 1.0)))
+        errors[inside] = np.degrees(2.0 * np.arccos(np.clip(worst, 0.0, 1.0)))
     else:
-        out[inside] = np.maximum.reduceat(np.max(np.abs(pred - target), axis=-1), first)
-    return out
+        errors[inside] = np.maximum.reduceat(np.max(np.abs(pred - target), axis=-1), first)
+    return out, errors
 
 
 def _middle_misses(dense, key_frames, controls, segs, tolerance, is_quaternion) -> np.ndarray:
@@ -113,26 +146,6 @@ def _distance_rows(a: np.ndarray, b: np.ndarray, is_quaternion: bool) -> np.ndar
         a = a / np.linalg.norm(a, axis=-1, keepdims=True)
         return np.degrees(2.0 * np.arccos(np.clip(np.abs(np.sum(a * b, axis=-1)), 0.0, 1.0)))
     return np.max(np.abs(a - b), axis=-1)
-
-
-def _blender_controls(dense, key_frames, controls, is_quaternion, segs=None, previous=None) -> np.ndarray:
-    """F-curve controls (K, 4) from MMD controls: rotation y handles refitted to Blender's nlerp
-    (segments turning more than :data:`UNFITTED_TURN_DEG`).
-
-    Only segments ``segs`` are refitted when given; the others keep ``previous`` (K, 4).
-    """
-    out = np.asarray(controls, dtype=float).copy() if previous is None else previous.copy()
-    if not is_quaternion or key_frames.shape[0] < 2:
-        return out
-    segs = np.arange(1, key_frames.shape[0]) if segs is None else segs
-    q0, q1 = dense[key_frames[segs - 1]], dense[key_frames[segs]]
-    theta = np.arccos(np.clip(np.abs(np.sum(q0 * q1, axis=-1)), 0.0, 1.0))
-    out[segs] = np.asarray(controls, dtype=float)[segs]
-    turning = theta > 0.5 * np.radians(UNFITTED_TURN_DEG)
-    segs, theta = segs[turning], theta[turning]
-    y, _ = nlerp_y_controls(key_frames[segs] - key_frames[segs - 1], theta, out[segs], worst=False)
-    out[segs, 1], out[segs, 3] = y[:, 0], y[:, 1]
-    return out
 
 
 def _split_segments(key_frames: np.ndarray, controls: np.ndarray, segments: np.ndarray
@@ -237,9 +250,14 @@ def sparse_keys(dense: np.ndarray, key_frames: list, controls: list, tolerance: 
     foreign = (keys_of > 8) & (np.bincount(owner[segs[middle_miss]], minlength=G) > 0.5 * (keys_of - 1))
     dense_segs = segs[foreign[owner[segs]]]
     segs = segs[~foreign[owner[segs]]]
-    eff = _blender_controls(flat, kf, ctrl, is_quaternion, segs, ctrl)
-    bad = segs[_segment_errors(flat, kf, eff, segs, is_quaternion) > tolerance]
+    eff, errors = _fitted_errors(flat, kf, ctrl, segs, is_quaternion, ctrl)
+    bad = segs[errors > tolerance]
     for _ in range(MAX_SPLITS):
+        # a segment whose MMD playback misses far at its middle frame plays motion that is not
+        # its track's: its pieces keep that easing and would miss too
+        hopeless = _middle_misses(flat, kf, ctrl, bad, tolerance, is_quaternion)
+        dense_segs = np.union1d(dense_segs, bad[hopeless]).astype(np.int64)
+        bad = bad[~hopeless]
         splittable = bad[kf[bad] - kf[bad - 1] >= 2]
         if splittable.shape[0] == 0:
             break
@@ -253,8 +271,8 @@ def sparse_keys(dense: np.ndarray, key_frames: list, controls: list, tolerance: 
         eff = ctrl.copy()
         kept = np.flatnonzero(~np.isin(np.arange(kf.shape[0]), segs))
         eff[kept] = old_eff[np.searchsorted(old_kf, kf[kept])]
-        eff = _blender_controls(flat, kf, ctrl, is_quaternion, segs, eff)
-        bad = segs[_segment_errors(flat, kf, eff, segs, is_quaternion) > tolerance]
+        eff, errors = _fitted_errors(flat, kf, ctrl, segs, is_quaternion, eff)
+        bad = segs[errors > tolerance]
     dense_segs = np.union1d(dense_segs, bad).astype(np.int64)
     if dense_segs.shape[0]:
         lengths = kf[dense_segs] - kf[dense_segs - 1]
