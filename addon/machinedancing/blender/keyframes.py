@@ -162,10 +162,12 @@ def write_keys(fcurve, keys: FCurveKeys) -> None:
     co[:, 1] = keys.values
     kp.foreach_set("co", co.ravel())
     if isinstance(keys.interpolation, str):
-        interp = np.full(n, _INTERPOLATION[keys.interpolation], dtype=np.int32)
+        # new points are bezier with automatic handles whatever the preferences say
+        # (``ED_keyframes_add``): nothing to write for those
+        if keys.interpolation != "BEZIER":
+            kp.foreach_set("interpolation", np.full(n, _INTERPOLATION[keys.interpolation], dtype=np.int32))
     else:
-        interp = np.asarray(keys.interpolation, dtype=np.int32)
-    kp.foreach_set("interpolation", interp)
+        kp.foreach_set("interpolation", np.asarray(keys.interpolation, dtype=np.int32))
     if keys.handles_left is not None and keys.handles_right is not None:
         free = np.full(n, _HANDLE_TYPE["FREE"], dtype=np.int32)
         kp.foreach_set("handle_left_type", free)

@@ -322,14 +322,18 @@ def fcurve_keys(data_path: str, index: int, group: str, frames: np.ndarray, valu
     ``controls (N, 4)`` (0..1 units; row i shapes the segment ending on key i), as mmd_tools turns
     VMD curves into handles: ``handle_right(i-1) = co(i-1) + (x1, y1) · Δ``,
     ``handle_left(i) = co(i-1) + (x2, y2) · Δ``; straight segments are linear (and a curve with
-    no bezier segment gets Blender's own handles, which it never uses)."""
+    no bezier segment gets Blender's own handles, which it never uses; keyed on every frame, it
+    keeps Blender's own interpolation too: bezier between frames, the keys' values on them)."""
     n = frames.shape[0]
     f = frames.astype(float) + frame_offset
     v = values.astype(float)
     c = controls[1:]
     straight = (c[:, 0] == c[:, 1]) & (c[:, 2] == c[:, 3])
     if straight.all():                  # no handle is ever used: let Blender place them
-        return FCurveKeys(data_path, index, group, f, v, "LINEAR")
+        # a key on every frame: the interpolation never shows at a frame, and Blender's own
+        # (bezier, automatic handles) needs no interpolation written
+        every_frame = n > 1 and bool(np.all(frames[1:] - frames[:-1] == 1))
+        return FCurveKeys(data_path, index, group, f, v, "BEZIER" if every_frame else "LINEAR")
     interp = np.full(n, keyframes.INTERPOLATION["LINEAR"], dtype=np.int32)
     interp[:-1] = np.where(straight, keyframes.INTERPOLATION["LINEAR"], keyframes.INTERPOLATION["BEZIER"])
     hl = np.stack([f - 1.0, v], axis=-1)
