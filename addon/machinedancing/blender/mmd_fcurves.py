@@ -39,7 +39,7 @@ ROTATION_TOLERANCE_DEG = 0.005
 #: Largest location difference (Blender units) between a sparse F-curve and the dense values.
 LOCATION_TOLERANCE = 1e-5
 #: Times a segment the F-curves miss is halved (keeping its easing) before it gets a key per frame.
-MAX_SPLITS = 4
+MAX_SPLITS = 3
 #: Rotation segments turning less than this (degrees) keep MMD's own y handles: Blender's
 #: component-wise playback of them differs from MMD's slerp by well under
 #: :data:`ROTATION_TOLERANCE_DEG` (the difference grows as the turn cubed; checked anyway).
@@ -128,7 +128,11 @@ def _middle_misses(dense, key_frames, controls, segs, tolerance, is_quaternion) 
     inside = mid > f0
     u = (mid - f0) / np.maximum(f1 - f0, 1)
     c = controls[segs]
-    e = bezier_y(bezier_parameter(u, c[:, 0], c[:, 2]), c[:, 1], c[:, 3])
+    e = u.copy()                                   # a straight curve eases nothing
+    curved = (c[:, 0] != c[:, 1]) | (c[:, 2] != c[:, 3])
+    if curved.any():
+        cc = c[curved]
+        e[curved] = bezier_y(bezier_parameter(u[curved], cc[:, 0], cc[:, 2]), cc[:, 1], cc[:, 3])
     v0, v1 = dense[f0], dense[f1]
     if is_quaternion:
         dot = np.sum(v0 * v1, axis=-1)

@@ -46,7 +46,7 @@ from ..core.motion import quat
 from ..core.motion.bone_map import (FAMILIES, FAMILY_LABELS, OPTIONAL_ROLES, REQUIRED_ROLES, ROLES, BoneMap,
                              BoneMappingError, auto_map)
 from ..core.motion.retarget import (BODY_FRAME_ROLES, body_rotation, pose_from_world_rotations, pose_to_world,
-                             rest_alignment, standard_leg_length)
+                             rest_alignments, standard_leg_length)
 from ..core.motion.skeleton import POSE_POSITION_BONE, POSE_ROTATION_BONES, STANDARD
 from .armature import (MMD_TO_METRES, blender_to_mmd_positions, blender_to_mmd_quaternions,
                        mmd_to_blender_positions, mmd_to_blender_quaternions,
@@ -157,10 +157,10 @@ class Retarget:
         self._g = quat.multiply(quat.conjugate(rig.object_rot), self._body_rotation())
         self._g_inv = quat.conjugate(self._g)
         mmd_dirs = standard_rest_directions_blender()
-        self.align = {}
-        for role, bone in self.map.items():
-            target = quat.rotate(self._g, mmd_dirs[STANDARD.index(role)])
-            self.align[bone] = rest_alignment(role, rig.rest_dir[rig.index(bone)], target)
+        roles = list(self.map)
+        targets = quat.rotate(self._g, mmd_dirs[[STANDARD.index(r) for r in roles]])
+        own = rig.rest_dir[[rig.index(self.map[r]) for r in roles]]
+        self.align = dict(zip((self.map[r] for r in roles), rest_alignments(roles, own, targets)))
         self.scale = MMD_TO_METRES * self._rig_size_ratio()
 
     def _body_rotation(self) -> np.ndarray:

@@ -32,17 +32,27 @@ def identity(shape=()) -> np.ndarray:
     return q
 
 
+def _cm(x) -> np.ndarray:
+    """A float view ``(C, ...)`` of ``x (..., C)`` (``np.moveaxis(x, -1, 0)`` without its checks,
+    which cost more than the arithmetic on a few quaternions)."""
+    x = np.asarray(x, dtype=float)
+    return x.transpose((x.ndim - 1,) + tuple(range(x.ndim - 1))) if x.ndim > 1 else x
+
+
+def _last(x: np.ndarray) -> np.ndarray:
+    """The inverse view of :func:`_cm`: ``(..., C)`` from ``(C, ...)``."""
+    return x.transpose(tuple(range(1, x.ndim)) + (0,)) if x.ndim > 1 else x
+
+
 def normalize(q: np.ndarray) -> np.ndarray:
     """Unit quaternions ``(..., 4)``; a zero quaternion becomes the identity (:func:`normalize_cm`'s arithmetic)."""
-    return np.moveaxis(normalize_cm(np.moveaxis(np.asarray(q, dtype=float), -1, 0)), 0, -1)
+    return _last(normalize_cm(_cm(q)))
 
 
 def multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamilton product ``a ⊗ b`` (apply b first, then a). Shapes broadcast, ``(..., 4)``
     (:func:`multiply_cm`'s arithmetic)."""
-    a = np.moveaxis(np.asarray(a, dtype=float), -1, 0)
-    b = np.moveaxis(np.asarray(b, dtype=float), -1, 0)
-    return np.moveaxis(multiply_cm(a, b), 0, -1)
+    return _last(multiply_cm(_cm(a), _cm(b)))
 
 
 def conjugate(q: np.ndarray) -> np.ndarray:
@@ -55,9 +65,7 @@ def conjugate(q: np.ndarray) -> np.ndarray:
 def rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Rotate vectors ``v (..., 3)`` by unit quaternions ``q (..., 4)``; shapes broadcast
     (:func:`rotate_cm`'s arithmetic)."""
-    q = np.moveaxis(np.asarray(q, dtype=float), -1, 0)
-    v = np.moveaxis(np.asarray(v, dtype=float), -1, 0)
-    return np.moveaxis(rotate_cm(q, v), 0, -1)
+    return _last(rotate_cm(_cm(q), _cm(v)))
 
 
 def multiply_cm(a: np.ndarray, b: np.ndarray) -> np.ndarray:

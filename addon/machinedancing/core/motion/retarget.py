@@ -30,7 +30,7 @@ from .skeleton import POSE_DIM, POSE_POSITION_BONE, POSE_ROTATION_BONES, STANDAR
 
 __all__ = ["LIMB_ROLES", "TORSO_ALIGNED_ROLES", "BODY_FRAME_ROLES", "STANDARD_TAILS",
            "standard_rest_directions", "standard_leg_length", "body_frame", "body_rotation",
-           "rest_alignment", "pose_to_world", "pose_from_world_rotations"]
+           "rest_alignment", "rest_alignments", "pose_to_world", "pose_from_world_rotations"]
 
 #: Roles whose rest direction is always matched to the standard bone's.
 LIMB_ROLES = tuple(s + b for s in "左右" for b in ("肩", "腕", "ひじ", "手首", "足", "ひざ", "足首"))
@@ -114,15 +114,24 @@ def rest_alignment(role: str, own_direction: np.ndarray, standard_direction: np.
     """(4,) the rest alignment A of one bone: the shortest rotation carrying its rest direction onto
     the standard bone's (both (3,) in one frame), for limbs always, for the torso when they are within
     60°; otherwise the identity."""
-    own = np.asarray(own_direction, dtype=float)
-    target = np.asarray(standard_direction, dtype=float)
-    n_own, n_target = np.linalg.norm(own), np.linalg.norm(target)
-    if n_own < 1e-12 or n_target < 1e-12:
-        return quat.identity()
-    cos = float(np.clip(np.dot(own, target) / (n_own * n_target), -1.0, 1.0))
-    if role in LIMB_ROLES or (role in TORSO_ALIGNED_ROLES and cos > _TORSO_ALIGN_COS):
-        return quat.rotation_between(own, target)
-    return quat.identity()
+    return rest_alignments([role], np.asarray(own_direction, dtype=float)[None],
+                           np.asarray(standard_direction, dtype=float)[None])[0]
+
+
+def rest_alignments(roles, own_directions: np.ndarray, standard_directions: np.ndarray) -> np.ndarray:
+    """(n, 4) :func:`rest_alignment` of n bones at once: ``roles`` (n,), directions (n, 3)."""
+    own = np.asarray(own_directions, dtype=float).reshape(-1, 3)
+    target = np.asarray(standard_directions, dtype=float).reshape(-1, 3)
+    n_own, n_target = np.linalg.norm(own, axis=-1), np.linalg.norm(target, axis=-1)
+    usable = (n_own >= 1e-12) & (n_target >= 1e-12)
+    cos = np.clip(np.sum(own * target, axis=-1) / np.where(usable, n_own * n_target, 1.0), -1.0, 1.0)
+    limb = np.array([r in LIMB_ROLES for r in roles], dtype=bool)
+    torso = np.array([r in TORSO_ALIGNED_ROLES for r in roles], dtype=bool)
+    aligned = usable & (limb | (torso & (cos > _TORSO_ALIGN_COS)))
+    out = quat.identity((own.shape[0],))
+    if aligned.any():
+        out[aligned] = quat.rotation_between(own[aligned], target[aligned])
+    return out
 
 
 def pose_to_world(pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
