@@ -240,9 +240,9 @@ def _group_by_name(names: np.ndarray, raw_names: np.ndarray, frames: np.ndarray)
     """
     if names.shape[0] == 0:
         return
-    uniq, first, inverse = np.unique(names, return_index=True, return_inverse=True)
+    first, inverse = _unique_rows(raw_names)
     decoded_id: dict[str, int] = {}
-    uniq_to_group = np.empty(uniq.shape[0], dtype=np.int64)
+    uniq_to_group = np.empty(first.shape[0], dtype=np.int64)
     group_first = []
     group_raw = []
     for u in np.argsort(first, kind="stable"):     # first appearance order
@@ -254,7 +254,8 @@ def _group_by_name(names: np.ndarray, raw_names: np.ndarray, frames: np.ndarray)
         uniq_to_group[u] = decoded_id[name]
     group = uniq_to_group[inverse.reshape(-1)]
     frames = frames.astype(np.int64)
-    order = np.lexsort((np.arange(group.shape[0]), frames, group))
+    # by group, then frame, then file order (frames are uint32: one int64 key, a stable sort)
+    order = np.argsort((group << 32) | frames, kind="stable")
     g_sorted, f_sorted = group[order], frames[order]
     keep = np.ones(order.shape[0], dtype=bool)
     keep[:-1] = (g_sorted[1:] != g_sorted[:-1]) | (f_sorted[1:] != f_sorted[:-1])
@@ -262,6 +263,28 @@ def _group_by_name(names: np.ndarray, raw_names: np.ndarray, frames: np.ndarray)
     bounds = np.searchsorted(g_sorted, np.arange(len(group_first) + 1))
     for gid, name in enumerate(group_first):
         yield name, group_raw[gid], order[bounds[gid]:bounds[gid + 1]]
+
+
+def _unique_rows(raw_names: np.ndarray):
+    """``(first (U,), inverse (N,))`` of the distinct rows of ``raw_names (N, B)`` uint8 (B <= 16):
+    the first record of each distinct row and each record's row number, rows in byte order.
+
+    Each row is read as two big-endian 64-bit integers and those are sorted: a few times faster
+    than sorting the S15 byte strings of a dance's 10^4 records.
+    """
+    n = raw_names.shape[0]
+    padded = np.zeros((n, 16), dtype=np.uint8)
+    padded[:, :raw_names.shape[1]] = raw_names
+    hi, lo = padded.view(">u8").reshape(n, 2).T.astype(np.uint64)
+    order = np.lexsort((lo, hi))            # stable: each row's first record comes first
+    h, l = hi[order], lo[order]
+    new = np.ones(n, dtype=bool)
+    new[1:] = (h[1:] != h[:-1]) | (l[1:] != l[:-1])
+    group = np.cumsum(new) - 1
+    inverse = np.empty(n, dtype=np.int64)
+    inverse[order] = group
+    first = order[new]
+    return first, inverse
 
 
 # ---------------------------------------------------------------------------- the motion
