@@ -253,6 +253,7 @@ class _Segments:
         self.start, self.span, self.d_loc, self.needs_ease = start, span, d_loc, needs_ease
         self.turning, self.r_from, self.r_to, self.theta, self.inv_sin, self.near = (
             turning, r_from, r_to, theta, inv_sin, near)
+        self.r_from_cm, self.r_to_cm = np.ascontiguousarray(r_from.T), np.ascontiguousarray(r_to.T)   # (4, N)
 
 
 def _segments(frames, loc, rot, interpolation, offsets) -> _Segments:
@@ -280,9 +281,12 @@ def _slerp_segments(seg: _Segments, k: np.ndarray, t: np.ndarray) -> np.ndarray:
     theta, inv_sin, near = seg.theta[k], seg.inv_sin[k], seg.near[k]
     wa = np.where(near, 1.0 - t, np.sin((1.0 - t) * theta) * inv_sin)
     wb = np.where(near, t, np.sin(t * theta) * inv_sin)
-    q = wa[:, None] * seg.r_from[k] + wb[:, None] * seg.r_to[k]
-    x, y, z, w = q.T
-    return q / np.sqrt(x * x + y * y + z * z + w * w)[:, None]        # = np.linalg.norm, bit for bit
+    # component by component (the same arithmetic as on (M, 4) rows, with contiguous components)
+    x, y, z, w = (wa * a[k] + wb * b[k] for a, b in zip(seg.r_from_cm, seg.r_to_cm))
+    n = np.sqrt(x * x + y * y + z * z + w * w)                          # = np.linalg.norm, bit for bit
+    out = np.empty((k.shape[0], 4))
+    out[:, 0], out[:, 1], out[:, 2], out[:, 3] = x / n, y / n, z / n, w / n
+    return out
 
 
 def sample_morph_track(track, frames) -> np.ndarray:
