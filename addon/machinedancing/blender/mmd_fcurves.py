@@ -104,9 +104,9 @@ def _fitted_errors(dense, key_frames, controls, segs, is_quaternion, previous) -
         in_solved = np.zeros(segs.shape[0], dtype=bool)
         in_solved[solved] = True
         t[in_solved[row]] = bezier_y(s[whole], c[owner, 1], c[owner, 3])   # (samples come segment by segment)
-    v0 = dense[start]
-    pred = v0 + t[:, None] * (dense[f1[row]] - v0)
-    target = dense[frame]
+    v0 = np.take(dense, start, axis=0)        # (np.take and same-shape products: numpy is slow
+    pred = v0 + _by_row(t, v0) * (np.take(dense, f1[row], axis=0) - v0)     # at fancy rows and
+    target = np.take(dense, frame, axis=0)    # at broadcasting (M, 1) against (M, 4))
     counts = np.bincount(row, minlength=segs.shape[0])
     inside = counts > 0
     first = (np.cumsum(counts) - counts)[inside]          # samples come segment by segment
@@ -141,14 +141,20 @@ def _middle_misses(dense, key_frames, controls, segs, tolerance, is_quaternion) 
         t = nlerp_parameter(e, theta)
     else:
         t = e
-    pred = v0 + t[:, None] * (v1 - v0)
+    pred = v0 + _by_row(t, v0) * (v1 - v0)
     return inside & (_distance_rows(pred, dense[mid], is_quaternion) > 20.0 * tolerance)
 
 
+def _by_row(t: np.ndarray, like: np.ndarray) -> np.ndarray:
+    """``t (M,)`` repeated along the rows of ``like (M, C)``: the same products as ``t[:, None] *``,
+    several times faster for small C."""
+    return np.repeat(t, like.shape[1]).reshape(like.shape)
+
+
 def _distance_rows(a: np.ndarray, b: np.ndarray, is_quaternion: bool) -> np.ndarray:
-    if is_quaternion:
-        a = a / np.linalg.norm(a, axis=-1, keepdims=True)
-        return np.degrees(2.0 * np.arccos(np.clip(np.abs(np.sum(a * b, axis=-1)), 0.0, 1.0)))
+    if is_quaternion:      # (a normalised; einsum: numpy's reductions over 4 components are slow)
+        cos = np.abs(np.einsum("ij,ij->i", a, b)) / np.sqrt(np.einsum("ij,ij->i", a, a))
+        return np.degrees(2.0 * np.arccos(np.clip(cos, 0.0, 1.0)))
     return np.max(np.abs(a - b), axis=-1)
 
 
@@ -236,7 +242,9 @@ def sparse_keys(dense: np.ndarray, key_frames: list, controls: list, tolerance: 
         checked in one batch; only groups with misses are worked on one by one.
     """
     G, T = dense.shape[:2]
-    groups = [_candidates(dense[g], key_frames[g], controls[g], tolerance, is_quaternion) for g in range(G)]
+    still = _holds_still(dense, tolerance, is_quaternion)
+    groups = [None if still[g] else _candidates(dense[g], key_frames[g], controls[g], tolerance, is_quaternion)
+              for g in range(G)]
     live = [g for g in range(G) if groups[g] is not None]
     out: list = [(np.array([0], dtype=np.int64), LINEAR_CONTROLS[None].copy()) for _ in range(G)]
     if not live:
@@ -252,16 +260,16 @@ def sparse_keys(dense: np.ndarray, key_frames: list, controls: list, tolerance: 
     keys_of = np.bincount(owner, minlength=G)
     middle_miss = _middle_misses(flat, kf, ctrl, segs, tolerance, is_quaternion)
     foreign = (keys_of > 8) & (np.bincount(owner[segs[middle_miss]], minlength=G) > 0.5 * (keys_of - 1))
-    dense_segs = segs[foreign[owner[segs]]]
-    segs = segs[~foreign[owner[segs]]]
+    own = ~foreign[owner[segs]]
+    dense_segs = segs[~own]
+    segs, middle_miss = segs[own], middle_miss[own]
     eff, errors = _fitted_errors(flat, kf, ctrl, segs, is_quaternion, ctrl)
-    bad = segs[errors > tolerance]
+    missed = errors > tolerance
+    # a segment whose MMD playback misses far at its middle frame plays motion that is not its
+    # track's: halves keeping that easing would miss too, so it is keyed every frame at once
+    dense_segs = np.union1d(dense_segs, segs[missed & middle_miss]).astype(np.int64)
+    bad = segs[missed & ~middle_miss]
     for _ in range(MAX_SPLITS):
-        # a segment whose MMD playback misses far at its middle frame plays motion that is not
-        # its track's: its pieces keep that easing and would miss too
-        hopeless = _middle_misses(flat, kf, ctrl, bad, tolerance, is_quaternion)
-        dense_segs = np.union1d(dense_segs, bad[hopeless]).astype(np.int64)
-        bad = bad[~hopeless]
         splittable = bad[kf[bad] - kf[bad - 1] >= 2]
         if splittable.shape[0] == 0:
             break
@@ -285,19 +293,26 @@ def sparse_keys(dense: np.ndarray, key_frames: list, controls: list, tolerance: 
         new = np.union1d(kf, first + steps).astype(np.int64)
         eff = merged_curves(kf, eff, new, LINEAR_CONTROLS)
         kf = new
-    group = kf // T
+    bounds = np.searchsorted(kf, np.arange(G + 1) * T)
     for g in live:
-        rows = group == g
+        rows = slice(bounds[g], bounds[g + 1])
         out[g] = (kf[rows] - g * T, eff[rows])
     return out
 
 
+def _holds_still(dense: np.ndarray, tolerance: float, is_quaternion: bool) -> np.ndarray:
+    """(G,) whether each group of ``dense (G, T, C)`` stays within ``tolerance`` of its first frame
+    (one key holds it)."""
+    if is_quaternion:
+        cos = np.abs(np.einsum("gtc,gc->gt", dense, dense[:, 0]))
+        return np.degrees(2.0 * np.arccos(np.clip(cos.min(axis=1), 0.0, 1.0))) <= tolerance
+    return np.abs(dense - dense[:, :1]).max(axis=(1, 2)) <= tolerance
+
+
 def _candidates(dense, key_frames, controls, tolerance, is_quaternion):
-    """The candidate keys and MMD controls of one group ``(kf, ctrl)``, the ends added where the
-    F-curve's hold before its first / after its last key misses; None for a group that holds still."""
+    """The candidate keys and MMD controls of one group that moves ``(kf, ctrl)``, the ends added
+    where the F-curve's hold before its first / after its last key misses."""
     T = dense.shape[0]
-    if np.all(_distance(dense, dense[0], is_quaternion) <= tolerance):      # one key holds it
-        return None
     kf = np.asarray(key_frames, dtype=np.int64)
     ctrl = np.asarray(controls, dtype=float)
     first, last = int(kf[0]), int(kf[-1])
