@@ -69,7 +69,8 @@ def _fitted_errors(dense, key_frames, controls, segs, is_quaternion, previous) -
     lengths = f1 - f0
     c = out[segs]
     if is_quaternion:
-        theta = np.arccos(np.clip(np.abs(np.sum(dense[f0] * dense[f1], axis=-1)), 0.0, 1.0))
+        theta = np.arccos(np.clip(np.abs(np.sum(np.take(dense, f0, axis=0) * np.take(dense, f1, axis=0),
+                                                axis=-1)), 0.0, 1.0))
         turning = theta > 0.5 * np.radians(UNFITTED_TURN_DEG)
     else:
         turning = np.zeros(segs.shape[0], dtype=bool)
@@ -133,7 +134,7 @@ def _middle_misses(dense, key_frames, controls, segs, tolerance, is_quaternion) 
     if curved.any():
         cc = c[curved]
         e[curved] = bezier_y(bezier_parameter(u[curved], cc[:, 0], cc[:, 2]), cc[:, 1], cc[:, 3])
-    v0, v1 = dense[f0], dense[f1]
+    v0, v1 = np.take(dense, f0, axis=0), np.take(dense, f1, axis=0)
     if is_quaternion:
         dot = np.sum(v0 * v1, axis=-1)
         v1 = np.where(dot[:, None] < 0, -v1, v1)
@@ -142,7 +143,7 @@ def _middle_misses(dense, key_frames, controls, segs, tolerance, is_quaternion) 
     else:
         t = e
     pred = v0 + _by_row(t, v0) * (v1 - v0)
-    return inside & (_distance_rows(pred, dense[mid], is_quaternion) > 20.0 * tolerance)
+    return inside & (_distance_rows(pred, np.take(dense, mid, axis=0), is_quaternion) > 20.0 * tolerance)
 
 
 def _by_row(t: np.ndarray, like: np.ndarray) -> np.ndarray:

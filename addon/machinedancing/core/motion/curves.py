@@ -206,7 +206,8 @@ def sample_tracks_by_bone(tracks: Sequence, frames, located=None) -> tuple[np.nd
         hi[b] = offsets[j] + np.minimum(after, last)
         lo[b] = offsets[j] + np.clip(after - 1, 0, last)
     lo, hi = lo.reshape(-1), hi.reshape(-1)
-    rot = all_rot[lo]                          # holds and the keys themselves
+    rot = np.take(all_rot, lo, axis=0)         # holds and the keys themselves (np.take: rows gathered
+    #                                            several times faster than by fancy indexing)
     inside = np.flatnonzero(hi != lo)          # samples strictly inside segment (hi - 1 -> hi)
     end = hi[inside]
     u = (frames[inside % t_count] - seg.start[end]) / seg.span[end]
@@ -222,13 +223,13 @@ def sample_tracks_by_bone(tracks: Sequence, frames, located=None) -> tuple[np.nd
         return loc, rot
     rows = np.flatnonzero(wanted)
     samples = (rows[:, None] * t_count + np.arange(t_count)).reshape(-1)
-    out_loc = all_loc[lo[samples]]
+    out_loc = np.take(all_loc, lo[samples], axis=0)
     inside_loc = np.flatnonzero(wanted[inside // t_count])
     if inside_loc.shape[0]:
         k = end[inside_loc]
         eased = np.stack([_eased(u[inside_loc], k, seg, all_curves, c) for c in range(3)], axis=-1)
         at = np.searchsorted(samples, inside[inside_loc])
-        out_loc[at] += seg.d_loc[k] * eased
+        out_loc[at] += np.take(seg.d_loc, k, axis=0) * eased
     loc[rows] = out_loc.reshape(rows.shape[0], t_count, 3)
     return loc, rot
 
