@@ -456,7 +456,8 @@ class _SignContinuity:
         sign = start * np.where(flips % 2 == 1, -1.0, 1.0)
         self.last = q[-1].copy()
         self.sign = sign[-1].copy()
-        pose[:, 3:] = (q * sign[..., None]).reshape(pose.shape[0], -1)
+        # (sign repeated per component: the same products, faster than broadcasting (t, 19, 1))
+        pose[:, 3:] = (q * np.repeat(sign, 4, axis=-1).reshape(q.shape)).reshape(pose.shape[0], -1)
 
 
 # ---------------------------------------------------------------------------- output

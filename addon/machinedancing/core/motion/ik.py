@@ -57,7 +57,7 @@ PMDIK, saba's MMDIkSolver, nanoem's Bone::solveConstraint, three.js' CCDIKSolver
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -73,21 +73,29 @@ MIN_IMPROVEMENT = 1e-8
 _TINY = 1e-12
 
 
-@dataclass(frozen=True)
 class CcdResult:
     """Result of :func:`solve_ccd` for N frames and L links.
 
     Attributes:
         rotations: (N, L, 4) solved local rotations (x, y, z, w), root link first.
-        effector: (N, 3) world position of the effector after solving.
+        effector: (N, 3) world position of the effector after solving (computed when first read:
+            the bake needs the rotations only).
         error: (N,) distance from the effector to the goal (MMD units).
         sweeps: (N,) number of sweeps each frame ran before it stopped.
     """
 
-    rotations: np.ndarray
-    effector: np.ndarray
-    error: np.ndarray
-    sweeps: np.ndarray
+    def __init__(self, rotations: np.ndarray, sweeps: np.ndarray, root_head, parent_rotation, offsets, goal):
+        self.rotations = rotations
+        self.sweeps = sweeps
+        self._chain = tuple(np.array(x) for x in (root_head, parent_rotation, offsets, goal))   # (copies)
+
+    @cached_property
+    def effector(self) -> np.ndarray:
+        return _effector(self._chain[0], self._chain[1], self.rotations, self._chain[2])
+
+    @cached_property
+    def error(self) -> np.ndarray:
+        return np.linalg.norm(self.effector - self._chain[3], axis=-1)
 
 
 def _wrap(a: np.ndarray) -> np.ndarray:
@@ -261,8 +269,7 @@ def solve_ccd(root_head: np.ndarray, parent_rotation: np.ndarray, local_rotation
     out_err = np.full(n, np.inf)
     out_sweeps = np.zeros(n, dtype=np.int64)
     if n == 0 or L == 0 or iterations <= 0:
-        eff = _effector(root_head, parent_rotation, rotations, offsets)
-        return CcdResult(out_rot, eff, np.linalg.norm(eff - goal, axis=-1), out_sweeps)
+        return CcdResult(out_rot, out_sweeps, root_head, parent_rotation, offsets, goal)
 
     # working set, component-major: the frames still iterating (compacted as frames stop)
     idx = np.arange(n)
@@ -324,5 +331,4 @@ def solve_ccd(root_head: np.ndarray, parent_rotation: np.ndarray, local_rotation
             w_off, w_goal = w_off[:, :, keep_going], w_goal[:, keep_going]
             fk = (fk[0][:, :, keep_going], fk[1][:, :, keep_going], fk[2][:, keep_going])
     out_rot = np.ascontiguousarray(best_rot.transpose(2, 1, 0))
-    eff = _effector(root_head, parent_rotation, out_rot, offsets)
-    return CcdResult(out_rot, eff, np.linalg.norm(eff - goal, axis=-1), out_sweeps)
+    return CcdResult(out_rot, out_sweeps, root_head, parent_rotation, offsets, goal)
