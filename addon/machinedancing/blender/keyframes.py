@@ -93,15 +93,21 @@ def action_fcurves(action, obj=None, *, create: bool = False):
     return bag.fcurves if bag is not None else None
 
 
-def _new_fcurve(action, obj, fcurves, data_path: str, index: int, group: str):
+def _new_fcurve(action, obj, fcurves, data_path: str, index: int, group: str, groups: dict | None = None):
+    """A new F-curve in ``group`` (``groups``: name -> channel group, the ones this caller made, so
+    that writing many curves looks up nothing twice)."""
     if not SLOTTED_ACTIONS:
         return fcurves.new(data_path, index=index, action_group=group)
-    from bpy_extras import anim_utils
-    bag = anim_utils.action_ensure_channelbag_for_slot(action, _slot_for(action, obj))
-    fc = bag.fcurves.new(data_path, index=index)
-    grp = bag.groups.get(group) if hasattr(bag.groups, "get") else None
+    grp = groups.get(group) if groups is not None else None
     if grp is None:
-        grp = next((g for g in bag.groups if g.name == group), None) or bag.groups.new(group)
+        from bpy_extras import anim_utils
+        bag = anim_utils.action_ensure_channelbag_for_slot(action, _slot_for(action, obj))
+        grp = bag.groups.get(group) if hasattr(bag.groups, "get") else None
+        if grp is None:
+            grp = next((g for g in bag.groups if g.name == group), None) or bag.groups.new(group)
+        if groups is not None:
+            groups[group] = grp
+    fc = fcurves.new(data_path, index=index)
     fc.group = grp
     return fc
 
@@ -142,8 +148,9 @@ def write_action(obj, name: str, curves: list[FCurveKeys], *, keep_previous: boo
     action = new_action(name, obj)
     try:
         fcurves = action_fcurves(action, obj, create=True)
+        groups: dict = {}
         for c in curves:
-            fc = _new_fcurve(action, obj, fcurves, c.data_path, c.index, c.group)
+            fc = _new_fcurve(action, obj, fcurves, c.data_path, c.index, c.group, groups)
             write_keys(fc, c)
     except BaseException:
         bpy.data.actions.remove(action)
