@@ -52,8 +52,7 @@ import numpy as np
 from . import ik, quat
 from ..errors import UserInputError, VmdFormatError
 from ..fileio import atomic_output
-from .skeleton import (POSE_DIM, POSE_POSITION_BONE, POSE_ROTATION_BONES, STANDARD, Skeleton,
-                       pose_rotation_slice)
+from .skeleton import POSE_DIM, POSE_POSITION_BONE, POSE_ROTATION_BONES, STANDARD, Skeleton
 from .source_rig import SourceRig, _rig_for
 
 __all__ = ["BakedMotion", "bake_motion", "bake_poses", "default_frames", "save_baked", "source_bone_names",
@@ -270,15 +269,35 @@ def _bake_chunk(rig: SourceRig, rig_tracks, frames: np.ndarray, ik_on: dict, joi
     anchor = "下半身" if skel.has("下半身") else POSE_POSITION_BONE
     a = skel.index(anchor)
     out[:, :3] = pos[:, rig.rig_index[a]].T - skel.rest_heads[a]
-    centre = skel.index(POSE_POSITION_BONE)
-    for k, name in enumerate(POSE_ROTATION_BONES):
-        j = skel.index(name)
-        p = skel.parents[j]
-        q = wrot[:, rig.frame_bone[j]]
-        if p >= 0 and p != centre:
-            q = quat.multiply_cm(quat.conjugate_cm(wrot[:, rig.frame_bone[p]]), q)
-        out[:, pose_rotation_slice(k)] = q.T
+    own, parent, relative = _pose_rotation_plan(rig)
+    q = wrot[:, own]                                             # (4, 19, t), all pose bones at once
+    q[:, relative] = quat.multiply_cm(quat.conjugate_cm(wrot[:, parent]), q[:, relative])
+    out[:, 3:] = q.transpose(2, 1, 0).reshape(frames.shape[0], -1)
     return out, (pos[:, rig.rig_index].transpose(2, 1, 0) if joints else None)
+
+
+_POSE_ROTATION_PLANS: dict = {}
+
+
+def _pose_rotation_plan(rig: SourceRig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Rig bones of the pose's 19 rotations: ``own (19,)`` whose world rotation each takes,
+    ``relative (R,)`` the pose bones taken relative to a parent (all but the centre's children and
+    roots) and ``parent (R,)`` the rig bone of that parent."""
+    key = id(rig)
+    if key not in _POSE_ROTATION_PLANS:
+        skel = rig.pose_skeleton
+        centre = skel.index(POSE_POSITION_BONE)
+        own, parent, relative = [], [], []
+        for k, name in enumerate(POSE_ROTATION_BONES):
+            j = skel.index(name)
+            p = skel.parents[j]
+            own.append(rig.frame_bone[j])
+            if p >= 0 and p != centre:
+                relative.append(k)
+                parent.append(rig.frame_bone[p])
+        _POSE_ROTATION_PLANS[key] = (rig, np.array(own), np.array(parent, dtype=np.int64),
+                                     np.array(relative, dtype=np.int64))
+    return _POSE_ROTATION_PLANS[key][1:]
 
 
 def _forward(skel: Skeleton, rot, loc, pos, wrot, bones, sel, positioned=None) -> None:
