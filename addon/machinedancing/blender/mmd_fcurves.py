@@ -407,7 +407,10 @@ def track_fcurves(retarget, channels: dict, tracks: dict, centre_location: np.nd
     if not bones:
         return [], 0
     T = channels[bones[0]].rotation.shape[0]
-    rot_dense = np.stack([channels[b].rotation[:, [3, 0, 1, 2]] for b in bones])
+    rot_dense = np.empty((len(bones), T, 4))                    # w, x, y, z (Blender's order)
+    for g, b in enumerate(bones):       # (by slices: a column index list copies several times slower)
+        rot_dense[g, :, 0] = channels[b].rotation[:, 3]
+        rot_dense[g, :, 1:] = channels[b].rotation[:, :3]
     cand = [track_keys(tracks.get(retarget.role_of[b]), T) for b in bones]
     rot = sparse_keys(rot_dense, [kf for kf, _ in cand], [kc[:, 3].astype(float) / 127.0 for _, kc in cand],
                       ROTATION_TOLERANCE_DEG, is_quaternion=True)
