@@ -429,20 +429,21 @@ def _solve_chains(skel: Skeleton, work, rot, loc, pos, wrot, positioned=None) ->
         root = links[0]
         parent = skel.parents[root]
         n = pos[0, root, sel].shape[0]
-        inputs.append((links, pos[:, root, sel].T, wrot[:, parent, sel].T if parent >= 0 else quat.identity(n),
-                       rot[:, links][:, :, sel].transpose(2, 1, 0), np.broadcast_to(offsets, (n,) + offsets.shape),
-                       pos[:, goal_bone, sel].T))
+        # component-major inputs of ik.solve_ccd_cm: root (3, n), parent (4, n), links (4, L, n),
+        # offsets (3, L, n), goal (3, n)
+        inputs.append((links, pos[:, root, sel], wrot[:, parent, sel] if parent >= 0 else quat.identity(n).T,
+                       rot[:, links][:, :, sel], np.broadcast_to(offsets.T[:, :, None], (3, len(links), n)),
+                       pos[:, goal_bone, sel]))
     chain = work[0][0]
     hinge = tuple(n in chain.knee_links for n in reversed(chain.chain))
-    result = ik.solve_ccd(np.concatenate([x[1] for x in inputs]), np.concatenate([x[2] for x in inputs]),
-                          np.concatenate([x[3] for x in inputs]), np.concatenate([x[4] for x in inputs]),
-                          np.concatenate([x[5] for x in inputs]), iterations=chain.iterations,
-                          unit_angle=chain.max_angle_per_step_rad, hinge=hinge)
+    rotations, _ = ik.solve_ccd_cm(*(np.concatenate([x[i] for x in inputs], axis=-1) for i in range(1, 6)),
+                                   iterations=chain.iterations, unit_angle=chain.max_angle_per_step_rad,
+                                   hinge=hinge)
     start = 0
     for (_, sel), (links, root_head, *_) in zip(work, inputs):
-        n = root_head.shape[0]
+        n = root_head.shape[-1]
         for i, j in enumerate(links):
-            rot[:, j, sel] = result.rotations[start:start + n, i].T
+            rot[:, j, sel] = rotations[:, i, start:start + n]
         start += n
         _forward(skel, rot, loc, pos, wrot, _descendants(skel, links[0]), sel, positioned)
 

@@ -241,16 +241,44 @@ def solve_ccd(root_head: np.ndarray, parent_rotation: np.ndarray, local_rotation
         :class:`CcdResult` with the solved local rotations (hinge links exactly
         ``rotation_x(θ)``), the effector positions, errors and sweep counts.
     """
-    rotations = quat.normalize(np.array(local_rotations, dtype=float))
-    n, L = rotations.shape[:2]
+    local_rotations = np.asarray(local_rotations, dtype=float)
+    n, L = local_rotations.shape[:2]
     root_head = np.asarray(root_head, dtype=float).reshape(n, 3)
-    parent_rotation = quat.normalize(np.asarray(parent_rotation, dtype=float).reshape(n, 4))
+    parent_rotation = np.asarray(parent_rotation, dtype=float).reshape(n, 4)
     goal = np.asarray(goal, dtype=float).reshape(n, 3)
     offsets = np.asarray(offsets, dtype=float)
     if offsets.ndim == 2:
         offsets = np.broadcast_to(offsets, (n, L, 3))
     if offsets.shape != (n, L, 3):
         raise ValueError(f"offsets must be ({L}, 3) or ({n}, {L}, 3), got {offsets.shape}")
+    rotations, sweeps = solve_ccd_cm(root_head.T, parent_rotation.T, local_rotations.transpose(2, 1, 0),
+                                     offsets.transpose(2, 1, 0), goal.T, iterations=iterations,
+                                     unit_angle=unit_angle, hinge=hinge, hinge_limits=hinge_limits,
+                                     tolerance=tolerance, hinge_step=hinge_step)
+    return CcdResult(np.ascontiguousarray(rotations.transpose(2, 1, 0)), sweeps, root_head,
+                     quat.normalize(parent_rotation), offsets, goal)
+
+
+def solve_ccd_cm(root_head: np.ndarray, parent_rotation: np.ndarray, local_rotations: np.ndarray,
+                 offsets: np.ndarray, goal: np.ndarray, *, iterations: int, unit_angle: float,
+                 hinge=None, hinge_limits: tuple[float, float] = KNEE_LIMITS_RAD,
+                 tolerance: float = DEFAULT_TOLERANCE, hinge_step: str = "reach"
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`solve_ccd` on component-major arrays (the bake's layout; the same arithmetic):
+    ``root_head (3, N)``, ``parent_rotation (4, N)``, ``local_rotations (4, L, N)``,
+    ``offsets (3, L, N)`` (a broadcast view will do), ``goal (3, N)``.
+
+    Returns ``(rotations (4, L, N), sweeps (N,))``: the solved local rotations and the sweeps run.
+    """
+    rotations = quat.normalize_cm(np.array(local_rotations, dtype=float))     # (4, L, n)
+    L, n = rotations.shape[1:]
+    root_head = np.asarray(root_head, dtype=float)
+    parent_rotation = quat.normalize_cm(np.asarray(parent_rotation, dtype=float))
+    goal = np.asarray(goal, dtype=float)
+    offsets = np.asarray(offsets, dtype=float)
+    if offsets.shape != (3, L, n):
+        raise ValueError(f"offsets must be (3, {L}, {n}), got {offsets.shape}")
+    offsets = np.ascontiguousarray(offsets)
     hinge = np.zeros(L, dtype=bool) if hinge is None else np.asarray(hinge, dtype=bool)
     if hinge.shape != (L,):
         raise ValueError(f"hinge must have one flag per link ({L}), got {hinge.shape}")
@@ -260,23 +288,21 @@ def solve_ccd(root_head: np.ndarray, parent_rotation: np.ndarray, local_rotation
     # link l (root first) is the (L-1-l)-th from the effector
     step_limit = [unit_angle * (L - l) for l in range(L)]
 
-    theta = np.zeros((n, L))
+    theta = np.zeros((L, n))
     for l in np.flatnonzero(hinge):
-        theta[:, l] = np.clip(hinge_angle_x(rotations[:, l]), lo, hi)
-        rotations[:, l] = rotation_x(theta[:, l])
+        theta[l] = np.clip(_wrap(2.0 * np.arctan2(rotations[0, l], rotations[3, l])), lo, hi)   # hinge_angle_x
+        rotations[:, l] = _cm_rotation_x(theta[l])
 
-    out_rot = rotations.copy()
-    out_err = np.full(n, np.inf)
     out_sweeps = np.zeros(n, dtype=np.int64)
     if n == 0 or L == 0 or iterations <= 0:
-        return CcdResult(out_rot, out_sweeps, root_head, parent_rotation, offsets, goal)
+        return rotations, out_sweeps
 
-    # working set, component-major: the frames still iterating (compacted as frames stop)
+    # working set: the frames still iterating (compacted as frames stop)
     idx = np.arange(n)
-    w_rot = np.ascontiguousarray(rotations.transpose(2, 1, 0))       # (4, L, n)
-    w_theta = np.ascontiguousarray(theta.T)                          # (L, n)
-    w_root, w_par, w_goal = root_head.T.copy(), parent_rotation.T.copy(), goal.T.copy()
-    w_off = np.ascontiguousarray(offsets.transpose(2, 1, 0))         # (3, L, n)
+    w_rot = np.ascontiguousarray(rotations)                          # (4, L, n)
+    w_theta = theta                                                  # (L, n)
+    w_root, w_par, w_goal = root_head.copy(), parent_rotation.copy(), goal.copy()
+    w_off = offsets                                                  # (3, L, n)
     best_rot = w_rot.copy()
     best = np.full(n, np.inf)
     fk = None                      # the chain's FK of the current state, when known
@@ -319,7 +345,6 @@ def solve_ccd(root_head: np.ndarray, parent_rotation: np.ndarray, local_rotation
         # frames that improved store their state; the others keep their best one
         sel = idx[better]
         best_rot[:, :, sel] = w_rot[:, :, better]
-        out_err[sel] = err[better]
         best[sel] = err[better]
         out_sweeps[idx] = sweep + 1
         if not keep_going.all():
@@ -330,5 +355,4 @@ def solve_ccd(root_head: np.ndarray, parent_rotation: np.ndarray, local_rotation
             w_root, w_par = w_root[:, keep_going], w_par[:, keep_going]
             w_off, w_goal = w_off[:, :, keep_going], w_goal[:, keep_going]
             fk = (fk[0][:, :, keep_going], fk[1][:, :, keep_going], fk[2][:, keep_going])
-    out_rot = np.ascontiguousarray(best_rot.transpose(2, 1, 0))
-    return CcdResult(out_rot, out_sweeps, root_head, parent_rotation, offsets, goal)
+    return best_rot, out_sweeps
