@@ -227,21 +227,24 @@ def sample_tracks_by_bone(tracks: Sequence, frames, located=None) -> tuple[np.nd
     inside_loc = np.flatnonzero(wanted[inside // t_count])
     if inside_loc.shape[0]:
         k = end[inside_loc]
-        eased = np.stack([_eased(u[inside_loc], k, seg, all_curves, c) for c in range(3)], axis=-1)
+        eased = _eased(u[inside_loc], k, seg, all_curves, (0, 1, 2))
         at = np.searchsorted(samples, inside[inside_loc])
         out_loc[at] += np.take(seg.d_loc, k, axis=0) * eased
     loc[rows] = out_loc.reshape(rows.shape[0], t_count, 3)
     return loc, rot
 
 
-def _eased(u: np.ndarray, k: np.ndarray, seg: "_Segments", curves: np.ndarray, channel: int) -> np.ndarray:
+def _eased(u: np.ndarray, k: np.ndarray, seg: "_Segments", curves: np.ndarray, channel) -> np.ndarray:
     """Eased parameters (M,) of channel ``channel`` for samples at linear progress ``u (M,)``
-    inside the segments ending on keys ``k (M,)`` (the progress itself where the curve is straight)."""
-    eased = u.copy()
-    rows = np.flatnonzero(seg.needs_ease[k, channel])
+    inside the segments ending on keys ``k (M,)`` (the progress itself where the curve is straight);
+    (M, C) for a tuple of C channels, solved in one batch."""
+    channels = (channel,) if np.ndim(channel) == 0 else tuple(channel)
+    eased = np.repeat(u, len(channels)).reshape(-1, len(channels))
+    needs = seg.needs_ease[k][:, channels]                              # (M, C)
+    rows, cols = np.nonzero(needs)
     if rows.shape[0]:
-        eased[rows] = bezier_ease(u[rows], curves[k[rows], channel])
-    return eased
+        eased[rows, cols] = bezier_ease(u[rows], curves[k[rows], np.asarray(channels)[cols]])
+    return eased[:, 0] if np.ndim(channel) == 0 else eased
 
 
 class _Segments:
