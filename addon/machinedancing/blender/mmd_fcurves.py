@@ -385,7 +385,8 @@ def matching_channels(a: np.ndarray, b: np.ndarray | None) -> list[int]:
         return [0, 1, 2]
     a = a - a.mean(axis=0)
     b = b - b.mean(axis=0)
-    cov = np.abs(a.T @ b)   # (3, 3)
+    # (3, 3); einsum, not a.T @ b: BLAS wakes its threads, which then spin on the other core
+    cov = np.abs(np.einsum("ti,tj->ij", a, b))
     return [int(np.argmax(cov[m])) if np.any(cov[m] > 0) else m for m in range(3)]
 
 

@@ -243,13 +243,11 @@ def _bake_chunk(rig: SourceRig, rig_tracks, frames: np.ndarray, ik_on: dict, joi
     from . import curves
 
     src = rig.rig
-    loc, rot = curves.sample_tracks_by_bone(rig_tracks, frames, located=rig.movable)   # (Jr, t, 3), (Jr, t, 4)
+    loc, rot = curves.sample_tracks_cm(rig_tracks, frames, located=rig.movable)   # (3, Jr, t), (4, Jr, t)
     for j, axis in rig.twist_axes:
-        rot[j] = _twist_about(rot[j], axis)
+        rot[:, j] = _twist_about(rot[:, j], axis)
     for j, source in rig.cancels:
-        rot[j] = quat.conjugate(rot[source])
-    loc = np.ascontiguousarray(loc.transpose(2, 0, 1))       # (3, Jr, t)
-    rot = np.ascontiguousarray(rot.transpose(2, 0, 1))       # (4, Jr, t)
+        rot[:, j] = quat.conjugate_cm(rot[:, source])
     pos = np.empty_like(loc)
     wrot = np.empty_like(rot)
     heads = None if joints else _pose_heads(rig)
@@ -366,9 +364,11 @@ def _levels(skel: Skeleton, bones) -> list:
 
 
 def _twist_about(q: np.ndarray, axis: np.ndarray) -> np.ndarray:
-    """The twist about unit ``axis (3,)`` of rotations ``q (t, 4)`` (swing-twist decomposition)."""
-    along = np.einsum("ij,j->i", q[:, :3], axis)[:, None] * axis      # (not @: BLAS threads, slow when busy)
-    return quat.normalize(np.concatenate([along, q[:, 3:]], axis=-1))
+    """The twist about unit ``axis (3,)`` of component-major rotations ``q (4, t)`` (swing-twist
+    decomposition)."""
+    # (not @: BLAS threads, slow when busy; on (t, 4) rows, as einsum sums them for the same bits)
+    along = np.einsum("ij,j->i", np.ascontiguousarray(q.T)[:, :3], axis)
+    return quat.normalize_cm(np.stack([along * axis[0], along * axis[1], along * axis[2], q[3]]))
 
 
 def _descendants(skel: Skeleton, root: int) -> np.ndarray:

@@ -25,6 +25,7 @@ import numpy as np
 from . import quat
 
 __all__ = ["bezier_ease", "bezier_parameter", "sample_track", "sample_tracks", "sample_tracks_by_bone",
+           "sample_tracks_cm",
            "sample_morph_track"]
 
 _S_TOL = 1e-12        # Newton/bisection stop: step or bracket below this (|error in y| << 1e-7)
@@ -174,13 +175,21 @@ def sample_tracks_by_bone(tracks: Sequence, frames, located=None) -> tuple[np.nd
     with no work spent on them); all when None.  Every sample is computed on its own, so
     its value does not depend on which other bones or frames are sampled with it.
     """
+    loc, rot = sample_tracks_cm(tracks, frames, located)
+    return np.ascontiguousarray(loc.transpose(1, 2, 0)), np.ascontiguousarray(rot.transpose(1, 2, 0))
+
+
+def sample_tracks_cm(tracks: Sequence, frames, located=None) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`sample_tracks_by_bone` component-major, as the bake works: ``locations (3, B, T)``
+    and ``rotations (4, B, T)``, each component contiguous (the same values, written in place:
+    no (B, T, 4) copy to transpose)."""
     frames = np.asarray(frames, dtype=float).reshape(-1)
     t_count, b_count = frames.shape[0], len(tracks)
     present = [b for b, t in enumerate(tracks) if t is not None and len(t) > 0]
+    loc = np.zeros((3, b_count, t_count))
     if not present or t_count == 0:
-        loc = np.zeros((b_count, t_count, 3))
-        rot = np.zeros((b_count, t_count, 4))
-        rot[..., 3] = 1.0
+        rot = np.zeros((4, b_count, t_count))
+        rot[3] = 1.0
         return loc, rot
     key_frames = [np.asarray(tracks[b].frames, dtype=float).reshape(-1) for b in present]
     sizes = np.array([k.shape[0] for k in key_frames])
@@ -196,8 +205,8 @@ def sample_tracks_by_bone(tracks: Sequence, frames, located=None) -> tuple[np.nd
     # Bracketing keys of every (bone, frame) sample, flattened to (B * T,); a bone without keys
     # points at an extra rest key (zero location, identity) past the others.
     rest = all_frames.shape[0]
-    all_loc = np.concatenate([all_loc, np.zeros((1, 3))])
-    all_rot = np.concatenate([all_rot, quat.identity((1,))])
+    loc_cm = np.ascontiguousarray(np.concatenate([all_loc, np.zeros((1, 3))]).T)          # (3, N + 1)
+    rot_cm = np.ascontiguousarray(np.concatenate([all_rot, quat.identity((1,))]).T)       # (4, N + 1)
     lo = np.full((b_count, t_count), rest, dtype=np.int64)
     hi = lo.copy()
     for j, (b, kf) in enumerate(zip(present, key_frames)):
@@ -206,31 +215,34 @@ def sample_tracks_by_bone(tracks: Sequence, frames, located=None) -> tuple[np.nd
         hi[b] = offsets[j] + np.minimum(after, last)
         lo[b] = offsets[j] + np.clip(after - 1, 0, last)
     lo, hi = lo.reshape(-1), hi.reshape(-1)
-    rot = np.take(all_rot, lo, axis=0)         # holds and the keys themselves (np.take: rows gathered
-    #                                            several times faster than by fancy indexing)
+    rot = np.empty((4, b_count * t_count))
+    for c in range(4):                                      # holds and the keys themselves
+        np.take(rot_cm[c], lo, out=rot[c])
     inside = np.flatnonzero(hi != lo)          # samples strictly inside segment (hi - 1 -> hi)
     end = hi[inside]
     u = (frames[inside % t_count] - seg.start[end]) / seg.span[end]
     turn = np.flatnonzero(seg.turning[end])
     if turn.shape[0]:
         k = end[turn]
-        rot[inside[turn]] = _slerp_segments(seg, k, _eased(u[turn], k, seg, all_curves, 3))
-    rot = rot.reshape(b_count, t_count, 4)
+        at = inside[turn]
+        for c, value in enumerate(_slerp_segments(seg, k, _eased(u[turn], k, seg, all_curves, 3))):
+            rot[c, at] = value
+    rot = rot.reshape(4, b_count, t_count)
     wanted = np.ones(b_count, dtype=bool) if located is None else np.asarray(located, dtype=bool).copy()
     wanted &= np.isin(np.arange(b_count), present)
-    loc = np.zeros((b_count, t_count, 3))
     if not wanted.any():
         return loc, rot
     rows = np.flatnonzero(wanted)
     samples = (rows[:, None] * t_count + np.arange(t_count)).reshape(-1)
-    out_loc = np.take(all_loc, lo[samples], axis=0)
     inside_loc = np.flatnonzero(wanted[inside // t_count])
-    if inside_loc.shape[0]:
-        k = end[inside_loc]
-        eased = _eased(u[inside_loc], k, seg, all_curves, (0, 1, 2))
-        at = np.searchsorted(samples, inside[inside_loc])
-        out_loc[at] += np.take(seg.d_loc, k, axis=0) * eased
-    loc[rows] = out_loc.reshape(rows.shape[0], t_count, 3)
+    k = end[inside_loc]
+    at = np.searchsorted(samples, inside[inside_loc])
+    eased = _eased(u[inside_loc], k, seg, all_curves, (0, 1, 2)) if inside_loc.shape[0] else None
+    for c in range(3):
+        values = np.take(loc_cm[c], lo[samples])
+        if eased is not None:
+            values[at] += np.take(seg.d_loc[:, c], k) * eased[:, c]
+        loc[c, rows] = values.reshape(rows.shape[0], t_count)
     return loc, rot
 
 
@@ -280,17 +292,16 @@ def _segments(frames, loc, rot, interpolation, offsets) -> _Segments:
                      inv_sin, near)
 
 
-def _slerp_segments(seg: _Segments, k: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """``quat.slerp(rot[k - 1], rot[k], t)`` for segment ends ``k (M,)``, with per-segment set-up."""
+def _slerp_segments(seg: _Segments, k: np.ndarray, t: np.ndarray) -> tuple:
+    """``quat.slerp(rot[k - 1], rot[k], t)`` for segment ends ``k (M,)``, with per-segment set-up:
+    its x, y, z, w components, each (M,)."""
     theta, inv_sin, near = seg.theta[k], seg.inv_sin[k], seg.near[k]
     wa = np.where(near, 1.0 - t, np.sin((1.0 - t) * theta) * inv_sin)
     wb = np.where(near, t, np.sin(t * theta) * inv_sin)
     # component by component (the same arithmetic as on (M, 4) rows, with contiguous components)
     x, y, z, w = (wa * a[k] + wb * b[k] for a, b in zip(seg.r_from_cm, seg.r_to_cm))
     n = np.sqrt(x * x + y * y + z * z + w * w)                          # = np.linalg.norm, bit for bit
-    out = np.empty((k.shape[0], 4))
-    out[:, 0], out[:, 1], out[:, 2], out[:, 3] = x / n, y / n, z / n, w / n
-    return out
+    return x / n, y / n, z / n, w / n
 
 
 def sample_morph_track(track, frames) -> np.ndarray:
