@@ -336,15 +336,17 @@ def _distance(values: np.ndarray, ref: np.ndarray, is_quaternion: bool) -> np.nd
     return np.max(np.abs(values - ref), axis=-1)
 
 
-def fcurve_keys(data_path: str, index: int, group: str, frames: np.ndarray, values: np.ndarray,
-                controls: np.ndarray, frame_offset: float) -> FCurveKeys:
-    """F-curve keys on scene frames ``frame_offset + frames`` with free bezier handles from
-    ``controls (N, 4)`` (0..1 units; row i shapes the segment ending on key i), as mmd_tools turns
-    VMD curves into handles: ``handle_right(i-1) = co(i-1) + (x1, y1) · Δ``,
-    ``handle_left(i) = co(i-1) + (x2, y2) · Δ``; straight segments are linear (and a curve with
-    no bezier segment gets Blender's own handles, which it never uses; keyed on every frame, it
-    keeps Blender's own interpolation too: bezier between frames, the keys' values on them)."""
-    n = frames.shape[0]
+def fcurve_keys(data_path: str, group: str, frames: np.ndarray, values: np.ndarray, controls: np.ndarray,
+                frame_offset: float, first_index: int = 0) -> list[FCurveKeys]:
+    """F-curve keys of the C channels ``values (N, C)`` of ``data_path`` (array indices
+    ``first_index`` ... ``first_index + C - 1``), all keyed on
+    scene frames ``frame_offset + frames`` with free bezier handles from ``controls (N, 4)`` (0..1
+    units; row i shapes the segment ending on key i), as mmd_tools turns VMD curves into handles:
+    ``handle_right(i-1) = co(i-1) + (x1, y1) · Δ``, ``handle_left(i) = co(i-1) + (x2, y2) · Δ``;
+    straight segments are linear (and a curve with no bezier segment gets Blender's own handles,
+    which it never uses; keyed on every frame, it keeps Blender's own interpolation too: bezier
+    between frames, the keys' values on them)."""
+    n, C = values.shape
     f = frames.astype(float) + frame_offset
     v = values.astype(float)
     c = controls[1:]
@@ -353,18 +355,21 @@ def fcurve_keys(data_path: str, index: int, group: str, frames: np.ndarray, valu
         # a key on every frame: the interpolation never shows at a frame, and Blender's own
         # (bezier, automatic handles) needs no interpolation written
         every_frame = n > 1 and bool(np.all(frames[1:] - frames[:-1] == 1))
-        return FCurveKeys(data_path, index, group, f, v, "BEZIER" if every_frame else "LINEAR")
+        kind = "BEZIER" if every_frame else "LINEAR"
+        return [FCurveKeys(data_path, first_index + i, group, f, v[:, i].copy(), kind) for i in range(C)]
+    # the interpolation and the handles' frames are the channels' own, the values per channel
     interp = np.full(n, keyframes.INTERPOLATION["LINEAR"], dtype=np.int32)
     interp[:-1] = np.where(straight, keyframes.INTERPOLATION["LINEAR"], keyframes.INTERPOLATION["BEZIER"])
-    hl = np.stack([f - 1.0, v], axis=-1)
-    hr = np.stack([f + 1.0, v], axis=-1)
     df = f[1:] - f[:-1]
-    dv = v[1:] - v[:-1]
-    hr[:-1, 0] = f[:-1] + c[:, 0] * df
-    hr[:-1, 1] = v[:-1] + c[:, 1] * dv
-    hl[1:, 0] = f[:-1] + c[:, 2] * df
-    hl[1:, 1] = v[:-1] + c[:, 3] * dv
-    return FCurveKeys(data_path, index, group, f, v, interp, hl, hr)
+    hl_f, hr_f = f - 1.0, f + 1.0
+    hr_f[:-1] = f[:-1] + c[:, 0] * df
+    hl_f[1:] = f[:-1] + c[:, 2] * df
+    dv = v[1:] - v[:-1]                                          # (N - 1, C)
+    hr_v, hl_v = v.copy(), v.copy()
+    hr_v[:-1] = v[:-1] + c[:, 1:2] * dv
+    hl_v[1:] = v[:-1] + c[:, 3:4] * dv
+    return [FCurveKeys(data_path, first_index + i, group, f, v[:, i].copy(), interp,
+                       np.stack([hl_f, hl_v[:, i]], axis=-1), np.stack([hr_f, hr_v[:, i]], axis=-1)) for i in range(C)]
 
 
 def track_keys(track, T: int) -> tuple[np.ndarray, np.ndarray]:
@@ -419,9 +424,7 @@ def track_fcurves(retarget, channels: dict, tracks: dict, centre_location: np.nd
     n_keys = 0
     for b, bone in enumerate(bones):
         frames, controls = rot[b]
-        for c in range(4):
-            curves.append(fcurve_keys(rotation_path(bone), c, bone, frames, rot_dense[b, frames, c], controls,
-                                      frame_offset))
+        curves += fcurve_keys(rotation_path(bone), bone, frames, rot_dense[b, frames], controls, frame_offset)
         n_keys += 4 * frames.shape[0]
     for bone in bones:
         location = channels[bone].location
@@ -435,7 +438,7 @@ def track_fcurves(retarget, channels: dict, tracks: dict, centre_location: np.nd
                           LOCATION_TOLERANCE, is_quaternion=False)
         for c in range(3):
             frames, controls = loc[c]
-            curves.append(fcurve_keys(location_path(bone), c, bone, frames, location[frames, c], controls,
-                                      frame_offset))
+            curves += fcurve_keys(location_path(bone), bone, frames, location[frames, c:c + 1], controls,
+                                  frame_offset, first_index=c)
             n_keys += frames.shape[0]
     return curves, n_keys
