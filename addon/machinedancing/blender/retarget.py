@@ -311,9 +311,11 @@ class Retarget:
             rel[:, k] = local.relative(relative_to[k], int(src[k]))
         maps = linear.transpose(2, 1, 0)[:, :, :, None]          # (4 in, 4 out, n, 1)
         basis = maps[0] * rel[0]
+        term = np.empty_like(basis)                              # (in place: fresh memory costs page faults)
         for j in range(1, 4):
-            basis += maps[j] * rel[j]
-        basis = quat.normalize_cm(basis)
+            basis += np.multiply(maps[j], rel[j], out=term)
+        del term
+        basis = quat.normalize_cm(basis, in_place=True)
         d = np.einsum("cnt,cnt->nt", basis[:, :, 1:], basis[:, :, :-1])    # signs continuous in time
         flips = np.cumsum(d < 0.0, axis=-1)
         basis[:, :, 1:] *= np.where(flips % 2 == 1, -1.0, 1.0)

@@ -81,13 +81,14 @@ def multiply_cm(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out
 
 
-def normalize_cm(q: np.ndarray) -> np.ndarray:
-    """Unit component-major quaternions ``(4, ...)``; a zero quaternion becomes the identity."""
+def normalize_cm(q: np.ndarray, *, in_place: bool = False) -> np.ndarray:
+    """Unit component-major quaternions ``(4, ...)``; a zero quaternion becomes the identity.
+    ``in_place``: divide ``q`` itself when none is zero (no new array)."""
     x, y, z, w = q
     n = np.sqrt(x * x + y * y + z * z + w * w)
     ok = n > _EPS
     if ok.all():
-        return q / n
+        return np.divide(q, n, out=q) if in_place else q / n
     out = np.where(ok, q / np.maximum(n, _EPS), 0.0)
     out[3] = np.where(ok, out[3], 1.0)
     return out
