@@ -28,8 +28,8 @@ from __future__ import annotations
 import numpy as np
 
 from ..core.motion.curves import bezier_parameter
-from ..core.motion.keyfit import (bezier_y, nlerp_parameter, nlerp_y_controls, segment_parameters,
-                                   segment_samples)
+from ..core.motion.keyfit import (HALF_FRAMES_UP_TO, bezier_y, fit_y_controls, nlerp_parameter,
+                                   segment_parameters, segment_samples)
 from ..core.motion.skeleton import POSE_POSITION_BONE
 from . import keyframes
 from .keyframes import FCurveKeys, location_path, rotation_path
@@ -39,7 +39,7 @@ ROTATION_TOLERANCE_DEG = 0.005
 #: Largest location difference (Blender units) between a sparse F-curve and the dense values.
 LOCATION_TOLERANCE = 1e-5
 #: Times a segment the F-curves miss is halved (keeping its easing) before it gets a key per frame.
-MAX_SPLITS = 4
+MAX_SPLITS = 3
 #: Rotation segments turning less than this (degrees) keep MMD's own y handles: Blender's
 #: component-wise playback of them differs from MMD's slerp by well under
 #: :data:`ROTATION_TOLERANCE_DEG` (the difference grows as the turn cubed; checked anyway).
@@ -48,32 +48,66 @@ LINEAR_CURVE = np.array([20, 20, 107, 107], dtype=np.uint8)
 LINEAR_CONTROLS = LINEAR_CURVE / 127.0
 
 
-def _segment_errors(dense, key_frames, controls, segs, is_quaternion) -> np.ndarray:
-    """Worst error (S,) of the F-curves of segments ``segs`` (segment k runs from key k-1 to key k)
-    against ``dense (T, C)`` at every frame inside: degrees for quaternions (w, x, y, z), the
-    largest component difference otherwise (0 for a segment with no frame inside).
+def _fitted_errors(dense, key_frames, controls, segs, is_quaternion, previous) -> tuple[np.ndarray, np.ndarray]:
+    """F-curve controls (K, 4) and the worst errors (S,) of segments ``segs`` (segment k runs from
+    key k-1 to key k) against ``dense (T, C)`` at every frame inside.
 
-    Per sample only the cosine of the rotation's half-angle error is taken; the worst (smallest)
-    one of each segment becomes degrees."""
-    out = np.zeros(segs.shape[0])
+    The segments take their MMD ``controls (K, 4)``, the rotation y handles refitted to Blender's
+    nlerp where they turn more than :data:`UNFITTED_TURN_DEG`
+    (:func:`..core.motion.keyfit.fit_y_controls` on the samples of
+    :func:`..core.motion.keyfit.nlerp_y_controls`); the other rows keep ``previous (K, 4)``.
+    Errors: degrees for quaternions (w, x, y, z), the largest component difference otherwise (0
+    for a segment with no frame inside).  The curve parameters are solved once, for the fit and
+    the check together (the check's whole frames are among the fit's samples).
+    """
+    out = previous.copy()
+    out[segs] = controls[segs]
+    errors = np.zeros(segs.shape[0])
+    if segs.shape[0] == 0:
+        return out, errors
     f0, f1 = key_frames[segs - 1], key_frames[segs]
-    c = controls[segs]
-    row, u = segment_samples(f1 - f0, steps=1)
-    if row.shape[0] == 0:
-        return out
-    start = f0[row]
-    frame = start + np.rint(u * (f1 - f0)[row]).astype(np.int64)
+    lengths = f1 - f0
+    c = out[segs]
+    if is_quaternion:
+        theta = np.arccos(np.clip(np.abs(np.sum(np.take(dense, f0, axis=0) * np.take(dense, f1, axis=0),
+                                                axis=-1)), 0.0, 1.0))
+        turning = theta > 0.5 * np.radians(UNFITTED_TURN_DEG)
+    else:
+        turning = np.zeros(segs.shape[0], dtype=bool)
     # a straight curve (x1 = y1, x2 = y2: most MMD curves, and the pieces of split ones) eases
-    # nothing, t = u; the others solve Bx(s) = u
+    # nothing, t = u; the others (and every refitted one) solve Bx(s) = u
+    solved = np.flatnonzero(turning | (c[:, 0] != c[:, 1]) | (c[:, 2] != c[:, 3]))
+    steps = np.where(turning[solved] & (lengths[solved] <= HALF_FRAMES_UP_TO), 2, 1)
+    seg_s, _, s = segment_parameters(lengths[solved], c[solved, 0], c[solved, 2], steps)
+    fit = turning[solved]
+    if fit.any():
+        fitted = solved[fit]
+        problem = (np.cumsum(fit) - 1)[seg_s]
+        at = fit[seg_s]
+        problem, s_fit = problem[at], s[at]
+        cf = c[fitted]
+        t = nlerp_parameter(bezier_y(s_fit, cf[problem, 1], cf[problem, 3]), theta[fitted][problem])
+        starts = np.searchsorted(problem, np.arange(fitted.shape[0]))
+        y = fit_y_controls(problem, s_fit, t, np.ones_like(s_fit), cf[:, [1, 3]], starts)
+        c[fitted, 1], c[fitted, 3] = y[:, 0], y[:, 1]
+        out[segs[fitted], 1], out[segs[fitted], 3] = y[:, 0], y[:, 1]
+    row, u = segment_samples(lengths, steps=1)
+    if row.shape[0] == 0:
+        return out, errors
+    start = f0[row]
+    frame = start + np.rint(u * lengths[row]).astype(np.int64)
     t = u.copy()
-    curved = (c[:, 0] != c[:, 1]) | (c[:, 2] != c[:, 3])
-    if curved.any():
-        cc = c[curved]
-        seg_c, _, s = segment_parameters((f1 - f0)[curved], cc[:, 0], cc[:, 2], steps=1)
-        t[curved[row]] = bezier_y(s, cc[seg_c, 1], cc[seg_c, 3])     # (samples come segment by segment)
-    v0 = dense[start]
-    pred = v0 + t[:, None] * (dense[f1[row]] - v0)
-    target = dense[frame]
+    if solved.shape[0]:
+        counts = steps * lengths[solved] - 1
+        j = np.arange(seg_s.shape[0]) - (np.cumsum(counts) - counts)[seg_s] + 1
+        whole = j % steps[seg_s] == 0                       # the whole frames among the samples
+        owner = solved[seg_s[whole]]
+        in_solved = np.zeros(segs.shape[0], dtype=bool)
+        in_solved[solved] = True
+        t[in_solved[row]] = bezier_y(s[whole], c[owner, 1], c[owner, 3])   # (samples come segment by segment)
+    v0 = np.take(dense, start, axis=0)        # (np.take and same-shape products: numpy is slow
+    pred = v0 + _by_row(t, v0) * (np.take(dense, f1[row], axis=0) - v0)     # at fancy rows and
+    target = np.take(dense, frame, axis=0)    # at broadcasting (M, 1) against (M, 4))
     counts = np.bincount(row, minlength=segs.shape[0])
     inside = counts > 0
     first = (np.cumsum(counts) - counts)[inside]          # samples come segment by segment
@@ -81,10 +115,10 @@ def _segment_errors(dense, key_frames, controls, segs, is_quaternion) -> np.ndar
         dot = np.abs(np.einsum("ij,ij->i", pred, target))
         cosine = dot / np.sqrt(np.einsum("ij,ij->i", pred, pred))
         worst = np.minimum.reduceat(cosine, first)
-        out[inside] = np.degrees(2.0 * np.arccos(np.clip(worst, 0.0, 1.0)))
+        errors[inside] = np.degrees(2.0 * np.arccos(np.clip(worst, 0.0, 1.0)))
     else:
-        out[inside] = np.maximum.reduceat(np.max(np.abs(pred - target), axis=-1), first)
-    return out
+        errors[inside] = np.maximum.reduceat(np.max(np.abs(pred - target), axis=-1), first)
+    return out, errors
 
 
 def _middle_misses(dense, key_frames, controls, segs, tolerance, is_quaternion) -> np.ndarray:
@@ -95,8 +129,12 @@ def _middle_misses(dense, key_frames, controls, segs, tolerance, is_quaternion) 
     inside = mid > f0
     u = (mid - f0) / np.maximum(f1 - f0, 1)
     c = controls[segs]
-    e = bezier_y(bezier_parameter(u, c[:, 0], c[:, 2]), c[:, 1], c[:, 3])
-    v0, v1 = dense[f0], dense[f1]
+    e = u.copy()                                   # a straight curve eases nothing
+    curved = (c[:, 0] != c[:, 1]) | (c[:, 2] != c[:, 3])
+    if curved.any():
+        cc = c[curved]
+        e[curved] = bezier_y(bezier_parameter(u[curved], cc[:, 0], cc[:, 2]), cc[:, 1], cc[:, 3])
+    v0, v1 = np.take(dense, f0, axis=0), np.take(dense, f1, axis=0)
     if is_quaternion:
         dot = np.sum(v0 * v1, axis=-1)
         v1 = np.where(dot[:, None] < 0, -v1, v1)
@@ -104,35 +142,21 @@ def _middle_misses(dense, key_frames, controls, segs, tolerance, is_quaternion) 
         t = nlerp_parameter(e, theta)
     else:
         t = e
-    pred = v0 + t[:, None] * (v1 - v0)
-    return inside & (_distance_rows(pred, dense[mid], is_quaternion) > 20.0 * tolerance)
+    pred = v0 + _by_row(t, v0) * (v1 - v0)
+    return inside & (_distance_rows(pred, np.take(dense, mid, axis=0), is_quaternion) > 20.0 * tolerance)
+
+
+def _by_row(t: np.ndarray, like: np.ndarray) -> np.ndarray:
+    """``t (M,)`` repeated along the rows of ``like (M, C)``: the same products as ``t[:, None] *``,
+    several times faster for small C."""
+    return np.repeat(t, like.shape[1]).reshape(like.shape)
 
 
 def _distance_rows(a: np.ndarray, b: np.ndarray, is_quaternion: bool) -> np.ndarray:
-    if is_quaternion:
-        a = a / np.linalg.norm(a, axis=-1, keepdims=True)
-        return np.degrees(2.0 * np.arccos(np.clip(np.abs(np.sum(a * b, axis=-1)), 0.0, 1.0)))
+    if is_quaternion:      # (a normalised; einsum: numpy's reductions over 4 components are slow)
+        cos = np.abs(np.einsum("ij,ij->i", a, b)) / np.sqrt(np.einsum("ij,ij->i", a, a))
+        return np.degrees(2.0 * np.arccos(np.clip(cos, 0.0, 1.0)))
     return np.max(np.abs(a - b), axis=-1)
-
-
-def _blender_controls(dense, key_frames, controls, is_quaternion, segs=None, previous=None) -> np.ndarray:
-    """F-curve controls (K, 4) from MMD controls: rotation y handles refitted to Blender's nlerp
-    (segments turning more than :data:`UNFITTED_TURN_DEG`).
-
-    Only segments ``segs`` are refitted when given; the others keep ``previous`` (K, 4).
-    """
-    out = np.asarray(controls, dtype=float).copy() if previous is None else previous.copy()
-    if not is_quaternion or key_frames.shape[0] < 2:
-        return out
-    segs = np.arange(1, key_frames.shape[0]) if segs is None else segs
-    q0, q1 = dense[key_frames[segs - 1]], dense[key_frames[segs]]
-    theta = np.arccos(np.clip(np.abs(np.sum(q0 * q1, axis=-1)), 0.0, 1.0))
-    out[segs] = np.asarray(controls, dtype=float)[segs]
-    turning = theta > 0.5 * np.radians(UNFITTED_TURN_DEG)
-    segs, theta = segs[turning], theta[turning]
-    y, _ = nlerp_y_controls(key_frames[segs] - key_frames[segs - 1], theta, out[segs], worst=False)
-    out[segs, 1], out[segs, 3] = y[:, 0], y[:, 1]
-    return out
 
 
 def _split_segments(key_frames: np.ndarray, controls: np.ndarray, segments: np.ndarray
@@ -219,7 +243,9 @@ def sparse_keys(dense: np.ndarray, key_frames: list, controls: list, tolerance: 
         checked in one batch; only groups with misses are worked on one by one.
     """
     G, T = dense.shape[:2]
-    groups = [_candidates(dense[g], key_frames[g], controls[g], tolerance, is_quaternion) for g in range(G)]
+    still = _holds_still(dense, tolerance, is_quaternion)
+    groups = [None if still[g] else _candidates(dense[g], key_frames[g], controls[g], tolerance, is_quaternion)
+              for g in range(G)]
     live = [g for g in range(G) if groups[g] is not None]
     out: list = [(np.array([0], dtype=np.int64), LINEAR_CONTROLS[None].copy()) for _ in range(G)]
     if not live:
@@ -235,10 +261,15 @@ def sparse_keys(dense: np.ndarray, key_frames: list, controls: list, tolerance: 
     keys_of = np.bincount(owner, minlength=G)
     middle_miss = _middle_misses(flat, kf, ctrl, segs, tolerance, is_quaternion)
     foreign = (keys_of > 8) & (np.bincount(owner[segs[middle_miss]], minlength=G) > 0.5 * (keys_of - 1))
-    dense_segs = segs[foreign[owner[segs]]]
-    segs = segs[~foreign[owner[segs]]]
-    eff = _blender_controls(flat, kf, ctrl, is_quaternion, segs, ctrl)
-    bad = segs[_segment_errors(flat, kf, eff, segs, is_quaternion) > tolerance]
+    own = ~foreign[owner[segs]]
+    dense_segs = segs[~own]
+    segs, middle_miss = segs[own], middle_miss[own]
+    eff, errors = _fitted_errors(flat, kf, ctrl, segs, is_quaternion, ctrl)
+    missed = errors > tolerance
+    # a segment whose MMD playback misses far at its middle frame plays motion that is not its
+    # track's: halves keeping that easing would miss too, so it is keyed every frame at once
+    dense_segs = np.union1d(dense_segs, segs[missed & middle_miss]).astype(np.int64)
+    bad = segs[missed & ~middle_miss]
     for _ in range(MAX_SPLITS):
         splittable = bad[kf[bad] - kf[bad - 1] >= 2]
         if splittable.shape[0] == 0:
@@ -253,8 +284,8 @@ def sparse_keys(dense: np.ndarray, key_frames: list, controls: list, tolerance: 
         eff = ctrl.copy()
         kept = np.flatnonzero(~np.isin(np.arange(kf.shape[0]), segs))
         eff[kept] = old_eff[np.searchsorted(old_kf, kf[kept])]
-        eff = _blender_controls(flat, kf, ctrl, is_quaternion, segs, eff)
-        bad = segs[_segment_errors(flat, kf, eff, segs, is_quaternion) > tolerance]
+        eff, errors = _fitted_errors(flat, kf, ctrl, segs, is_quaternion, eff)
+        bad = segs[errors > tolerance]
     dense_segs = np.union1d(dense_segs, bad).astype(np.int64)
     if dense_segs.shape[0]:
         lengths = kf[dense_segs] - kf[dense_segs - 1]
@@ -263,19 +294,26 @@ def sparse_keys(dense: np.ndarray, key_frames: list, controls: list, tolerance: 
         new = np.union1d(kf, first + steps).astype(np.int64)
         eff = merged_curves(kf, eff, new, LINEAR_CONTROLS)
         kf = new
-    group = kf // T
+    bounds = np.searchsorted(kf, np.arange(G + 1) * T)
     for g in live:
-        rows = group == g
+        rows = slice(bounds[g], bounds[g + 1])
         out[g] = (kf[rows] - g * T, eff[rows])
     return out
 
 
+def _holds_still(dense: np.ndarray, tolerance: float, is_quaternion: bool) -> np.ndarray:
+    """(G,) whether each group of ``dense (G, T, C)`` stays within ``tolerance`` of its first frame
+    (one key holds it)."""
+    if is_quaternion:
+        cos = np.abs(np.einsum("gtc,gc->gt", dense, dense[:, 0]))
+        return np.degrees(2.0 * np.arccos(np.clip(cos.min(axis=1), 0.0, 1.0))) <= tolerance
+    return np.abs(dense - dense[:, :1]).max(axis=(1, 2)) <= tolerance
+
+
 def _candidates(dense, key_frames, controls, tolerance, is_quaternion):
-    """The candidate keys and MMD controls of one group ``(kf, ctrl)``, the ends added where the
-    F-curve's hold before its first / after its last key misses; None for a group that holds still."""
+    """The candidate keys and MMD controls of one group that moves ``(kf, ctrl)``, the ends added
+    where the F-curve's hold before its first / after its last key misses."""
     T = dense.shape[0]
-    if np.all(_distance(dense, dense[0], is_quaternion) <= tolerance):      # one key holds it
-        return None
     kf = np.asarray(key_frames, dtype=np.int64)
     ctrl = np.asarray(controls, dtype=float)
     first, last = int(kf[0]), int(kf[-1])
@@ -298,31 +336,40 @@ def _distance(values: np.ndarray, ref: np.ndarray, is_quaternion: bool) -> np.nd
     return np.max(np.abs(values - ref), axis=-1)
 
 
-def fcurve_keys(data_path: str, index: int, group: str, frames: np.ndarray, values: np.ndarray,
-                controls: np.ndarray, frame_offset: float) -> FCurveKeys:
-    """F-curve keys on scene frames ``frame_offset + frames`` with free bezier handles from
-    ``controls (N, 4)`` (0..1 units; row i shapes the segment ending on key i), as mmd_tools turns
-    VMD curves into handles: ``handle_right(i-1) = co(i-1) + (x1, y1) · Δ``,
-    ``handle_left(i) = co(i-1) + (x2, y2) · Δ``; straight segments are linear (and a curve with
-    no bezier segment gets Blender's own handles, which it never uses)."""
-    n = frames.shape[0]
+def fcurve_keys(data_path: str, group: str, frames: np.ndarray, values: np.ndarray, controls: np.ndarray,
+                frame_offset: float, first_index: int = 0) -> list[FCurveKeys]:
+    """F-curve keys of the C channels ``values (N, C)`` of ``data_path`` (array indices
+    ``first_index`` ... ``first_index + C - 1``), all keyed on
+    scene frames ``frame_offset + frames`` with free bezier handles from ``controls (N, 4)`` (0..1
+    units; row i shapes the segment ending on key i), as mmd_tools turns VMD curves into handles:
+    ``handle_right(i-1) = co(i-1) + (x1, y1) · Δ``, ``handle_left(i) = co(i-1) + (x2, y2) · Δ``;
+    straight segments are linear (and a curve with no bezier segment gets Blender's own handles,
+    which it never uses; keyed on every frame, it keeps Blender's own interpolation too: bezier
+    between frames, the keys' values on them)."""
+    n, C = values.shape
     f = frames.astype(float) + frame_offset
     v = values.astype(float)
     c = controls[1:]
     straight = (c[:, 0] == c[:, 1]) & (c[:, 2] == c[:, 3])
     if straight.all():                  # no handle is ever used: let Blender place them
-        return FCurveKeys(data_path, index, group, f, v, "LINEAR")
+        # a key on every frame: the interpolation never shows at a frame, and Blender's own
+        # (bezier, automatic handles) needs no interpolation written
+        every_frame = n > 1 and bool(np.all(frames[1:] - frames[:-1] == 1))
+        kind = "BEZIER" if every_frame else "LINEAR"
+        return [FCurveKeys(data_path, first_index + i, group, f, v[:, i].copy(), kind) for i in range(C)]
+    # the interpolation and the handles' frames are the channels' own, the values per channel
     interp = np.full(n, keyframes.INTERPOLATION["LINEAR"], dtype=np.int32)
     interp[:-1] = np.where(straight, keyframes.INTERPOLATION["LINEAR"], keyframes.INTERPOLATION["BEZIER"])
-    hl = np.stack([f - 1.0, v], axis=-1)
-    hr = np.stack([f + 1.0, v], axis=-1)
     df = f[1:] - f[:-1]
-    dv = v[1:] - v[:-1]
-    hr[:-1, 0] = f[:-1] + c[:, 0] * df
-    hr[:-1, 1] = v[:-1] + c[:, 1] * dv
-    hl[1:, 0] = f[:-1] + c[:, 2] * df
-    hl[1:, 1] = v[:-1] + c[:, 3] * dv
-    return FCurveKeys(data_path, index, group, f, v, interp, hl, hr)
+    hl_f, hr_f = f - 1.0, f + 1.0
+    hr_f[:-1] = f[:-1] + c[:, 0] * df
+    hl_f[1:] = f[:-1] + c[:, 2] * df
+    dv = v[1:] - v[:-1]                                          # (N - 1, C)
+    hr_v, hl_v = v.copy(), v.copy()
+    hr_v[:-1] = v[:-1] + c[:, 1:2] * dv
+    hl_v[1:] = v[:-1] + c[:, 3:4] * dv
+    return [FCurveKeys(data_path, first_index + i, group, f, v[:, i].copy(), interp,
+                       np.stack([hl_f, hl_v[:, i]], axis=-1), np.stack([hr_f, hr_v[:, i]], axis=-1)) for i in range(C)]
 
 
 def track_keys(track, T: int) -> tuple[np.ndarray, np.ndarray]:
@@ -343,7 +390,8 @@ def matching_channels(a: np.ndarray, b: np.ndarray | None) -> list[int]:
         return [0, 1, 2]
     a = a - a.mean(axis=0)
     b = b - b.mean(axis=0)
-    cov = np.abs(a.T @ b)   # (3, 3)
+    # (3, 3); einsum, not a.T @ b: BLAS wakes its threads, which then spin on the other core
+    cov = np.abs(np.einsum("ti,tj->ij", a, b))
     return [int(np.argmax(cov[m])) if np.any(cov[m] > 0) else m for m in range(3)]
 
 
@@ -365,7 +413,10 @@ def track_fcurves(retarget, channels: dict, tracks: dict, centre_location: np.nd
     if not bones:
         return [], 0
     T = channels[bones[0]].rotation.shape[0]
-    rot_dense = np.stack([channels[b].rotation[:, [3, 0, 1, 2]] for b in bones])
+    rot_dense = np.empty((len(bones), T, 4))                    # w, x, y, z (Blender's order)
+    for g, b in enumerate(bones):       # (by slices: a column index list copies several times slower)
+        rot_dense[g, :, 0] = channels[b].rotation[:, 3]
+        rot_dense[g, :, 1:] = channels[b].rotation[:, :3]
     cand = [track_keys(tracks.get(retarget.role_of[b]), T) for b in bones]
     rot = sparse_keys(rot_dense, [kf for kf, _ in cand], [kc[:, 3].astype(float) / 127.0 for _, kc in cand],
                       ROTATION_TOLERANCE_DEG, is_quaternion=True)
@@ -373,9 +424,7 @@ def track_fcurves(retarget, channels: dict, tracks: dict, centre_location: np.nd
     n_keys = 0
     for b, bone in enumerate(bones):
         frames, controls = rot[b]
-        for c in range(4):
-            curves.append(fcurve_keys(rotation_path(bone), c, bone, frames, rot_dense[b, frames, c], controls,
-                                      frame_offset))
+        curves += fcurve_keys(rotation_path(bone), bone, frames, rot_dense[b, frames], controls, frame_offset)
         n_keys += 4 * frames.shape[0]
     for bone in bones:
         location = channels[bone].location
@@ -389,7 +438,7 @@ def track_fcurves(retarget, channels: dict, tracks: dict, centre_location: np.nd
                           LOCATION_TOLERANCE, is_quaternion=False)
         for c in range(3):
             frames, controls = loc[c]
-            curves.append(fcurve_keys(location_path(bone), c, bone, frames, location[frames, c], controls,
-                                      frame_offset))
+            curves += fcurve_keys(location_path(bone), bone, frames, location[frames, c:c + 1], controls,
+                                  frame_offset, first_index=c)
             n_keys += frames.shape[0]
     return curves, n_keys

@@ -46,7 +46,7 @@ from ..core.motion import quat
 from ..core.motion.bone_map import (FAMILIES, FAMILY_LABELS, OPTIONAL_ROLES, REQUIRED_ROLES, ROLES, BoneMap,
                              BoneMappingError, auto_map)
 from ..core.motion.retarget import (BODY_FRAME_ROLES, body_rotation, pose_from_world_rotations, pose_to_world,
-                             rest_alignment, standard_leg_length)
+                             rest_alignments, standard_leg_length)
 from ..core.motion.skeleton import POSE_POSITION_BONE, POSE_ROTATION_BONES, STANDARD
 from .armature import (MMD_TO_METRES, blender_to_mmd_positions, blender_to_mmd_quaternions,
                        mmd_to_blender_positions, mmd_to_blender_quaternions,
@@ -157,10 +157,10 @@ class Retarget:
         self._g = quat.multiply(quat.conjugate(rig.object_rot), self._body_rotation())
         self._g_inv = quat.conjugate(self._g)
         mmd_dirs = standard_rest_directions_blender()
-        self.align = {}
-        for role, bone in self.map.items():
-            target = quat.rotate(self._g, mmd_dirs[STANDARD.index(role)])
-            self.align[bone] = rest_alignment(role, rig.rest_dir[rig.index(bone)], target)
+        roles = list(self.map)
+        targets = quat.rotate(self._g, mmd_dirs[[STANDARD.index(r) for r in roles]])
+        own = rig.rest_dir[[rig.index(self.map[r]) for r in roles]]
+        self.align = dict(zip((self.map[r] for r in roles), rest_alignments(roles, own, targets)))
         self.scale = MMD_TO_METRES * self._rig_size_ratio()
 
     def _body_rotation(self) -> np.ndarray:
@@ -211,7 +211,7 @@ class Retarget:
 
     # ---- MMD -> rig
     def _solve_plan(self):
-        """Constants of :meth:`solve`, for all mapped bones at once (computed on first use).
+        """Constants of :meth:`solve_pose`, for all mapped bones at once (computed on first use).
 
         Walking the rig parents first, every needed bone's pose orientation is
         ``q[anchor] ⊗ C`` with ``anchor`` its nearest mapped ancestor-or-self (the bones
@@ -246,36 +246,6 @@ class Retarget:
         self._plan = (np.array(mapped, dtype=int), np.array(src, dtype=int), np.array(post).reshape(-1, 4),
                       np.array(parent_anchor, dtype=int), np.array(d_inv).reshape(-1, 4), anchor, const)
         return self._plan
-
-    def solve(self, world_rot_mmd: np.ndarray, heads_mmd: np.ndarray) -> dict[str, BoneChannels]:
-        """Local channels of every mapped bone from MMD world rotations and joint heads.
-
-        All mapped bones at once (see :meth:`_solve_plan`); the translation bone's location
-        from its chain's heads.
-
-        Args:
-            world_rot_mmd: (T, J, 4) world rotations of the standard bones (MMD frame; rest = identity).
-            heads_mmd: (T, J, 3) world heads of the standard bones (MMD units).
-
-        Returns:
-            rig bone name -> :class:`BoneChannels` (location only on the translation bone).
-        """
-        rig = self.rig
-        T = world_rot_mmd.shape[0]
-        mapped, src, post, parent_anchor, d_inv, anchor, const = self._solve_plan()
-        world_b = mmd_to_blender_quaternions(world_rot_mmd[:, src])           # (T, n, 4), Blender world
-        q = quat.multiply(quat.multiply(self._g, world_b), post)              # pose orientations (T, n, 4)
-        q_parent = np.where((parent_anchor >= 0)[None, :, None], q[:, np.maximum(parent_anchor, 0)],
-                            quat.identity())
-        basis = quat.multiply(d_inv, quat.multiply(quat.conjugate(q_parent), q))
-        basis = quat.make_continuous(quat.normalize(basis), axis=0)
-        out: dict[str, BoneChannels] = {}
-        for k, i in enumerate(mapped):
-            name = rig.names[i]
-            loc = (self._translation(i, lambda a: q[:, a], anchor, const, heads_mmd, T)
-                   if name == self.translation_bone else None)
-            out[name] = BoneChannels(basis[:, k], loc)
-        return out
 
     def _translation(self, i: int, q_of, anchor: dict, const: dict, heads_mmd: np.ndarray,
                      T: int) -> np.ndarray:
@@ -327,10 +297,10 @@ class Retarget:
         return self._fused
 
     def solve_pose(self, pose: np.ndarray) -> dict[str, BoneChannels]:
-        """Local channels from 79-d poses ``(T, 79)``: what :meth:`solve` gives on the pose's
-        world rotations and heads, without composing them (see :meth:`_pose_plan`): each mapped
-        bone's basis from the pose's local rotations between its role and its parent's, two
-        constant products; the world rotations only along the translation role's chain."""
+        """Local channels ``rig bone -> BoneChannels`` from 79-d poses ``(T, 79)`` (location only
+        on the translation bone): each mapped bone's basis from the pose's local rotations between
+        its role and its parent's, two constant products (see :meth:`_pose_plan`); world
+        rotations only along the translation role's chain."""
         pose = np.asarray(pose, dtype=float)
         T = pose.shape[0]
         local = _StandardRotations(pose)
@@ -341,15 +311,17 @@ class Retarget:
             rel[:, k] = local.relative(relative_to[k], int(src[k]))
         maps = linear.transpose(2, 1, 0)[:, :, :, None]          # (4 in, 4 out, n, 1)
         basis = maps[0] * rel[0]
+        term = np.empty_like(basis)                              # (in place: fresh memory costs page faults)
         for j in range(1, 4):
-            basis += maps[j] * rel[j]
-        basis = quat.normalize_cm(basis)
+            basis += np.multiply(maps[j], rel[j], out=term)
+        del term
+        basis = quat.normalize_cm(basis, in_place=True)
         d = np.einsum("cnt,cnt->nt", basis[:, :, 1:], basis[:, :, :-1])    # signs continuous in time
         flips = np.cumsum(d < 0.0, axis=-1)
         basis[:, :, 1:] *= np.where(flips % 2 == 1, -1.0, 1.0)
         basis = np.ascontiguousarray(basis.transpose(1, 2, 0))   # (n, T, 4)
 
-        def q_of(k):                     # pose orientation (T, 4) of mapped bone k (as :meth:`solve`)
+        def q_of(k):                     # pose orientation (T, 4) of mapped bone k
             world_b = mmd_to_blender_quaternions(local.relative(-1, int(src[k])).T)
             return quat.multiply(quat.multiply(self._g, world_b), post[k])
 
@@ -386,7 +358,7 @@ class Retarget:
     # ---- rig -> MMD
     def pose_from_channels(self, rotations: dict[str, np.ndarray], locations: dict[str, np.ndarray],
                            T: int) -> np.ndarray:
-        """79-d poses of the rig's own animation (the inverse of :meth:`solve`).
+        """79-d poses of the rig's own animation (the inverse of :meth:`solve_pose`).
 
         Args:
             rotations: bone name -> (T, 4) ``rotation_quaternion`` x,y,z,w (bones absent: rest).

@@ -52,8 +52,7 @@ import numpy as np
 from . import ik, quat
 from ..errors import UserInputError, VmdFormatError
 from ..fileio import atomic_output
-from .skeleton import (POSE_DIM, POSE_POSITION_BONE, POSE_ROTATION_BONES, STANDARD, Skeleton,
-                       pose_rotation_slice)
+from .skeleton import POSE_DIM, POSE_POSITION_BONE, POSE_ROTATION_BONES, STANDARD, Skeleton
 from .source_rig import SourceRig, _rig_for
 
 __all__ = ["BakedMotion", "bake_motion", "bake_poses", "default_frames", "save_baked", "source_bone_names",
@@ -244,13 +243,11 @@ def _bake_chunk(rig: SourceRig, rig_tracks, frames: np.ndarray, ik_on: dict, joi
     from . import curves
 
     src = rig.rig
-    loc, rot = curves.sample_tracks_by_bone(rig_tracks, frames, located=rig.movable)   # (Jr, t, 3), (Jr, t, 4)
+    loc, rot = curves.sample_tracks_cm(rig_tracks, frames, located=rig.movable)   # (3, Jr, t), (4, Jr, t)
     for j, axis in rig.twist_axes:
-        rot[j] = _twist_about(rot[j], axis)
+        rot[:, j] = _twist_about(rot[:, j], axis)
     for j, source in rig.cancels:
-        rot[j] = quat.conjugate(rot[source])
-    loc = np.ascontiguousarray(loc.transpose(2, 0, 1))       # (3, Jr, t)
-    rot = np.ascontiguousarray(rot.transpose(2, 0, 1))       # (4, Jr, t)
+        rot[:, j] = quat.conjugate_cm(rot[:, source])
     pos = np.empty_like(loc)
     wrot = np.empty_like(rot)
     heads = None if joints else _pose_heads(rig)
@@ -270,15 +267,35 @@ def _bake_chunk(rig: SourceRig, rig_tracks, frames: np.ndarray, ik_on: dict, joi
     anchor = "下半身" if skel.has("下半身") else POSE_POSITION_BONE
     a = skel.index(anchor)
     out[:, :3] = pos[:, rig.rig_index[a]].T - skel.rest_heads[a]
-    centre = skel.index(POSE_POSITION_BONE)
-    for k, name in enumerate(POSE_ROTATION_BONES):
-        j = skel.index(name)
-        p = skel.parents[j]
-        q = wrot[:, rig.frame_bone[j]]
-        if p >= 0 and p != centre:
-            q = quat.multiply_cm(quat.conjugate_cm(wrot[:, rig.frame_bone[p]]), q)
-        out[:, pose_rotation_slice(k)] = q.T
+    own, parent, relative = _pose_rotation_plan(rig)
+    q = wrot[:, own]                                             # (4, 19, t), all pose bones at once
+    q[:, relative] = quat.multiply_cm(quat.conjugate_cm(wrot[:, parent]), q[:, relative])
+    out[:, 3:] = q.transpose(2, 1, 0).reshape(frames.shape[0], -1)
     return out, (pos[:, rig.rig_index].transpose(2, 1, 0) if joints else None)
+
+
+_POSE_ROTATION_PLANS: dict = {}
+
+
+def _pose_rotation_plan(rig: SourceRig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Rig bones of the pose's 19 rotations: ``own (19,)`` whose world rotation each takes,
+    ``relative (R,)`` the pose bones taken relative to a parent (all but the centre's children and
+    roots) and ``parent (R,)`` the rig bone of that parent."""
+    key = id(rig)
+    if key not in _POSE_ROTATION_PLANS:
+        skel = rig.pose_skeleton
+        centre = skel.index(POSE_POSITION_BONE)
+        own, parent, relative = [], [], []
+        for k, name in enumerate(POSE_ROTATION_BONES):
+            j = skel.index(name)
+            p = skel.parents[j]
+            own.append(rig.frame_bone[j])
+            if p >= 0 and p != centre:
+                relative.append(k)
+                parent.append(rig.frame_bone[p])
+        _POSE_ROTATION_PLANS[key] = (rig, np.array(own), np.array(parent, dtype=np.int64),
+                                     np.array(relative, dtype=np.int64))
+    return _POSE_ROTATION_PLANS[key][1:]
 
 
 def _forward(skel: Skeleton, rot, loc, pos, wrot, bones, sel, positioned=None) -> None:
@@ -347,9 +364,11 @@ def _levels(skel: Skeleton, bones) -> list:
 
 
 def _twist_about(q: np.ndarray, axis: np.ndarray) -> np.ndarray:
-    """The twist about unit ``axis (3,)`` of rotations ``q (t, 4)`` (swing-twist decomposition)."""
-    along = np.einsum("ij,j->i", q[:, :3], axis)[:, None] * axis      # (not @: BLAS threads, slow when busy)
-    return quat.normalize(np.concatenate([along, q[:, 3:]], axis=-1))
+    """The twist about unit ``axis (3,)`` of component-major rotations ``q (4, t)`` (swing-twist
+    decomposition)."""
+    # (not @: BLAS threads, slow when busy; on (t, 4) rows, as einsum sums them for the same bits)
+    along = np.einsum("ij,j->i", np.ascontiguousarray(q.T)[:, :3], axis)
+    return quat.normalize_cm(np.stack([along * axis[0], along * axis[1], along * axis[2], q[3]]))
 
 
 def _descendants(skel: Skeleton, root: int) -> np.ndarray:
@@ -410,20 +429,21 @@ def _solve_chains(skel: Skeleton, work, rot, loc, pos, wrot, positioned=None) ->
         root = links[0]
         parent = skel.parents[root]
         n = pos[0, root, sel].shape[0]
-        inputs.append((links, pos[:, root, sel].T, wrot[:, parent, sel].T if parent >= 0 else quat.identity(n),
-                       rot[:, links][:, :, sel].transpose(2, 1, 0), np.broadcast_to(offsets, (n,) + offsets.shape),
-                       pos[:, goal_bone, sel].T))
+        # component-major inputs of ik.solve_ccd_cm: root (3, n), parent (4, n), links (4, L, n),
+        # offsets (3, L, n), goal (3, n)
+        inputs.append((links, pos[:, root, sel], wrot[:, parent, sel] if parent >= 0 else quat.identity(n).T,
+                       rot[:, links][:, :, sel], np.broadcast_to(offsets.T[:, :, None], (3, len(links), n)),
+                       pos[:, goal_bone, sel]))
     chain = work[0][0]
     hinge = tuple(n in chain.knee_links for n in reversed(chain.chain))
-    result = ik.solve_ccd(np.concatenate([x[1] for x in inputs]), np.concatenate([x[2] for x in inputs]),
-                          np.concatenate([x[3] for x in inputs]), np.concatenate([x[4] for x in inputs]),
-                          np.concatenate([x[5] for x in inputs]), iterations=chain.iterations,
-                          unit_angle=chain.max_angle_per_step_rad, hinge=hinge)
+    rotations, _ = ik.solve_ccd_cm(*(np.concatenate([x[i] for x in inputs], axis=-1) for i in range(1, 6)),
+                                   iterations=chain.iterations, unit_angle=chain.max_angle_per_step_rad,
+                                   hinge=hinge)
     start = 0
     for (_, sel), (links, root_head, *_) in zip(work, inputs):
-        n = root_head.shape[0]
+        n = root_head.shape[-1]
         for i, j in enumerate(links):
-            rot[:, j, sel] = result.rotations[start:start + n, i].T
+            rot[:, j, sel] = rotations[:, i, start:start + n]
         start += n
         _forward(skel, rot, loc, pos, wrot, _descendants(skel, links[0]), sel, positioned)
 
@@ -456,7 +476,8 @@ class _SignContinuity:
         sign = start * np.where(flips % 2 == 1, -1.0, 1.0)
         self.last = q[-1].copy()
         self.sign = sign[-1].copy()
-        pose[:, 3:] = (q * sign[..., None]).reshape(pose.shape[0], -1)
+        # (sign repeated per component: the same products, faster than broadcasting (t, 19, 1))
+        pose[:, 3:] = (q * np.repeat(sign, 4, axis=-1).reshape(q.shape)).reshape(pose.shape[0], -1)
 
 
 # ---------------------------------------------------------------------------- output
