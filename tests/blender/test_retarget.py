@@ -10,6 +10,7 @@ from machinedancing.blender import pose_keyframes
 from machinedancing.blender.armature import create_standard_armature
 from machinedancing.blender.retarget import ROLES, BoneMappingError, auto_map
 from machinedancing.core.motion import quat
+from machinedancing.core.motion.skeleton import STANDARD
 from rigs import (MIXAMO_ROLES, build_armature, mixamo_tpose, world_delta_rotations, world_directions)
 
 SIDED = {"肩": "shoulder", "腕": "arm", "ひじ": "elbow", "手首": "wrist", "足": "leg", "ひざ": "knee", "足首": "ankle"}
@@ -223,7 +224,8 @@ def _solve_from_world(retarget, world_rot_mmd, heads_mmd):
     out = {}
     for k, i in enumerate(mapped):
         name = rig.names[i]
-        loc = (retarget._translation(i, lambda a: q[:, a], anchor, const, heads_mmd, T)
+        loc = (retarget._translation(i, lambda a: q[:, a], anchor, const,
+                                     heads_mmd[:, STANDARD.index(retarget.translation_role)], T)
                if name == retarget.translation_bone else None)
         out[name] = BoneChannels(basis[:, k], loc)
     return out

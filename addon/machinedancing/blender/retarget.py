@@ -247,10 +247,11 @@ class Retarget:
                       np.array(parent_anchor, dtype=int), np.array(d_inv).reshape(-1, 4), anchor, const)
         return self._plan
 
-    def _translation(self, i: int, q_of, anchor: dict, const: dict, heads_mmd: np.ndarray,
+    def _translation(self, i: int, q_of, anchor: dict, const: dict, head_mmd: np.ndarray,
                      T: int) -> np.ndarray:
         """(T, 3) ``location`` of the translation bone i: where the MMD centre puts its head
-        (``q_of(k)``: the pose orientation (T, 4) of mapped bone k)."""
+        (``q_of(k)``: the pose orientation (T, 4) of mapped bone k; ``head_mmd (T, 3)``: the
+        translation role's head in MMD's world)."""
         rig = self.rig
         chain = []
         j = i
@@ -264,7 +265,7 @@ class Retarget:
             pose_rot[j] = np.broadcast_to(const[j], (T, 4)) if a < 0 else quat.multiply(q_of(a), const[j])
             pose_head[j] = c_trans
         j = STANDARD.index(self.translation_role)
-        d_mmd = heads_mmd[:, j] - STANDARD.rest_heads[j]
+        d_mmd = head_mmd - STANDARD.rest_heads[j]
         d_arm = quat.rotate(self._g, mmd_to_blender_positions(d_mmd, self.scale)) / rig.object_scale
         head = rig.rest_head[i] + d_arm
         return quat.rotate(quat.conjugate(c_rot), head - c_trans)
@@ -335,10 +336,9 @@ class Retarget:
         return out
 
     def _translation_head(self, pose: np.ndarray, local: "_StandardRotations") -> np.ndarray:
-        """(T, J, 3) heads with only the translation role's filled (MMD's rule
+        """(T, 3) head of the translation role in MMD's world (MMD's rule
         ``p_j = p_parent + R_parent (offset_j + t_j)`` down its chain)."""
         T = pose.shape[0]
-        heads = np.zeros((T, STANDARD.num_bones, 3))
         j = STANDARD.index(self.translation_role)
         chain = []
         while j >= 0:
@@ -352,8 +352,7 @@ class Retarget:
             p = STANDARD.parents[j]
             head = (np.broadcast_to(off, (T, 3)).copy() if p < 0
                     else head + quat.rotate(local.relative(-1, int(p)).T, off))
-            heads[:, j] = head
-        return heads
+        return head
 
     # ---- rig -> MMD
     def pose_from_channels(self, rotations: dict[str, np.ndarray], locations: dict[str, np.ndarray],

@@ -267,11 +267,13 @@ def _bake_chunk(rig: SourceRig, rig_tracks, frames: np.ndarray, ik_on: dict, joi
     anchor = "下半身" if skel.has("下半身") else POSE_POSITION_BONE
     a = skel.index(anchor)
     out[:, :3] = pos[:, rig.rig_index[a]].T - skel.rest_heads[a]
+    joint_heads = pos[:, rig.rig_index].transpose(2, 1, 0) if joints else None
+    del loc, rot, pos     # done with: the rotations' temporaries below reuse their memory
     own, parent, relative = _pose_rotation_plan(rig)
     q = wrot[:, own]                                             # (4, 19, t), all pose bones at once
     q[:, relative] = quat.multiply_cm(quat.conjugate_cm(wrot[:, parent]), q[:, relative])
     out[:, 3:] = q.transpose(2, 1, 0).reshape(frames.shape[0], -1)
-    return out, (pos[:, rig.rig_index].transpose(2, 1, 0) if joints else None)
+    return out, joint_heads
 
 
 _POSE_ROTATION_PLANS: dict = {}

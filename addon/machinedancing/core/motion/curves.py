@@ -217,33 +217,38 @@ def sample_tracks_cm(tracks: Sequence, frames, located=None) -> tuple[np.ndarray
     lo, hi = lo.reshape(-1), hi.reshape(-1)
     rot = np.empty((4, b_count * t_count))
     for c in range(4):                                      # holds and the keys themselves
-        np.take(rot_cm[c], lo, out=rot[c])
+        np.take(rot_cm[c], lo, out=rot[c], mode="clip")     # (indices in range: "clip" skips a buffer)
     inside = np.flatnonzero(hi != lo)          # samples strictly inside segment (hi - 1 -> hi)
     end = hi[inside]
+    del hi
     u = (frames[inside % t_count] - seg.start[end]) / seg.span[end]
+    # The locations first (a few bones), then the rotations, each temporary freed when done:
+    # the peak memory stays near the outputs' (fewer fresh pages to fault in).
+    wanted = np.ones(b_count, dtype=bool) if located is None else np.asarray(located, dtype=bool).copy()
+    wanted &= np.isin(np.arange(b_count), present)
+    if wanted.any():
+        rows = np.flatnonzero(wanted)
+        samples = (rows[:, None] * t_count + np.arange(t_count)).reshape(-1)
+        inside_loc = np.flatnonzero(wanted[inside // t_count])
+        k = end[inside_loc]
+        at = np.searchsorted(samples, inside[inside_loc])
+        eased = _eased(u[inside_loc], k, seg, all_curves, (0, 1, 2)) if inside_loc.shape[0] else None
+        for c in range(3):
+            values = np.take(loc_cm[c], lo[samples])
+            if eased is not None:
+                values[at] += np.take(seg.d_loc[:, c], k) * eased[:, c]
+            loc[c, rows] = values.reshape(rows.shape[0], t_count)
+    del lo
     turn = np.flatnonzero(seg.turning[end])
     if turn.shape[0]:
         k = end[turn]
         at = inside[turn]
-        for c, value in enumerate(_slerp_segments(seg, k, _eased(u[turn], k, seg, all_curves, 3))):
+        del inside, end
+        t = _eased(u[turn], k, seg, all_curves, 3)
+        del u, turn
+        for c, value in enumerate(_slerp_segments(seg, k, t)):
             rot[c, at] = value
-    rot = rot.reshape(4, b_count, t_count)
-    wanted = np.ones(b_count, dtype=bool) if located is None else np.asarray(located, dtype=bool).copy()
-    wanted &= np.isin(np.arange(b_count), present)
-    if not wanted.any():
-        return loc, rot
-    rows = np.flatnonzero(wanted)
-    samples = (rows[:, None] * t_count + np.arange(t_count)).reshape(-1)
-    inside_loc = np.flatnonzero(wanted[inside // t_count])
-    k = end[inside_loc]
-    at = np.searchsorted(samples, inside[inside_loc])
-    eased = _eased(u[inside_loc], k, seg, all_curves, (0, 1, 2)) if inside_loc.shape[0] else None
-    for c in range(3):
-        values = np.take(loc_cm[c], lo[samples])
-        if eased is not None:
-            values[at] += np.take(seg.d_loc[:, c], k) * eased[:, c]
-        loc[c, rows] = values.reshape(rows.shape[0], t_count)
-    return loc, rot
+    return loc, rot.reshape(4, b_count, t_count)
 
 
 def _eased(u: np.ndarray, k: np.ndarray, seg: "_Segments", curves: np.ndarray, channel) -> np.ndarray:
@@ -295,13 +300,41 @@ def _segments(frames, loc, rot, interpolation, offsets) -> _Segments:
 def _slerp_segments(seg: _Segments, k: np.ndarray, t: np.ndarray) -> tuple:
     """``quat.slerp(rot[k - 1], rot[k], t)`` for segment ends ``k (M,)``, with per-segment set-up:
     its x, y, z, w components, each (M,)."""
-    theta, inv_sin, near = seg.theta[k], seg.inv_sin[k], seg.near[k]
-    wa = np.where(near, 1.0 - t, np.sin((1.0 - t) * theta) * inv_sin)
-    wb = np.where(near, t, np.sin(t * theta) * inv_sin)
-    # component by component (the same arithmetic as on (M, 4) rows, with contiguous components)
-    x, y, z, w = (wa * a[k] + wb * b[k] for a, b in zip(seg.r_from_cm, seg.r_to_cm))
-    n = np.sqrt(x * x + y * y + z * z + w * w)                          # = np.linalg.norm, bit for bit
-    return x / n, y / n, z / n, w / n
+    # (in place, the same operations in the same order as
+    #  wa = where(near, 1 - t, sin((1 - t) theta) inv_sin), wb = where(near, t, sin(t theta) inv_sin),
+    #  x = wa a + wb b, ..., n = sqrt(x x + y y + z z + w w), x / n: the same bits, fewer temporaries)
+    theta = seg.theta[k]
+    one_minus = 1.0 - t
+    wa = one_minus * theta
+    np.sin(wa, out=wa)
+    wb = t * theta
+    np.sin(wb, out=wb)
+    del theta
+    inv_sin = seg.inv_sin[k]
+    wa *= inv_sin
+    wb *= inv_sin
+    del inv_sin
+    near = seg.near[k]
+    np.copyto(wa, one_minus, where=near)
+    np.copyto(wb, t, where=near)
+    del near, one_minus
+    parts = []
+    for a, b in zip(seg.r_from_cm, seg.r_to_cm):       # component by component: contiguous
+        part = np.take(a, k)
+        part *= wa
+        other = np.take(b, k)
+        other *= wb
+        part += other
+        parts.append(part)
+    del wa, wb, other
+    n = parts[0] * parts[0]
+    for part in parts[1:]:
+        square = part * part
+        n += square
+    np.sqrt(n, out=n)                                                   # = np.linalg.norm, bit for bit
+    for part in parts:
+        part /= n
+    return tuple(parts)
 
 
 def sample_morph_track(track, frames) -> np.ndarray:
