@@ -248,6 +248,37 @@ def test_batched_ik_and_fk_equal_one_chain_and_one_bone_at_a_time(monkeypatch):
     assert np.linalg.norm(ankle[at < 20], axis=1).min() > 1e-3       # IK off there: the test sees both paths
 
 
+@pytest.mark.parametrize("properties", [[], [(0, {"左足ＩＫ": False}), (7, {"左足ＩＫ": True})]],
+                         ids=["IK on throughout", "left leg IK off at first, its toe IK on"])
+def test_bones_under_an_ik_chain_on_throughout_skip_the_fk_before_the_ik(monkeypatch, properties):
+    """The FK before the IK leaves out the bones below the root of a chain that is on at every
+    frame (the IK recomputes them), but not below a chain off on some frame: the bake is the same,
+    bit for bit, as with every bone's FK before the IK."""
+    rng = np.random.default_rng(11)
+    frames = np.arange(0, 30, 3)
+    n = frames.shape[0]
+    keys = {name: (frames, None, random_rotations(rng, n, 30.0))
+            for name in ("下半身", "左足", "右足", "左ひざ", "左足首", "右足首", "左つま先")}
+    keys["センター"] = (frames, rng.normal(scale=0.5, size=(n, 3)), None)
+    keys["左足ＩＫ"] = (frames, np.array([1.0, 2.0, -1.0]) + rng.normal(scale=0.8, size=(n, 3)), None)
+    keys["右足ＩＫ"] = (frames, np.array([-1.0, 1.5, 0.5]) + rng.normal(scale=0.8, size=(n, 3)), None)
+    motion = make_motion(keys)
+    motion.properties = [vmd.PropertyFrame.make(f, True, on) for f, on in properties]
+    src = bake._rig_for(STANDARD).rig
+    at = np.arange(0.0, 27.5, 0.5)
+    ik_on = {c.ik_bone: motion.ik_enabled(c.ik_bone, at) for c in src.ik_chains}
+    before = set(bake._bones_before_ik(src, ik_on).tolist())
+    left_knee, right_knee = src.index("左ひざ"), src.index("右ひざ")
+    assert right_knee not in before and src.index("右足") in before      # the root's head is computed
+    assert (left_knee in before) == bool(properties)
+    skipped = bake.bake_motion(motion, frames=at)
+    with monkeypatch.context() as m:
+        m.setattr(bake, "_bones_before_ik", lambda skel, on: np.arange(skel.num_bones))
+        every = bake.bake_motion(motion, frames=at)
+    assert skipped.pose.tobytes() == every.pose.tobytes()
+    assert skipped.joints.tobytes() == every.joints.tobytes()
+
+
 def test_knees_of_a_crouch_bend_forward_only():
     frames = np.arange(0, 31)
     centre = np.zeros((31, 3))

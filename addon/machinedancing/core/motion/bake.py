@@ -251,7 +251,7 @@ def _bake_chunk(rig: SourceRig, rig_tracks, frames: np.ndarray, ik_on: dict, joi
     pos = np.empty_like(loc)
     wrot = np.empty_like(rot)
     heads = None if joints else _pose_heads(rig)
-    _forward(src, rot, loc, pos, wrot, range(src.num_bones), slice(None), heads)
+    _forward(src, rot, loc, pos, wrot, _bones_before_ik(src, ik_on), slice(None), heads)
     for group in _chain_groups(src):
         work = []
         for chain in group:
@@ -274,6 +274,20 @@ def _bake_chunk(rig: SourceRig, rig_tracks, frames: np.ndarray, ik_on: dict, joi
     q[:, relative] = quat.multiply_cm(quat.conjugate_cm(wrot[:, parent]), q[:, relative])
     out[:, 3:] = q.transpose(2, 1, 0).reshape(frames.shape[0], -1)
     return out, joint_heads
+
+
+def _bones_before_ik(skel: Skeleton, ik_on: dict) -> np.ndarray:
+    """The bones (parents first) whose FK comes before the IK: all but those below the root link
+    of a chain that is on at every frame (the IK starts from the root's head and the keyed local
+    rotations, and recomputes everything below the root, :func:`_solve_chains`), unless a chain
+    above is off on some frame."""
+    skipped = np.zeros(skel.num_bones, dtype=bool)
+    subtrees = {c.ik_bone: _descendants(skel, _chain_bones(skel, c)[0][0]) for c in skel.ik_chains}
+    for chain in skel.ik_chains:
+        root = _chain_bones(skel, chain)[0][0]
+        if all(ik_on[other.ik_bone].all() for other in skel.ik_chains if root in subtrees[other.ik_bone]):
+            skipped[subtrees[chain.ik_bone][1:]] = True       # (the root itself is computed)
+    return np.flatnonzero(~skipped)
 
 
 _POSE_ROTATION_PLANS: dict = {}
