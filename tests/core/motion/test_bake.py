@@ -476,6 +476,16 @@ def test_non_finite_or_absurd_keys_are_refused_naming_bone_frame_and_byte(bone, 
     assert vmd.decode_name(motion.bones["name"][record]) == bone
 
 
+def test_a_damaged_key_of_a_bone_the_bake_does_not_use_is_ignored():
+    """The bake reads only its source rig's bones: a finger's NaN key bakes as if it were absent."""
+    keys = {"左腕": ([0, 9], None, None), "センター": ([0, 5], np.array([[0, 0, 0], [0, 1.0, 0]]), None)}
+    damaged = dict(keys, 左人指１=([0, 5], None, np.array([[0, 0, 0, 1.0], [np.nan, 0, 0, 1.0]])))
+    a = bake.bake_motion(vmd_file.parse_vmd(vmd_file.serialize_vmd(make_motion(damaged))))
+    b = bake.bake_motion(make_motion(keys))
+    assert np.all(np.isfinite(a.pose))
+    np.testing.assert_array_equal(a.pose, b.pose)
+
+
 def test_save_baked_writes_plain_arrays(tmp_path):
     motion = make_motion({"センター": ([0, 30], np.array([[0, 0, 0], [1, 2, 3.0]]), None)})
     baked = bake.bake_motion(motion, fps=15.0)

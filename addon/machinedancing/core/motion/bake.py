@@ -211,6 +211,10 @@ MAX_KEY_LOCATION = 1e6
 
 def _check_key_values(motion, rig_tracks) -> None:
     """Raise VmdFormatError if a bone the bake uses has a non-finite or absurd key value."""
+    records = motion.bones
+    if (np.all(np.abs(records["location"]) <= MAX_KEY_LOCATION)      # (False for NaN)
+            and np.all(np.isfinite(records["rotation"]))):
+        return                                  # no record of any bone is bad: nothing to look up
     for track in rig_tracks:
         if track is None or len(track) == 0:
             continue
