@@ -58,10 +58,10 @@ def bench_ik_knee_step_modes() -> dict[str, float]:
     thigh = np.linalg.norm(h[S.index("左ひざ")] - h[S.index("左足")])
     shin = np.linalg.norm(h[S.index("左足首")] - h[S.index("左ひざ")])
     figures: dict[str, float] = {}
-    solve = ik.solve_ccd
+    solve = ik.solve_ccd_cm                # what the bake calls
     try:
         for mode in ("reach", "aim"):
-            ik.solve_ccd = functools.partial(solve, hinge_step=mode)
+            ik.solve_ccd_cm = functools.partial(solve, hinge_step=mode)
             errors = []
             for name in ("wavefile_v2.vmd", "galaxias_miku_v2.vmd", "magic_of_xyz.vmd", DANCE):
                 baked = bake.bake_motion(vmd_file.read_vmd(data / "mmd" / name))
@@ -76,5 +76,5 @@ def bench_ik_knee_step_modes() -> dict[str, float]:
             figures[f"{mode}: max ankle-goal error (MMD units)"] = float(e.max())
             figures[f"{mode}: leg-frames off by > 0.05 units"] = float((e > 0.05).sum())
     finally:
-        ik.solve_ccd = solve
+        ik.solve_ccd_cm = solve
     return figures
