@@ -57,7 +57,7 @@ PMDIK, saba's MMDIkSolver, nanoem's Bone::solveConstraint, three.js' CCDIKSolver
 from __future__ import annotations
 
 import math
-from functools import cached_property
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -73,29 +73,21 @@ MIN_IMPROVEMENT = 1e-8
 _TINY = 1e-12
 
 
+@dataclass(frozen=True)
 class CcdResult:
     """Result of :func:`solve_ccd` for N frames and L links.
 
     Attributes:
         rotations: (N, L, 4) solved local rotations (x, y, z, w), root link first.
-        effector: (N, 3) world position of the effector after solving (computed when first read:
-            the bake needs the rotations only).
+        effector: (N, 3) world position of the effector after solving.
         error: (N,) distance from the effector to the goal (MMD units).
         sweeps: (N,) number of sweeps each frame ran before it stopped.
     """
 
-    def __init__(self, rotations: np.ndarray, sweeps: np.ndarray, root_head, parent_rotation, offsets, goal):
-        self.rotations = rotations
-        self.sweeps = sweeps
-        self._chain = tuple(np.array(x) for x in (root_head, parent_rotation, offsets, goal))   # (copies)
-
-    @cached_property
-    def effector(self) -> np.ndarray:
-        return _effector(self._chain[0], self._chain[1], self.rotations, self._chain[2])
-
-    @cached_property
-    def error(self) -> np.ndarray:
-        return np.linalg.norm(self.effector - self._chain[3], axis=-1)
+    rotations: np.ndarray
+    effector: np.ndarray
+    error: np.ndarray
+    sweeps: np.ndarray
 
 
 def _wrap(a: np.ndarray) -> np.ndarray:
@@ -255,8 +247,9 @@ def solve_ccd(root_head: np.ndarray, parent_rotation: np.ndarray, local_rotation
                                      offsets.transpose(2, 1, 0), goal.T, iterations=iterations,
                                      unit_angle=unit_angle, hinge=hinge, hinge_limits=hinge_limits,
                                      tolerance=tolerance, hinge_step=hinge_step)
-    return CcdResult(np.ascontiguousarray(rotations.transpose(2, 1, 0)), sweeps, root_head,
-                     quat.normalize(parent_rotation), offsets, goal)
+    rotations = np.ascontiguousarray(rotations.transpose(2, 1, 0))
+    effector = _effector(root_head, quat.normalize(parent_rotation), rotations, offsets)
+    return CcdResult(rotations, effector, np.linalg.norm(effector - goal, axis=-1), sweeps)
 
 
 def solve_ccd_cm(root_head: np.ndarray, parent_rotation: np.ndarray, local_rotations: np.ndarray,
