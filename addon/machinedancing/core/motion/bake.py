@@ -273,7 +273,7 @@ def _bake_chunk(rig: SourceRig, rig_tracks, frames: np.ndarray, ik_on: dict, joi
     out[:, :3] = pos[:, rig.rig_index[a]].T - skel.rest_heads[a]
     joint_heads = pos[:, rig.rig_index].transpose(2, 1, 0) if joints else None
     del loc, rot, pos     # done with: the rotations' temporaries below reuse their memory
-    own, parent, relative = _pose_rotation_plan(rig)
+    own, parent, relative = rig.pose_rotation_plan
     q = wrot[:, own]                                             # (4, 19, t), all pose bones at once
     q[:, relative] = quat.multiply_cm(quat.conjugate_cm(wrot[:, parent]), q[:, relative])
     out[:, 3:] = q.transpose(2, 1, 0).reshape(frames.shape[0], -1)
@@ -292,30 +292,6 @@ def _bones_before_ik(skel: Skeleton, ik_on: dict) -> np.ndarray:
         if all(ik_on[other.ik_bone].all() for other in skel.ik_chains if root in subtrees[other.ik_bone]):
             skipped[subtrees[chain.ik_bone][1:]] = True       # (the root itself is computed)
     return np.flatnonzero(~skipped)
-
-
-_POSE_ROTATION_PLANS: dict = {}
-
-
-def _pose_rotation_plan(rig: SourceRig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Rig bones of the pose's 19 rotations: ``own (19,)`` whose world rotation each takes,
-    ``relative (R,)`` the pose bones taken relative to a parent (all but the centre's children and
-    roots) and ``parent (R,)`` the rig bone of that parent."""
-    key = id(rig)
-    if key not in _POSE_ROTATION_PLANS:
-        skel = rig.pose_skeleton
-        centre = skel.index(POSE_POSITION_BONE)
-        own, parent, relative = [], [], []
-        for k, name in enumerate(POSE_ROTATION_BONES):
-            j = skel.index(name)
-            p = skel.parents[j]
-            own.append(rig.frame_bone[j])
-            if p >= 0 and p != centre:
-                relative.append(k)
-                parent.append(rig.frame_bone[p])
-        _POSE_ROTATION_PLANS[key] = (rig, np.array(own), np.array(parent, dtype=np.int64),
-                                     np.array(relative, dtype=np.int64))
-    return _POSE_ROTATION_PLANS[key][1:]
 
 
 def _forward(skel: Skeleton, rot, loc, pos, wrot, bones, sel, positioned=None) -> None:

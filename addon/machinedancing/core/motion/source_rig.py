@@ -25,10 +25,11 @@ bone                    place in the hierarchy, rest head          folded into
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
-from .skeleton import STANDARD, Skeleton
+from .skeleton import POSE_POSITION_BONE, POSE_ROTATION_BONES, STANDARD, Skeleton
 
 __all__ = ["SourceRig", "source_rig", "MOVABLE_BONES"]
 
@@ -61,6 +62,24 @@ class SourceRig:
     frame_bone: np.ndarray
     rig_index: np.ndarray
     movable: np.ndarray
+
+    @cached_property
+    def pose_rotation_plan(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Rig bones of the pose's 19 rotations: ``(own (19,), parent (R,), relative (R,))``, the
+        rig bone whose world rotation each takes, and for the pose bones taken relative to a parent
+        (all but the centre's children and roots) their indices among the 19 and the rig bone of
+        that parent."""
+        skel = self.pose_skeleton
+        centre = skel.index(POSE_POSITION_BONE)
+        own, parent, relative = [], [], []
+        for k, name in enumerate(POSE_ROTATION_BONES):
+            j = skel.index(name)
+            p = skel.parents[j]
+            own.append(self.frame_bone[j])
+            if p >= 0 and p != centre:
+                relative.append(k)
+                parent.append(self.frame_bone[p])
+        return np.array(own), np.array(parent, dtype=np.int64), np.array(relative, dtype=np.int64)
 
 
 def source_rig(skeleton: Skeleton = STANDARD) -> SourceRig:
