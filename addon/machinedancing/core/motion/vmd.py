@@ -231,14 +231,14 @@ def _empty(dtype: np.dtype) -> np.ndarray:
     return np.zeros(0, dtype=dtype)
 
 
-def _group_by_name(names: np.ndarray, raw_names: np.ndarray, frames: np.ndarray):
+def _group_by_name(raw_names: np.ndarray, frames: np.ndarray):
     """Group records by decoded name: yields ``(name, raw_name, record indices)``.
 
     Groups come in the order of their first record in the file; indices are
     sorted by frame, and of several records on one frame only the last in the
-    file is kept.  ``names``: ``(N,)`` S15 fields; ``raw_names``: ``(N, 15)`` uint8.
+    file is kept.  ``raw_names``: ``(N, 15)`` uint8 name fields; ``frames``: ``(N,)``.
     """
-    if names.shape[0] == 0:
+    if raw_names.shape[0] == 0:
         return
     first, inverse = _unique_rows(raw_names)
     decoded_id: dict[str, int] = {}
@@ -355,7 +355,7 @@ class VmdMotion:
             return {}
         raw = _raw_names(bones)
         tracks = {}
-        for name, raw_name, idx in _group_by_name(bones["name"], raw, bones["frame"]):
+        for name, raw_name, idx in _group_by_name(raw, bones["frame"]):
             if names is not None and name not in names:
                 continue
             rec = bones[idx]
@@ -372,7 +372,7 @@ class VmdMotion:
         raw = _raw_names(morphs)
         return {name: MorphTrack(name, morphs["frame"][idx].astype(np.int64),
                                  morphs["weight"][idx].astype(np.float64), raw_name)
-                for name, raw_name, idx in _group_by_name(morphs["name"], raw, morphs["frame"])}
+                for name, raw_name, idx in _group_by_name(raw, morphs["frame"])}
 
     # -- property frames
     def ik_names(self) -> list[str]:
