@@ -297,27 +297,23 @@ def test_bad_input_raises_vmd_format_error_naming_section_and_offset(case):
     assert "\n" not in text and text.startswith("some/file.vmd") and f"byte {offset}" in text
 
 
+def _peak_bytes_refusing(data: bytes) -> int:
+    """Peak traced allocation while ``parse_vmd`` refuses ``data`` (it must raise VmdFormatError)."""
+    tracemalloc.start()
+    try:
+        with pytest.raises(VmdFormatError):
+            vmd_file.parse_vmd(data)
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    return peak
+
+
 def test_a_huge_claimed_count_allocates_nothing_proportional():
     data = build_vmd(bones=[dict(name="センター", frame=0)])
-    bad = data[:50] + struct.pack("<I", 0xFFFFFFFF) + data[54:]
-    tracemalloc.start()
-    try:
-        with pytest.raises(VmdFormatError):
-            vmd_file.parse_vmd(bad)
-        _, peak = tracemalloc.get_traced_memory()
-    finally:
-        tracemalloc.stop()
-    assert peak < 1_000_000
+    assert _peak_bytes_refusing(data[:50] + struct.pack("<I", 0xFFFFFFFF) + data[54:]) < 1_000_000
     props = build_vmd(properties=[dict(frame=0, show=1, ik=[("左足ＩＫ", 1)])])
-    bad = props[:-30] + struct.pack("<IBI", 0, 1, 0xFFFFFFFF) + props[-21:]
-    tracemalloc.start()
-    try:
-        with pytest.raises(VmdFormatError):
-            vmd_file.parse_vmd(bad)
-        _, peak = tracemalloc.get_traced_memory()
-    finally:
-        tracemalloc.stop()
-    assert peak < 1_000_000
+    assert _peak_bytes_refusing(props[:-30] + struct.pack("<IBI", 0, 1, 0xFFFFFFFF) + props[-21:]) < 1_000_000
 
 
 def test_unknown_bone_names_are_kept(tmp_path):
