@@ -82,7 +82,7 @@ sys.path.insert(0, str(ROOT / "addon"))
 sys.path.insert(0, str(ROOT / "training"))
 os.environ.setdefault("NUMBA_CACHE_DIR", str(ROOT / ".cache" / "numba"))
 
-from key_density_probe import GROUPS, SONGS, song_paths  # noqa: E402
+from key_density_probe import GROUPS, SONGS, load_song  # noqa: E402
 
 FPS = 30.0
 
@@ -172,7 +172,7 @@ def main(argv=None) -> None:
     from machinedancing.core.evaluation import folds, song_checks
     from machinedancing.core.model import blend
     from machinedancing.core.model.model_file import load_model
-    from machinedancing.core.music import audio, beat_edits, beats
+    from machinedancing.core.music import beat_edits
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--songs", nargs="*", default=list(SONGS))
@@ -191,11 +191,7 @@ def main(argv=None) -> None:
     print("option    keys/bone/s (centre torso arms legs)  VMD / every-frame  speed x  beat ratio  "
           "vocabularies  copies")
     for name in args.songs:
-        song, beats_file = song_paths(name)
-        y, sr = audio.load_audio(song)
-        duration = len(y) / sr
-        grid = beats.read_beats_file(beats_file)
-        features = audio.compute_features(y, sr, mel_power=audio.mel_power_spectrogram(y, sr))
+        features, grid, duration = load_song(name)
         print(f"{name} ({grid.tempo_bpm():.0f} BPM)")
         for option in args.options.split(","):
             model = load_model(pipeline.BUNDLED_MODEL)            # a fresh one: options change it

@@ -127,6 +127,16 @@ def song_paths(name: str) -> tuple[Path, Path]:
     return SHARED / "music" / f"{name}.ogg", SHARED / "music" / f"{name}.beats.txt"
 
 
+def load_song(name: str):
+    """(feature frames, beat grid from its beats file, duration in s) of one of :data:`SONGS`."""
+    from machinedancing.core.music import audio, beats
+
+    song, beats_file = song_paths(name)
+    y, sr = audio.load_audio(song)
+    features = audio.compute_features(y, sr, mel_power=audio.mel_power_spectrogram(y, sr))
+    return features, beats.read_beats_file(beats_file), len(y) / sr
+
+
 # ----------------------------------------------------------------------------- members
 
 def member_labels(model, dances) -> list[np.ndarray]:
@@ -286,7 +296,6 @@ def main(argv=None) -> None:
     from machinedancing.core import pipeline
     from machinedancing.core.evaluation import folds
     from machinedancing.core.model import beat_accent
-    from machinedancing.core.music import audio, beats
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--songs", nargs="*", default=list(SONGS))
@@ -304,11 +313,7 @@ def main(argv=None) -> None:
              "a@T": ("gp", False, "T"), "d@T": ("member", False, "T")}
     print("variant: keys/bone/s  all  centre torso arms legs  [away from cuts]  (keys/bone/beat)")
     for name in args.songs:
-        song, beats_file = song_paths(name)
-        y, sr = audio.load_audio(song)
-        duration = len(y) / sr
-        grid = beats.read_beats_file(beats_file)
-        features = audio.compute_features(y, sr, mel_power=audio.mel_power_spectrogram(y, sr))
+        features, grid, duration = load_song(name)
         dance = model.generate(features, grid, duration)
         bpm = grid.tempo_bpm()
         print(f"{name} ({bpm:.0f} BPM, {dance.bars.size} bars, {len(set(dance.vocab.tolist()))} vocabularies)")
