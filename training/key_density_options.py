@@ -15,6 +15,8 @@ the song's own (beats file) beats.  Options:
 - ``own_mean``: each vocabulary's GP prior mean its own mean pose (ȳ averaged over time)
   instead of the standardisation's zero (the global mean pose);
 - ``speed1``: the speed balance aims at the training windows' speed ±5 % instead of ±20 %;
+- ``transW``: the HMM's log transition probabilities × W (e.g. trans2, trans4), so that the
+  path follows the training dances' own sequences more (fewer unrelated joins);
 - ``half``: the dance on every other beat (``beat_edits.halve_tempo`` of the song's grid:
   1.5-bar windows of the half-tempo grid), scored at the song's own beats.
 
@@ -53,11 +55,23 @@ Figures (bundled model of 1df41fe; the machine shared):
       speed1    8.21 ( 6.54  5.56  8.97  9.67)  27.3%   1.09   2.90  43  0%
       half      5.59 ( 4.25  3.58  6.38  6.43)  18.6%   0.86   3.84  35  0%
 
+And the transition weight (chaos_god, wavefile_short):
+
+    chaos_god (170 BPM)
+      now       8.47 ( 6.69  5.44  9.54  9.87)  28.2%   1.21   3.77  45  0%
+      trans2    8.40 ( 6.41  5.25  9.49  9.91)  28.0%   1.20   4.89  39  0%
+      trans4    7.64 ( 5.89  5.13  7.79  9.83)  25.5%   1.11   5.08  21  0%
+    wavefile_short (135 BPM)
+      now       6.77 ( 5.24  4.28  7.74  7.83)  22.6%   0.96   4.49  39  0%
+      trans2    6.74 ( 5.15  4.26  7.75  7.72)  22.5%   0.95   4.23  39  0%
+      trans4    6.45 ( 5.18  4.27  6.72  8.13)  21.5%   0.94   6.04  27  0%
+
 What they say.  Nothing in how a window is computed or blended moves the key count: slerp
 fades and each vocabulary's own prior mean are within 0.01 keys / bone / s of now (the
 decomposition of ``key_density_probe.py`` said as much).  A tighter speed balance (±5 %) calms
 the fast songs from 1.22× to 1.09× the training speed and takes 1.5-9 % fewer keys (7.70-8.56
-/ s), at a quarter of the beat ratio and a few vocabularies: nowhere near 6.  Keys follow the
+/ s), at a quarter of the beat ratio and a few vocabularies: nowhere near 6.  Following the learnt
+transitions harder (trans4) saves 5-10 % but halves the vocabularies a song uses (45 -> 21).  Keys follow the
 moves, and the moves' keys per beat (~3) are the same for real moves (``key_density_probe``
 variant d), so only fewer beats per second reach 6: danced at half tempo (what the panel's ½
 tempo / ``beats --halve`` give, and what the beat tracker does above 182 BPM) the four songs
@@ -203,6 +217,10 @@ def main(argv=None) -> None:
                 model.window_poses = own_mean_window_poses(model)
             elif option == "speed1":
                 model.speed_target = np.array([model.speed_target[0], math.log(1.05)])
+            elif option.startswith("trans"):
+                import dataclasses
+                weight = float(option[5:])
+                model._tables = dataclasses.replace(model.tables, log_transition=weight * model.tables.log_transition)
             elif option == "half":
                 use_grid = beat_edits.halve_tempo(grid)
             elif option != "now":

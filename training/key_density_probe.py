@@ -22,7 +22,10 @@ second are printed overall and per bone group (centre = センター's position;
   same accent warp and fades: what real moves cost at the song's tempo;
 - ``d_cut``: as d with hard cuts (the moves themselves, joins aside);
 - ``e``: as a, beat accent off (α = 0);
-- ``a@T`` / ``d@T``: a and d on the same path at a training tempo (T BPM) instead of the song's.
+- ``a@T`` / ``d@T``: a and d on the same path at a training tempo (T BPM) instead of the song's;
+- ``h`` / ``h_shuffle``: a hand-made dance (``--dance``, default suki, 167 BPM) on the song's
+  grid, its bars in order / shuffled (no beat accent, fades as now): the cost of joining
+  unrelated moves every bar.
 
 Labels of the members come from re-fitting the model from training/manifest.toml (same data,
 K and seed: the same model; the check is printed); they are cached in .cache/.
@@ -81,6 +84,28 @@ machine shared):
       a@T     6.49   5.30  4.29  7.24  7.53  (2.89/beat at 135)
       d@T     6.57   5.33  3.96  6.12  9.56  (2.92/beat at 135)
 
+Variants h / h_shuffle, per hand-made dance (--dance), on chaos_god and wavefile_short (a dance
+shorter than the song starts again from its first bar):
+
+    [suki_yuki_maji_magic] chaos_god (170 BPM, 132 bars, 45 vocabularies)
+    [suki_yuki_maji_magic]   h       7.36   5.45  4.65  5.89 11.90  (2.60/beat at 170)
+    [suki_yuki_maji_magic]   h_shuffle  8.26   6.33  5.47  7.54 11.86  (2.91/beat at 170)
+    [suki_yuki_maji_magic] wavefile_short (135 BPM, 52 bars, 39 vocabularies)
+    [suki_yuki_maji_magic]   h       5.75   4.32  3.67  4.28  9.66  (2.55/beat at 135)
+    [suki_yuki_maji_magic]   h_shuffle  6.75   5.12  4.45  6.00  9.93  (3.00/beat at 135)
+    [kiss_me_aishiteru_L] chaos_god (170 BPM, 132 bars, 45 vocabularies)
+    [kiss_me_aishiteru_L]   h       6.82   5.48  3.78  7.03  9.29  (2.41/beat at 170)
+    [kiss_me_aishiteru_L]   h_shuffle  7.91   6.36  4.74  8.89  9.49  (2.79/beat at 170)
+    [kiss_me_aishiteru_L] wavefile_short (135 BPM, 52 bars, 39 vocabularies)
+    [kiss_me_aishiteru_L]   h       5.35   4.32  2.93  5.43  7.41  (2.37/beat at 135)
+    [kiss_me_aishiteru_L]   h_shuffle  6.33   5.10  3.73  7.19  7.56  (2.81/beat at 135)
+    [wavefile] chaos_god (170 BPM, 132 bars, 45 vocabularies)
+    [wavefile]   h       6.49   5.90  3.34  6.21  9.59  (2.29/beat at 170)
+    [wavefile]   h_shuffle  7.56   6.78  3.98  8.15  9.90  (2.67/beat at 170)
+    [wavefile] wavefile_short (135 BPM, 52 bars, 39 vocabularies)
+    [wavefile]   h       5.22   5.11  2.55  5.09  7.63  (2.32/beat at 135)
+    [wavefile]   h_shuffle  6.07   5.38  3.17  6.47  8.06  (2.69/beat at 135)
+
 What they say: real moves cost what the model's dance costs.  Pasting one member window of
 each chosen vocabulary (d) takes 8.42-8.75 keys / bone / s on the four songs (2.76-2.98 per
 beat) against the model's 8.47-8.69 (a); at the songs' 170-190 BPM, 6 keys / s is 1.9-2.1
@@ -91,7 +116,12 @@ generator's steps adds more than 4 %: the GP's smoothing and shrinkage against t
 member average (c, c2: the posterior mean is 3 % *cheaper*), the beat accent (e: 0.2 %), the
 cross-fades (b: a hard cut adds ~2 keys per bone at every join; away from the joins a cut
 dance takes 7.4-7.5 / s, but the keys a fade needs at a join are mostly keys the move needs
-there anyway: d_cut vs d is 1 % apart).  By group, the mean of several moves bends the arms
+there anyway: d_cut vs d is 1 % apart).  Joining *unrelated* moves every bar is what costs:
+a hand-made dance pasted bar by bar in order takes 2.29-2.60 keys / bone / beat on the songs'
+grids (6.5-7.4 / s at 170 BPM, already above 6: the bench's 1.9-2.4 per beat for the whole
+files counts their still intros), its bars shuffled 2.67-3.00 (+15-18 %, most of it in the
+arms and in the fades over beats 3-4): the model, whose every bar is a new vocabulary, and
+real members on its path pay that too.  By group, the mean of several moves bends the arms
 (9.5-9.6 / s against a real member's 8.0-8.2) and smooths the legs (9.9-10.3 against
 12.0-12.5: the baked IK legs of real dances step at every frame): the two cancel.
 """
@@ -233,8 +263,9 @@ def member_average_poses(dances, members, t: np.ndarray) -> np.ndarray:
     return acc
 
 
-def render(model, dances, members, path, bars, positions, *, source: str, cut: bool):
-    """(T, 79) poses and the cut frames (empty without cuts) of one variant."""
+def render(model, dances, members, path, bars, positions, *, source: str, cut: bool, dance: int = 0):
+    """(T, 79) poses and the cut frames (empty without cuts) of one variant (``dance``: the
+    training dance of the sources "order" and "shuffle")."""
     from machinedancing.core.model import blend
 
     frames = blend.window_frames(positions, bars)
@@ -242,7 +273,10 @@ def render(model, dances, members, path, bars, positions, *, source: str, cut: b
         frames = hard_cut_frames(frames)
     uses: dict[int, int] = {}
     poses = []
-    for v, (_, t) in zip(path, frames):
+    own = np.asarray(dances[dance].bars)
+    if source == "shuffle":
+        own = np.random.default_rng(0).permutation(own)
+    for n, (v, (_, t)) in enumerate(zip(path, frames)):
         v = int(v)
         if t.size == 0:
             poses.append(np.zeros((0, 79)))
@@ -252,6 +286,8 @@ def render(model, dances, members, path, bars, positions, *, source: str, cut: b
             poses.append(average_window_poses(model, v, t))
         elif source == "member_average":
             poses.append(member_average_poses(dances, members[v], t))
+        elif source in ("order", "shuffle"):
+            poses.append(source_poses(dances, dance, int(own[n % own.size]), t))
         elif source == "member":
             k = uses.get(v, 0)
             uses[v] = k + 1
@@ -300,6 +336,7 @@ def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--songs", nargs="*", default=list(SONGS))
     ap.add_argument("--variants", default="a,b,c,c2,d,d_cut,e,a@T,d@T")
+    ap.add_argument("--dance", default="suki_yuki_maji_magic", help="the training dance of variants h, h_shuffle")
     ap.add_argument("--tempo", type=float, default=135.0, help="the training tempo of a@T, d@T (BPM)")
     ap.add_argument("--model", default=None)
     args = ap.parse_args(argv)
@@ -310,7 +347,9 @@ def main(argv=None) -> None:
     specs = {"a": ("gp", False, None), "b": ("gp", True, None), "c": ("average", False, None),
              "c2": ("member_average", False, None), "d": ("member", False, None),
              "d_cut": ("member", True, None), "e": ("gp", False, 0.0),
-             "a@T": ("gp", False, "T"), "d@T": ("member", False, "T")}
+             "a@T": ("gp", False, "T"), "d@T": ("member", False, "T"),
+             "h": ("order", False, 0.0), "h_shuffle": ("shuffle", False, 0.0)}
+    dance_index = [d.name for d in dances].index(args.dance)
     print("variant: keys/bone/s  all  centre torso arms legs  [away from cuts]  (keys/bone/beat)")
     for name in args.songs:
         features, grid, duration = load_song(name)
@@ -329,7 +368,8 @@ def main(argv=None) -> None:
             else:
                 alpha = model.beat_accent if mode is None else mode
                 positions = beat_accent.accented_positions(grid, times, alpha)
-            pose, cuts = render(model, dances, members, dance.vocab, dance.bars, positions, source=source, cut=cut)
+            pose, cuts = render(model, dances, members, dance.vocab, dance.bars, positions, source=source, cut=cut,
+                                dance=dance_index)
             if var == "a":
                 assert np.allclose(pose, dance.pose, atol=1e-4), "variant a must be the generated dance"
             r = key_rates(pose, g, cuts)
