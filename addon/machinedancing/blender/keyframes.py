@@ -168,15 +168,17 @@ def write_keys(fcurve, keys: FCurveKeys) -> None:
     co[:, 0] = keys.frames
     co[:, 1] = keys.values
     kp.foreach_set("co", co.ravel())
+    # (enums as uint8, the bytes Blender stores them in: foreach_set copies those directly,
+    # ten times faster than converting int32 item by item; the same values are written)
     if isinstance(keys.interpolation, str):
         # new points are bezier with automatic handles whatever the preferences say
         # (``ED_keyframes_add``): nothing to write for those
         if keys.interpolation != "BEZIER":
-            kp.foreach_set("interpolation", np.full(n, _INTERPOLATION[keys.interpolation], dtype=np.int32))
+            kp.foreach_set("interpolation", np.full(n, _INTERPOLATION[keys.interpolation], dtype=np.uint8))
     else:
-        kp.foreach_set("interpolation", np.asarray(keys.interpolation, dtype=np.int32))
+        kp.foreach_set("interpolation", np.asarray(keys.interpolation, dtype=np.uint8))
     if keys.handles_left is not None and keys.handles_right is not None:
-        free = np.full(n, _HANDLE_TYPE["FREE"], dtype=np.int32)
+        free = np.full(n, _HANDLE_TYPE["FREE"], dtype=np.uint8)
         kp.foreach_set("handle_left_type", free)
         kp.foreach_set("handle_right_type", free)
         kp.foreach_set("handle_left", np.asarray(keys.handles_left, dtype=np.float32).ravel())
