@@ -197,12 +197,10 @@ def _split_segments(key_frames: np.ndarray, controls: np.ndarray, segments: np.n
 
     left = unit(p01, p012, p0, m)
     right = unit(p123, p23, m, p3)
-    frames = np.concatenate([key_frames, fm])
     ctrl = controls.copy()
     ctrl[k] = right
-    ctrl = np.concatenate([ctrl, left])
-    order = np.argsort(frames, kind="stable")
-    return frames[order], ctrl[order]
+    # (each middle key goes just before key k: the segments are increasing and disjoint)
+    return np.insert(key_frames, k, fm), np.insert(ctrl, k, left, axis=0)
 
 
 def merged_curves(key_frames: np.ndarray, curves: np.ndarray, out_frames: np.ndarray,
@@ -274,16 +272,16 @@ def sparse_keys(dense: np.ndarray, key_frames: list, controls: list, tolerance: 
         splittable = bad[kf[bad] - kf[bad - 1] >= 2]
         if splittable.shape[0] == 0:
             break
-        mids = (kf[splittable - 1] + kf[splittable]) // 2
-        old_kf, old_eff = kf, eff
-        kf, ctrl = _split_segments(kf, ctrl, splittable)
-        owner = np.insert(owner, np.searchsorted(old_kf, mids), owner[splittable])
+        old_kf = kf
+        kf, ctrl = _split_segments(kf, ctrl, splittable)      # (the middle of segment k goes before key k)
+        owner = np.insert(owner, splittable, owner[splittable])
         dense_segs = np.searchsorted(kf, old_kf[dense_segs])
-        # only the pieces of the split segments change (and can miss now)
-        segs = 1 + np.flatnonzero(np.isin(kf[1:], mids) | np.isin(kf[:-1], mids))
-        eff = ctrl.copy()
-        kept = np.flatnonzero(~np.isin(np.arange(kf.shape[0]), segs))
-        eff[kept] = old_eff[np.searchsorted(old_kf, kf[kept])]
+        # only the pieces of the split segments change (and can miss now): the segments ending on
+        # the middle keys (at splittable + 0, 1, 2, ... now) and on the keys after them
+        at_mid = splittable + np.arange(splittable.shape[0])
+        segs = np.stack([at_mid, at_mid + 1], axis=1).reshape(-1)
+        # the other keys keep their controls (those of segs are set from ctrl by _fitted_errors)
+        eff = np.insert(eff, splittable, 0.0, axis=0)
         eff, errors = _fitted_errors(flat, kf, ctrl, segs, is_quaternion, eff)
         bad = segs[errors > tolerance]
     dense_segs = np.union1d(dense_segs, bad).astype(np.int64)
