@@ -95,26 +95,45 @@ def _solve_parameter(x: np.ndarray, x1: np.ndarray, x2: np.ndarray, start: np.nd
     samples converge in these), then the samples still moving go on alone.
     """
     ax, bx, cx = _bezier_coefficients(x1, x2)
+    a3, b2 = 3.0 * ax, 2.0 * bx             # (3.0 * ax * s is (3.0 * ax) * s: the same products)
+    n = x.shape[0]
     s = x.copy() if start is None else start.copy()
     lo = np.zeros_like(s)
     hi = np.ones_like(s)
-    done = np.zeros(s.shape[0], dtype=bool)
+    done = np.zeros(n, dtype=bool)
+    # the steps below write into these (the same operations in the same order as
+    # f = ((ax s + bx) s + cx) s - x, d = (3 ax s + 2 bx) s + cx, s_new = s - f / d, ...)
+    f, d, s_new, w = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    m, m2, fin = np.empty(n, dtype=bool), np.empty(n, dtype=bool), np.empty(n, dtype=bool)
+    mul, sub = np.multiply, np.subtract
     with np.errstate(divide="ignore", invalid="ignore"):
         for step in range(_UNMASKED_STEPS):
             # the masked loop's update on every sample; finished samples keep their value, so
             # a sample's result never depends on the others solved with it
-            f = ((ax * s + bx) * s + cx) * s - x
-            np.copyto(lo, s, where=f < 0.0)
-            np.copyto(hi, s, where=f > 0.0)
-            d = (3.0 * ax * s + 2.0 * bx) * s + cx
-            s_new = s - f / d
-            bad = ~((d > 1e-12) & (s_new >= lo) & (s_new <= hi))      # NaN counts as bad
-            s_new[bad] = 0.5 * (lo[bad] + hi[bad])
-            keep = done | (f == 0.0)
-            s_new[keep] = s[keep]
-            done |= (f == 0.0) | (np.abs(s_new - s) < _S_TOL) | (hi - lo < _S_TOL)
-            s = s_new
-            if np.count_nonzero(~done) * 64 < s.shape[0]:
+            mul(ax, s, out=f)
+            f += bx
+            f *= s
+            f += cx
+            f *= s
+            f -= x
+            np.copyto(lo, s, where=np.less(f, 0.0, out=m))
+            np.copyto(hi, s, where=np.greater(f, 0.0, out=m))
+            mul(a3, s, out=d)
+            d += b2
+            d *= s
+            d += cx
+            sub(s, np.divide(f, d, out=s_new), out=s_new)
+            np.greater(d, 1e-12, out=m)                               # NaN counts as bad
+            m &= np.greater_equal(s_new, lo, out=m2)
+            m &= np.less_equal(s_new, hi, out=m2)
+            np.copyto(s_new, mul(np.add(lo, hi, out=w), 0.5, out=w), where=np.logical_not(m, out=m))
+            np.equal(f, 0.0, out=fin)
+            np.copyto(s_new, s, where=np.logical_or(done, fin, out=m))
+            fin |= np.less(np.abs(sub(s_new, s, out=w), out=w), _S_TOL, out=m)
+            fin |= np.less(sub(hi, lo, out=w), _S_TOL, out=m)
+            done |= fin
+            s, s_new = s_new, s
+            if (n - np.count_nonzero(done)) * 64 < n:
                 break
     active = np.flatnonzero(~done)
     return _solve_masked(x, ax, bx, cx, s, lo, hi, active)

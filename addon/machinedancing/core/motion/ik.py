@@ -192,16 +192,21 @@ def _reach_angle(u: np.ndarray, v: np.ndarray, r: np.ndarray, current: np.ndarra
     c = np.clip((r * r - base) / np.maximum(denom, _TINY), -1.0, 1.0)
     delta = np.arctan2(v[2], v[1]) - np.arctan2(u[2], u[1])
     a = np.arccos(c)
+    # the six candidates (two roots, each shifted by -2π, 0, 2π) and their distance errors at once,
+    # then taken in that order (the same arithmetic per candidate as one at a time)
+    roots = np.stack([-delta - a, -delta + a])                                  # (2, N)
+    cands = np.clip((roots[:, None] + np.array([-2.0 * math.pi, 0.0, 2.0 * math.pi])[None, :, None])
+                    .reshape(6, -1), lo, hi)                                    # (6, N)
+    errs = np.abs(np.sqrt(np.maximum(base + denom * np.cos(cands + delta), 0.0)) - r)
+    off = np.abs(cands - current)
     best = current.copy()
     best_err = np.full(current.shape, np.inf)
-    for root in (-delta - a, -delta + a):
-        for shift in (-2.0 * math.pi, 0.0, 2.0 * math.pi):
-            cand = np.clip(root + shift, lo, hi)
-            err = np.abs(np.sqrt(np.maximum(base + denom * np.cos(cand + delta), 0.0)) - r)
-            closer = np.abs(cand - current) < np.abs(best - current)
-            take = (err < best_err - 1e-12) | ((np.abs(err - best_err) <= 1e-12) & closer)
-            best = np.where(take, cand, best)
-            best_err = np.where(take, err, best_err)
+    best_off = np.zeros(current.shape)                 # |best - current|
+    for cand, err, o in zip(cands, errs, off):
+        take = (err < best_err - 1e-12) | ((np.abs(err - best_err) <= 1e-12) & (o < best_off))
+        best = np.where(take, cand, best)
+        best_err = np.where(take, err, best_err)
+        best_off = np.where(take, o, best_off)
     return np.where(denom > _TINY, best, current)
 
 

@@ -73,11 +73,38 @@ def multiply_cm(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     contiguous: twice as fast as on ``(..., 4)`` views); the shapes after the first broadcast."""
     ax, ay, az, aw = a
     bx, by, bz, bw = b
-    out = np.empty((4,) + np.broadcast_shapes(a.shape[1:], b.shape[1:]))
-    out[0] = aw * bx + ax * bw + ay * bz - az * by
-    out[1] = aw * by - ax * bz + ay * bw + az * bx
-    out[2] = aw * bz + ax * by - ay * bx + az * bw
-    out[3] = aw * bw - ax * bx - ay * by - az * bz
+    shape = np.broadcast_shapes(a.shape[1:], b.shape[1:])
+    out = np.empty((4,) + shape)
+    if out.size < 1024:                 # a few quaternions: fewer calls
+        out[0] = aw * bx + ax * bw + ay * bz - az * by
+        out[1] = aw * by - ax * bz + ay * bw + az * bx
+        out[2] = aw * bz + ax * by - ay * bx + az * bw
+        out[3] = aw * bw - ax * bx - ay * by - az * bz
+        return out
+    # many: the same sums, left to right, into the output with one temporary (the same
+    # operations in the same order, so the same bits, and no fresh arrays)
+    t = np.empty(shape)
+    m = np.multiply
+    o = out[0, ...]
+    m(aw, bx, out=o)
+    o += m(ax, bw, out=t)
+    o += m(ay, bz, out=t)
+    o -= m(az, by, out=t)
+    o = out[1, ...]
+    m(aw, by, out=o)
+    o -= m(ax, bz, out=t)
+    o += m(ay, bw, out=t)
+    o += m(az, bx, out=t)
+    o = out[2, ...]
+    m(aw, bz, out=o)
+    o += m(ax, by, out=t)
+    o -= m(ay, bx, out=t)
+    o += m(az, bw, out=t)
+    o = out[3, ...]
+    m(aw, bw, out=o)
+    o -= m(ax, bx, out=t)
+    o -= m(ay, by, out=t)
+    o -= m(az, bz, out=t)
     return out
 
 
