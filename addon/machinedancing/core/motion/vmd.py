@@ -354,14 +354,20 @@ class VmdMotion:
         if bones.shape[0] == 0:
             return {}
         raw = _raw_names(bones)
+        groups = [g for g in _group_by_name(raw, bones["frame"]) if names is None or g[0] in names]
+        if not groups:
+            return {}
+        # every wanted record gathered and converted at once, then split per bone (each track's
+        # arrays are its own rows of these)
+        rec = bones[np.concatenate([idx for _, _, idx in groups])]
+        frames, locations = rec["frame"].astype(np.int64), rec["location"].astype(np.float64)
+        rotations, curves = rec["rotation"].astype(np.float64), curves_from_blocks(rec["interpolation"])
         tracks = {}
-        for name, raw_name, idx in _group_by_name(raw, bones["frame"]):
-            if names is not None and name not in names:
-                continue
-            rec = bones[idx]
-            tracks[name] = BoneTrack(name, rec["frame"].astype(np.int64), rec["location"].astype(np.float64),
-                                     rec["rotation"].astype(np.float64), curves_from_blocks(rec["interpolation"]),
-                                     raw_name)
+        end = 0
+        for name, raw_name, idx in groups:
+            start, end = end, end + idx.shape[0]
+            tracks[name] = BoneTrack(name, frames[start:end], locations[start:end], rotations[start:end],
+                                     curves[start:end], raw_name)
         return tracks
 
     def morph_tracks(self) -> dict[str, MorphTrack]:
