@@ -144,6 +144,20 @@ def _chain_fk(root_head, parent_rotation, rotations, offsets):
     return heads, worlds, p
 
 
+def _chain_fk_from(parent_rotation, rotations, offsets, heads, worlds, start: int) -> np.ndarray:
+    """:func:`_chain_fk` again from link ``start`` on (the links before it unchanged): updates
+    ``heads[:, start + 1:]`` and ``worlds[:, start:]`` in place (the same products, so the same
+    values as a whole new FK) and returns the effector (3, n)."""
+    w = parent_rotation if start == 0 else worlds[:, start - 1]
+    p = heads[:, start]
+    for l in range(start, rotations.shape[1]):
+        w = quat.multiply_cm(w, rotations[:, l])
+        heads[:, l] = p
+        worlds[:, l] = w
+        p = p + quat.rotate_cm(w, offsets[:, l])
+    return p
+
+
 def _effector(root_head, parent_rotation, rotations, offsets) -> np.ndarray:
     """The effector (N, 3) of the chain posed by ``rotations (N, L, 4)`` (root (N, 3), parent (N, 4),
     offsets (N, L, 3))."""
@@ -306,8 +320,14 @@ def solve_ccd_cm(root_head: np.ndarray, parent_rotation: np.ndarray, local_rotat
     fk = None                      # the chain's FK of the current state, when known
     for sweep in range(iterations):
         for l in range(L - 1, -1, -1):
-            heads, worlds, eff = fk if fk is not None else _chain_fk(w_root, w_par, w_rot, w_off)
-            fk = None
+            if fk is None:
+                heads, worlds, eff = _chain_fk(w_root, w_par, w_rot, w_off)
+            elif l < L - 1:                # link l + 1 turned: the links from it on move
+                heads, worlds, _ = fk
+                eff = _chain_fk_from(w_par, w_rot, w_off, heads, worlds, l + 1)
+            else:
+                heads, worlds, eff = fk
+            fk = (heads, worlds, eff)
             inv = quat.conjugate_cm(worlds[:, l])
             e_loc = quat.rotate_cm(inv, eff - heads[:, l])
             limit = step_limit[l]

@@ -68,12 +68,17 @@ def rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     return _last(rotate_cm(_cm(q), _cm(v)))
 
 
+def _broadcast(a: tuple, b: tuple) -> tuple:
+    """``np.broadcast_shapes(a, b)`` (which costs microseconds a call) with equal shapes looked at first."""
+    return a if a == b else np.broadcast_shapes(a, b)
+
+
 def multiply_cm(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamilton product ``a ⊗ b`` of component-major quaternions ``(4, ...)`` (each component
     contiguous: twice as fast as on ``(..., 4)`` views); the shapes after the first broadcast."""
     ax, ay, az, aw = a
     bx, by, bz, bw = b
-    shape = np.broadcast_shapes(a.shape[1:], b.shape[1:])
+    shape = _broadcast(a.shape[1:], b.shape[1:])
     out = np.empty((4,) + shape)
     if out.size < 1024:                 # a few quaternions: fewer calls
         out[0] = aw * bx + ax * bw + ay * bz - az * by
@@ -136,7 +141,7 @@ def rotate_cm(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     tx = 2.0 * (y * vz - z * vy)
     ty = 2.0 * (z * vx - x * vz)
     tz = 2.0 * (x * vy - y * vx)
-    out = np.empty((3,) + np.broadcast_shapes(q.shape[1:], v.shape[1:]))
+    out = np.empty((3,) + _broadcast(q.shape[1:], v.shape[1:]))
     out[0] = vx + w * tx + (y * tz - z * ty)
     out[1] = vy + w * ty + (z * tx - x * tz)
     out[2] = vz + w * tz + (x * ty - y * tx)
