@@ -366,8 +366,11 @@ def fcurve_keys(data_path: str, group: str, frames: np.ndarray, values: np.ndarr
     hr_v, hl_v = v.copy(), v.copy()
     hr_v[:-1] = v[:-1] + c[:, 1:2] * dv
     hl_v[1:] = v[:-1] + c[:, 3:4] * dv
-    return [FCurveKeys(data_path, first_index + i, group, f, v[:, i].copy(), interp,
-                       np.stack([hl_f, hl_v[:, i]], axis=-1), np.stack([hr_f, hr_v[:, i]], axis=-1)) for i in range(C)]
+    # (frame, value) handle pairs (C, N, 2) of every channel at once
+    hl, hr = np.empty((C, n, 2)), np.empty((C, n, 2))
+    hl[:, :, 0], hl[:, :, 1] = hl_f, hl_v.T
+    hr[:, :, 0], hr[:, :, 1] = hr_f, hr_v.T
+    return [FCurveKeys(data_path, first_index + i, group, f, v[:, i].copy(), interp, hl[i], hr[i]) for i in range(C)]
 
 
 def track_keys(track, T: int) -> tuple[np.ndarray, np.ndarray]:
