@@ -144,6 +144,20 @@ def _chain_fk(root_head, parent_rotation, rotations, offsets):
     return heads, worlds, p
 
 
+def _chain_fk_from(parent_rotation, rotations, offsets, heads, worlds, start: int) -> np.ndarray:
+    """:func:`_chain_fk` again from link ``start`` on (the links before it unchanged): updates
+    ``heads[:, start + 1:]`` and ``worlds[:, start:]`` in place (the same products, so the same
+    values as a whole new FK) and returns the effector (3, n)."""
+    w = parent_rotation if start == 0 else worlds[:, start - 1]
+    p = heads[:, start]
+    for l in range(start, rotations.shape[1]):
+        w = quat.multiply_cm(w, rotations[:, l])
+        heads[:, l] = p
+        worlds[:, l] = w
+        p = p + quat.rotate_cm(w, offsets[:, l])
+    return p
+
+
 def _effector(root_head, parent_rotation, rotations, offsets) -> np.ndarray:
     """The effector (N, 3) of the chain posed by ``rotations (N, L, 4)`` (root (N, 3), parent (N, 4),
     offsets (N, L, 3))."""
@@ -192,16 +206,21 @@ def _reach_angle(u: np.ndarray, v: np.ndarray, r: np.ndarray, current: np.ndarra
     c = np.clip((r * r - base) / np.maximum(denom, _TINY), -1.0, 1.0)
     delta = np.arctan2(v[2], v[1]) - np.arctan2(u[2], u[1])
     a = np.arccos(c)
+    # the six candidates (two roots, each shifted by -2π, 0, 2π) and their distance errors at once,
+    # then taken in that order (the same arithmetic per candidate as one at a time)
+    roots = np.stack([-delta - a, -delta + a])                                  # (2, N)
+    cands = np.clip((roots[:, None] + np.array([-2.0 * math.pi, 0.0, 2.0 * math.pi])[None, :, None])
+                    .reshape(6, -1), lo, hi)                                    # (6, N)
+    errs = np.abs(np.sqrt(np.maximum(base + denom * np.cos(cands + delta), 0.0)) - r)
+    off = np.abs(cands - current)
     best = current.copy()
     best_err = np.full(current.shape, np.inf)
-    for root in (-delta - a, -delta + a):
-        for shift in (-2.0 * math.pi, 0.0, 2.0 * math.pi):
-            cand = np.clip(root + shift, lo, hi)
-            err = np.abs(np.sqrt(np.maximum(base + denom * np.cos(cand + delta), 0.0)) - r)
-            closer = np.abs(cand - current) < np.abs(best - current)
-            take = (err < best_err - 1e-12) | ((np.abs(err - best_err) <= 1e-12) & closer)
-            best = np.where(take, cand, best)
-            best_err = np.where(take, err, best_err)
+    best_off = np.zeros(current.shape)                 # |best - current|
+    for cand, err, o in zip(cands, errs, off):
+        take = (err < best_err - 1e-12) | ((np.abs(err - best_err) <= 1e-12) & (o < best_off))
+        best = np.where(take, cand, best)
+        best_err = np.where(take, err, best_err)
+        best_off = np.where(take, o, best_off)
     return np.where(denom > _TINY, best, current)
 
 
@@ -301,8 +320,14 @@ def solve_ccd_cm(root_head: np.ndarray, parent_rotation: np.ndarray, local_rotat
     fk = None                      # the chain's FK of the current state, when known
     for sweep in range(iterations):
         for l in range(L - 1, -1, -1):
-            heads, worlds, eff = fk if fk is not None else _chain_fk(w_root, w_par, w_rot, w_off)
-            fk = None
+            if fk is None:
+                heads, worlds, eff = _chain_fk(w_root, w_par, w_rot, w_off)
+            elif l < L - 1:                # link l + 1 turned: the links from it on move
+                heads, worlds, _ = fk
+                eff = _chain_fk_from(w_par, w_rot, w_off, heads, worlds, l + 1)
+            else:
+                heads, worlds, eff = fk
+            fk = (heads, worlds, eff)
             inv = quat.conjugate_cm(worlds[:, l])
             e_loc = quat.rotate_cm(inv, eff - heads[:, l])
             limit = step_limit[l]
