@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from machinedancing.core.music import audio
-from machinedancing.core.model import generation, model_file, standardization, windows
+from machinedancing.core.model import generation, gp, model_file, standardization, windows
 from machinedancing.core.motion import quat
 from machinedancing.core.errors import ModelFileError
 from machinedancing.core.motion.skeleton import POSE_ROTATION_BONES, pose_rotation_slice
@@ -238,6 +238,21 @@ def test_tampered_model_files_are_refused_clearly(saved, tmp_path, change, words
         model_file.load_model(bad)
     msg = str(err.value)
     assert words in msg and "\n" not in msg and str(bad) in msg
+
+
+def test_a_model_trained_under_the_earlier_noise_bound_still_loads(saved, tmp_path):
+    """Format 2 first bounded σ² at 0.01; such files load and generate as they were trained."""
+    def loose(arrays):
+        arrays["vocab_theta"][:, 0] = np.log(gp.NOISE_VAR_MAX_FORMAT_2)
+        arrays["music_theta"][:, 0] = np.log(gp.NOISE_VAR_MAX_FORMAT_2)
+    assert gp.NOISE_VAR_MAX < gp.NOISE_VAR_MAX_FORMAT_2
+    m = model_file.load_model(_rewrite(saved, tmp_path / "loose.npz", loose))
+    assert np.allclose(np.exp(m.vocab.theta[:, 0]), gp.NOISE_VAR_MAX_FORMAT_2)
+    def beyond(arrays):
+        arrays["vocab_theta"][:, 0] = np.log(gp.NOISE_VAR_MAX_FORMAT_2) + 0.5
+    above = _rewrite(saved, tmp_path / "above.npz", beyond)
+    with pytest.raises(ModelFileError, match="outside the bounds"):
+        model_file.load_model(above)
 
 
 def _first_format(arrays):

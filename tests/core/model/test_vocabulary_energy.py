@@ -1,13 +1,13 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Vocabularies that are moves: bounded noise, registration in time, splits by energy kept."""
+"""Vocabularies that are moves: bounded noise, registration in time, splits by energy kept, pairs."""
 import numpy as np
 import pytest
 
 from machinedancing.core.model import energy, gp, gp_posterior, vocabulary
 from machinedancing.core.model.windows import GRID_T
 from machinedancing.core.model.vocabulary_energy import (MIN_ENERGY_KEPT, enforce_energy_kept, mean_energy_kept,
-                                                   posterior_energy_kept, register_members, shift_windows,
-                                                   split_by_motion)
+                                                   pair_single_windows, posterior_energy_kept, register_members,
+                                                   shift_windows, split_by_motion)
 
 GRID = GRID_T
 S = GRID.size
@@ -110,3 +110,47 @@ def test_without_the_bound_a_noise_cluster_would_take_them():
     assert np.exp(fit.theta[0]) > 10 * gp.NOISE_VAR_MAX
     assert energy.energy_kept(gp_posterior.GridPosterior(GRID, stats.mean_window, stats.count, fit.theta)
                               .mean_window_posterior(), windows[24:]) < 0.2
+
+
+def _fit_move(members):
+    stats = gp.GridStatistics.from_windows(members, GRID)
+    return gp.fit_theta_grid(stats).theta
+
+
+def test_pairing_joins_windows_that_dance_one_move_and_leaves_the_rest_alone():
+    """Five single windows: a move danced twice in two poses, its reverse, and two unrelated
+    moves.  The two of the move pair up; the reverse (which cancels the move) stays alone."""
+    rng = np.random.default_rng(5)
+    move = _move(rng, 6, 3.0, np.zeros(6))
+    windows = np.stack([move + rng.normal(0, 1, 6), move + rng.normal(0, 1, 6), -move,
+                        _move(rng, 6, 2.0), _move(rng, 6, 5.0)])
+    windows = windows + 0.02 * rng.normal(size=windows.shape)
+    thetas = np.full((5, gp.THETA_SIZE), np.nan)
+    labels, out_thetas, shifts = pair_single_windows(windows, GRID, np.arange(5), thetas, np.zeros(5, int), _fit_move)
+    assert labels[0] == labels[1] and np.bincount(labels)[labels[2]] == 1
+    assert np.unique(labels).size == labels.max() + 1 == out_thetas.shape[0]          # renumbered 0..K'-1
+    assert np.all(np.isfinite(out_thetas[labels[0]]))
+    registered = shift_windows(windows[:2], shifts[:2])
+    assert posterior_energy_kept(registered, GRID, out_thetas[labels[0]], danced=windows[:2]) >= MIN_ENERGY_KEPT
+
+
+def test_every_pair_keeps_half_its_energy_and_clusters_of_several_are_untouched():
+    """Unrelated windows (random moves): whatever pairs form keep min_kept of their energy at
+    their fitted θ, no window joins two pairs, and an existing cluster keeps its members."""
+    rng = np.random.default_rng(6)
+    singles = np.stack([_move(rng, 8, rng.uniform(1.5, 5.0)) for _ in range(14)])
+    cluster = np.stack([_move(np.random.default_rng(7), 8, 3.0) + 0.02 * rng.normal(size=(S, 8)) for _ in range(3)])
+    windows = np.concatenate([cluster, singles])
+    labels_in = np.concatenate([np.zeros(3, int), np.arange(1, 15)])
+    thetas = np.full((15, gp.THETA_SIZE), np.nan)
+    thetas[0] = _fit_move(cluster)
+    labels, out_thetas, shifts = pair_single_windows(windows, GRID, labels_in, thetas, np.zeros(17, int), _fit_move)
+    assert np.all(labels[:3] == labels[0]) and np.sum(labels == labels[0]) == 3
+    assert np.allclose(out_thetas[labels[0]], thetas[0])
+    sizes = np.bincount(labels)
+    assert sizes.max() <= 3 and np.sum(sizes == 2) >= 1                 # some pairs formed, none larger
+    for k in np.flatnonzero(sizes == 2):
+        idx = np.flatnonzero(labels == k)
+        members = shift_windows(windows[idx], shifts[idx])
+        assert posterior_energy_kept(members, GRID, out_thetas[k], danced=windows[idx]) >= MIN_ENERGY_KEPT
+

@@ -74,7 +74,8 @@ import numpy as np
 from scipy.linalg import cho_solve, cholesky
 
 __all__ = [
-    "THETA_BOUNDS", "THETA_SIZE", "OFFSET_VAR", "NOISE_VAR_MAX", "NOISE_VAR_MIN", "DEFAULT_STARTS",
+    "THETA_BOUNDS", "THETA_SIZE", "OFFSET_VAR", "NOISE_VAR_MAX", "NOISE_VAR_MAX_FORMAT_2", "NOISE_VAR_MIN",
+    "DEFAULT_STARTS",
     "rbf_kernel", "kernel", "theta_to_params", "params_to_theta",
     "GridStatistics", "FitResult",
     "log_likelihood_general", "log_likelihood_grid", "log_likelihood_windows",
@@ -91,8 +92,12 @@ _LOG_2PI = math.log(2.0 * math.pi)
 #: clusters do not explain costs its squared distance / σ² wherever it goes, so it
 #: joins the nearest move (or stays alone), and the posterior mean of f shrinks the
 #: members' mean ȳ by no more than σ²/M against the unit signal variance.  The
-#: value is chosen by held-out density and energy kept (docs/ARCHITECTURE.md).
-NOISE_VAR_MAX = 0.01
+#: value is chosen by energy kept and by the report's held-out folds
+#: (docs/ARCHITECTURE.md: 0.01 left the posterior mean of a pair with ~0.83 of its
+#: plain mean's energy, and the WAVEFILE time split with 2 vocabularies to dance).
+NOISE_VAR_MAX = 0.003
+#: The bound models of file format 2 were first trained with: their θ still loads.
+NOISE_VAR_MAX_FORMAT_2 = 0.01
 #: Smallest noise variance: 3 % of a dimension's spread, so a cluster of one or two
 #: near-identical windows cannot drive its noise to zero and its density to infinity.
 NOISE_VAR_MIN = 1e-3

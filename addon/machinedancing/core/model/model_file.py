@@ -8,6 +8,7 @@
 from __future__ import annotations
 
 import json
+import math
 import zipfile
 from pathlib import Path
 
@@ -133,8 +134,9 @@ def load_model(path) -> Model:
     for name in ("pose_std", "music_std"):
         if np.any(arrays[name] <= 0):
             raise _fail(path, f"{name} must be positive")
-    from .gp import THETA_BOUNDS
+    from .gp import NOISE_VAR_MAX_FORMAT_2, THETA_BOUNDS
     lo, hi = np.array(THETA_BOUNDS).T
+    hi[0] = max(hi[0], math.log(NOISE_VAR_MAX_FORMAT_2))       # models trained before the bound tightened
     for name in ("vocab_theta", "music_theta"):
         if np.any(arrays[name] < lo - 1e-9) or np.any(arrays[name] > hi + 1e-9):
             raise _fail(path, f"the GP hyperparameters {name!r} lie outside the bounds every fit keeps "

@@ -185,13 +185,15 @@ def fit_vocabulary(windows, t, n_clusters: int | None = None, *, seed: int = 0, 
 
 def _split_still_vocabularies(vocab: Vocabulary, y: np.ndarray, min_kept: float) -> Vocabulary:
     """``vocab`` with every cluster that keeps too little energy split (θ refitted)."""
-    from .vocabulary_energy import enforce_energy_kept, shift_windows
+    from .vocabulary_energy import enforce_energy_kept, pair_single_windows, shift_windows
 
     def fit_theta(members):
         stats = gp.GridStatistics.from_windows(members, vocab.t)
         return gp.fit_theta_grid(stats, starts=(_data_start(stats),)).theta
 
     labels, judged, shifts = enforce_energy_kept(y, vocab.t, vocab.labels, fit_theta, min_kept=min_kept)
+    # windows the splits left alone pair up where a pair keeps min_kept (vocabulary_energy)
+    labels, judged, shifts = pair_single_windows(y, vocab.t, labels, judged, shifts, fit_theta, min_kept=min_kept)
     k = int(labels.max()) + 1
     # every cluster fits its own θ now, pairs and single windows too: a vocabulary of a
     # move is as smooth as its own mean, not as the median cluster (σ² stays bounded);

@@ -17,6 +17,13 @@ least.  A window whose motion agrees with no other member's ends up alone: a
 vocabulary of one, which generation never uses (its mean would be a copy of it;
 see ``model``), rather than a still mean shared by many.
 
+The splits are greedy, and in dances that rarely repeat a move they leave most
+windows alone: the WAVEFILE time split of the report (30 windows) ended with two
+vocabularies generation could use, and danced one of them for all 16 bars.  So
+:func:`pair_single_windows` then pairs windows left alone whose motions agree,
+wherever the pair's posterior-mean window keeps ``min_kept`` of their energy (the
+same rule as every other vocabulary).
+
 Members that dance the same move a little early or late still cancel each
 other's accents: a move with three accents per bar danced 1/16 bar off keeps
 only about 60 % of its energy in the plain mean.  So a cluster's members are
@@ -35,8 +42,9 @@ import numpy as np
 from . import gp, gp_posterior
 from .energy import window_energy
 
-__all__ = ["MIN_ENERGY_KEPT", "MAX_SHIFT_SAMPLES", "shift_windows", "register_members",
-           "posterior_energy_kept", "mean_energy_kept", "split_by_motion", "enforce_energy_kept"]
+__all__ = ["MIN_ENERGY_KEPT", "MAX_SHIFT_SAMPLES", "MAX_PAIR_TRIES", "shift_windows", "register_members",
+           "posterior_energy_kept", "mean_energy_kept", "split_by_motion", "enforce_energy_kept",
+           "pair_single_windows"]
 
 #: Every vocabulary of two or more windows keeps at least this fraction of its
 #: members' mean energy in its posterior-mean window (two windows whose motions are
@@ -46,6 +54,8 @@ _LLOYD_STEPS = 10
 #: Largest time shift of a member in registration, in grid samples (2 × 1/32 bar).
 MAX_SHIFT_SAMPLES = 2
 _REGISTRATION_ROUNDS = 3
+#: A window left alone is tried with at most this many partners (its best by the plain mean).
+MAX_PAIR_TRIES = 3
 
 
 def shift_windows(windows, shifts) -> np.ndarray:
@@ -173,3 +183,54 @@ def enforce_energy_kept(windows, t, labels, fit_theta, *, min_kept: float = MIN_
         if th is not None:
             out[k] = th
     return labels, out, shifts
+
+
+def pair_single_windows(windows, t, labels, thetas, shifts, fit_theta, *, min_kept: float = MIN_ENERGY_KEPT):
+    """Pair windows left alone by the splits, where the pair keeps ``min_kept`` of their energy.
+
+    Candidate pairs of single windows are taken in decreasing order of the energy their
+    plain mean keeps (``0.5 + ⟨Δa, Δb⟩ / (|Δa|² + |Δb|²)`` for steps Δ: how far their
+    motions agree); a pair whose members are both still alone is registered, fitted
+    (``fit_theta``) and kept as a vocabulary when its posterior-mean window keeps
+    ``min_kept`` of their energy as danced (:func:`posterior_energy_kept`).  Each window
+    is tried with at most :data:`MAX_PAIR_TRIES` partners, which bounds the θ fits (the
+    bundled data: 271 fits, about 2 s).
+
+    Args / returns as :func:`enforce_energy_kept` (``labels (N,)``, ``thetas (K, 3)``,
+    ``shifts (N,)`` in, the same out, the clusters left renumbered 0..K'-1 in order).
+    """
+    y = np.asarray(windows, dtype=float)
+    labels = np.asarray(labels, dtype=np.int64).copy()
+    shifts = np.asarray(shifts, dtype=np.int64).copy()
+    thetas = np.asarray(thetas, dtype=float).copy()
+    counts = np.bincount(labels, minlength=thetas.shape[0])
+    single = np.flatnonzero(counts[labels] == 1)
+    if single.size >= 2:
+        steps = np.diff(y[single], axis=1).reshape(single.size, -1)
+        gram = steps @ steps.T
+        energy = np.diag(gram)
+        kept = 0.5 + gram / np.maximum(energy[:, None] + energy[None, :], 1e-12)
+        iu = np.triu_indices(single.size, 1)
+        order = np.argsort(-kept[iu], kind="stable")
+        alone = np.ones(single.size, dtype=bool)
+        tries = np.zeros(single.size, dtype=np.int64)
+        for a, b in zip(iu[0][order], iu[1][order]):
+            if kept[a, b] < min_kept:
+                break
+            if not (alone[a] and alone[b]) or max(tries[a], tries[b]) >= MAX_PAIR_TRIES:
+                continue
+            tries[[a, b]] += 1
+            pair = single[[a, b]]
+            registered, pair_shifts = register_members(y[pair])
+            theta = np.asarray(fit_theta(registered), dtype=float)
+            if posterior_energy_kept(registered, t, theta, danced=y[pair]) < min_kept:
+                continue
+            alone[a] = alone[b] = False
+            thetas[labels[pair[0]]] = theta
+            labels[pair[1]] = labels[pair[0]]
+            shifts[pair] = pair_shifts
+    used = np.unique(labels)
+    new = np.full(thetas.shape[0], -1, dtype=np.int64)
+    new[used] = np.arange(used.size)
+    return new[labels], thetas[used], shifts
+
