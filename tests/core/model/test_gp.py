@@ -205,10 +205,10 @@ def test_posterior_mean_recovers_the_function_and_samples_are_seeded():
 
 def test_fit_recovers_noise_and_paths_fit_the_same_theta():
     rng = np.random.default_rng(9)
-    y = _cluster(rng, 30, 6, noise=0.07)
+    y = _cluster(rng, 30, 6, noise=0.04)
     fit = gp.fit_theta_grid(gp.GridStatistics.from_windows(y, GRID))
     noise, lam, amp = gp.theta_to_params(fit.theta)
-    assert noise == pytest.approx(0.07 ** 2, rel=0.1)
+    assert noise == pytest.approx(0.04 ** 2, rel=0.1)
     assert not fit.at_bound
     small = y[:3, :, :2]
     start = gp.DEFAULT_STARTS[:1]
