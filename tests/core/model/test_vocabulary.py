@@ -84,7 +84,7 @@ def test_hard_em_separates_what_kmeans_cannot():
     assert ari(truth, init) < 0.8
     assert ari(truth, vocab.labels) >= 0.9
     noise = np.exp(vocab.thetas[:, 0])
-    assert noise.max() / noise.min() > 4        # a quiet and a noisy vocabulary
+    assert noise.max() / noise.min() > 2        # a quiet and a noisy vocabulary (the bounds allow 3)
 
 
 def test_same_seed_same_result_other_seed_same_partition():
