@@ -11,7 +11,9 @@ with the two changes of its training set that were measured (docs/ARCHITECTURE.m
   (as further dances, danced to the same music; K is capped at a third of all of them).
 
 Prints, per method, the fold's figures (mean over seeds, and FID per seed), how much of FID_g the
-three absolute heights make (ankles, centre), FID_k per feature of seed 0, and seed 0's share of
+three absolute heights make (ankles, centre), FID_k per feature of seed 0, seed 0's FID split into
+its mean and covariance terms with every feature's offset and spread, the vocabularies seed 0's
+model dances, and seed 0's share of
 model windows within ``COPY_DISTANCE`` of a *mirrored* training window (a mirrored copy).
 Runs :func:`protocol.evaluate` on that one fold: seconds per seed instead of the report's minutes.
 """
@@ -48,6 +50,18 @@ def mirrored(d: folds.EvalDance) -> folds.EvalDance:
                            pose_at=lambda t, f=d.pose_at: mirror_pose(f(t)),
                            pose_windows=mirror_pose(d.pose_windows), music_windows=d.music_windows,
                            info=dict(d.info))
+
+
+def fid_terms(x: np.ndarray, r: np.ndarray) -> tuple[float, float, np.ndarray, np.ndarray]:
+    """FID of features ``x (N, F)`` against ``r (M, F)`` split as |Δμ|² + the covariance term:
+    (mean term, covariance term, Δμ (F,), x's spread (F,)), every feature in units of r's
+    spread (as ``metrics.feature_frechet_distance`` standardises them)."""
+    mean, std = r.mean(axis=0), r.std(axis=0)
+    std = np.maximum(std, np.maximum(0.01 * np.abs(mean), 1e-9))
+    xs, rs = (x - mean) / std, (r - mean) / std
+    delta = xs.mean(axis=0) - rs.mean(axis=0)
+    mean_term = float(np.sum(delta ** 2))
+    return mean_term, metrics.feature_frechet_distance(x, r) - mean_term, delta, xs.std(axis=0, ddof=1)
 
 
 def main() -> None:
@@ -104,6 +118,16 @@ def main() -> None:
             print(f"    {key:14s} FID_g {fid(g_, rg):6.1f} | {fid(g_[:, rest], rg[:, rest]):6.1f} | "
                   f"{fid(g_[:, heights], rg[:, heights]):6.1f};  FID_k {fid(k_, rk):6.1f}: "
                   + " ".join(f"{n}={fid(k_[:, [i]], rk[:, [i]]):.1f}" for i, n in enumerate(kin_names)))
+        print("  seed 0: FID = mean term + covariance term; per feature Δμ / spread (units of the real third's spread)")
+        for key in ("model", "retrieval"):
+            k_, g_ = protocol.window_features(ex[key].joints, times, target.grid, target.bars, 30.0)
+            for space, x, ref, names in (("k", k_, rk, kin_names), ("g", g_, rg, metrics.GEOMETRIC_FEATURES)):
+                mean_term, cov_term, delta, spread = fid_terms(x, ref)
+                print(f"    {key:10s} FID_{space} {mean_term:5.1f} + {cov_term:5.1f}: "
+                      + " ".join(f"{n}={d:+.2f}/{sd:.2f}" for n, d, sd in zip(names, delta, spread)))
+        if "model" in ex and ex["model"].labels is not None:
+            path = np.asarray(ex["model"].labels).tolist()
+            print(f"  seed 0: the model's vocabularies per bar {path} ({len(set(path))} distinct)")
         if extra:
             core = protocol.core_mask()
             mj = np.concatenate([metrics.pose_body_joints(d.pose_windows)[:, core] for d in extra])
