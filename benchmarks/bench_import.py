@@ -2,7 +2,8 @@
 """VMD import speed against mmd_tools, in the same Blender process, onto the same armatures.
 
 For ``wavefile_v2.vmd`` and ``suki_yuki_maji_magic.vmd`` (../shared/data/mmd): the best of
-three wall times of our import and of mmd_tools' (``bpy.ops.mmd_tools.import_vmd``, scale
+five wall times of our import and of mmd_tools' (alternating; five, not three, since this
+2-core VM's scheduling spikes can hold one import back by 30-60 %) (``bpy.ops.mmd_tools.import_vmd``, scale
 0.08), each onto a fresh copy of the same armature: our standard armature, and the standard
 model as mmd_tools imports a PMX (armature with IK constraints, mesh, morphs).  Where our
 time goes (read, bake, retarget, keys, write) is given for the standard armature.  mmd_tools
@@ -19,7 +20,7 @@ from benchmarks.common import shared_dance_path
 from benchmarks.mmd_tools_peer import import_model, import_vmd, load, make_active, standard_model_pmx, unload
 
 DANCES = ("wavefile_v2.vmd", "suki_yuki_maji_magic.vmd")
-REPEAT = 3
+REPEAT = 5
 
 
 def _fresh(target: str, pmx: Path | None):
