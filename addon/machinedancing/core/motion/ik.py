@@ -131,23 +131,16 @@ def _cm_rotation_x(theta: np.ndarray) -> np.ndarray:
 def _chain_fk(root_head, parent_rotation, rotations, offsets):
     """Heads (3, L, n), world rotations (4, L, n) of the links and the effector (3, n) of a chain,
     from root (3, n), parent (4, n), rotations (4, L, n), offsets (3, L, n) (component-major)."""
-    L = rotations.shape[1]
     heads = np.empty((3,) + rotations.shape[1:])
     worlds = np.empty(rotations.shape)
-    w = parent_rotation
-    p = root_head
-    for l in range(L):
-        w = quat.multiply_cm(w, rotations[:, l])
-        heads[:, l] = p
-        worlds[:, l] = w
-        p = p + quat.rotate_cm(w, offsets[:, l])
-    return heads, worlds, p
+    heads[:, 0] = root_head
+    return heads, worlds, _chain_fk_from(parent_rotation, rotations, offsets, heads, worlds, 0)
 
 
 def _chain_fk_from(parent_rotation, rotations, offsets, heads, worlds, start: int) -> np.ndarray:
-    """:func:`_chain_fk` again from link ``start`` on (the links before it unchanged): updates
-    ``heads[:, start + 1:]`` and ``worlds[:, start:]`` in place (the same products, so the same
-    values as a whole new FK) and returns the effector (3, n)."""
+    """The chain's FK from link ``start`` on, the links before it as they are: updates
+    ``heads[:, start + 1:]`` and ``worlds[:, start:]`` in place from ``heads[:, start]`` (the same
+    products as a whole FK, so the same values) and returns the effector (3, n)."""
     w = parent_rotation if start == 0 else worlds[:, start - 1]
     p = heads[:, start]
     for l in range(start, rotations.shape[1]):
