@@ -43,7 +43,7 @@ from . import gp, gp_posterior
 from .energy import window_energy
 
 __all__ = ["MIN_ENERGY_KEPT", "MAX_SHIFT_SAMPLES", "MAX_PAIR_TRIES", "shift_windows", "register_members",
-           "posterior_energy_kept", "mean_energy_kept", "split_by_motion", "enforce_energy_kept",
+           "posterior_energy_kept", "judge_cluster", "mean_energy_kept", "split_by_motion", "enforce_energy_kept",
            "pair_single_windows"]
 
 #: Every vocabulary of two or more windows keeps at least this fraction of its
@@ -105,6 +105,15 @@ def posterior_energy_kept(members, t, theta, *, danced=None) -> float:
     post = gp_posterior.GridPosterior.from_windows(members, t, theta)
     reference = members if danced is None else danced
     return float(window_energy(post.mean_window_posterior()) / max(float(np.mean(window_energy(reference))), 1e-12))
+
+
+def judge_cluster(members, t, fit_theta) -> tuple[np.ndarray, np.ndarray, float]:
+    """How a cluster of ``members (M,S,d)`` (M ≥ 2, as danced) is judged: registered
+    (:func:`register_members`), θ fitted to the registered members (``fit_theta``), and the
+    energy its posterior-mean window keeps of theirs as danced -> (shifts (M,), θ, kept)."""
+    registered, shifts = register_members(members)
+    theta = np.asarray(fit_theta(registered), dtype=float)
+    return shifts, theta, posterior_energy_kept(registered, t, theta, danced=members)
 
 
 def mean_energy_kept(members) -> float:
@@ -170,9 +179,8 @@ def enforce_energy_kept(windows, t, labels, fit_theta, *, min_kept: float = MIN_
         shifts[idx] = 0
         if idx.size < 2:
             continue
-        registered, shifts[idx] = register_members(y[idx])
-        thetas[k] = np.asarray(fit_theta(registered), dtype=float)
-        if posterior_energy_kept(registered, t, thetas[k], danced=y[idx]) >= min_kept:
+        shifts[idx], thetas[k], kept = judge_cluster(y[idx], t, fit_theta)
+        if kept >= min_kept:
             continue
         side = split_by_motion(y[idx])
         labels[idx[side]] = len(thetas)
@@ -221,9 +229,8 @@ def pair_single_windows(windows, t, labels, thetas, shifts, fit_theta, *, min_ke
                 continue
             tries[[a, b]] += 1
             pair = single[[a, b]]
-            registered, pair_shifts = register_members(y[pair])
-            theta = np.asarray(fit_theta(registered), dtype=float)
-            if posterior_energy_kept(registered, t, theta, danced=y[pair]) < min_kept:
+            pair_shifts, theta, pair_kept = judge_cluster(y[pair], t, fit_theta)
+            if pair_kept < min_kept:
                 continue
             alone[a] = alone[b] = False
             thetas[labels[pair[0]]] = theta
