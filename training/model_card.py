@@ -104,6 +104,14 @@ def whole_songs(model, manifest_path: Path, music_dir: Path | None, work: Path) 
     return whole_song_checks(dances, manifest_path, dirs, work, model, lambda f, m="": None)
 
 
+def _pairs_text(training: dict) -> str:
+    """What the card says of the pairs of single windows (models from before them say nothing)."""
+    pairs = training.get("single_window_pairs")
+    if pairs is None:
+        return ""
+    return f", then {pairs} pairs of the windows left alone that keep as much together"
+
+
 def card_text(model, rows, summary, comparison, songs, folds, seconds) -> str:
     m = model.metadata
     tr = m["training"]
@@ -141,7 +149,7 @@ why), file format version {m['format_version']}, created {m['created_utc']}.
 
 - dance vocabularies **K = {model.n_vocab}**: hard EM from K = {tr.get('n_vocab_requested')} (the manifest's
   `n_vocab`, chosen below), then every vocabulary whose mean window kept less than
-  {voc.get('min_energy_kept', 0.5):g} of its members' energy split by motion ({tr.get('energy_splits')} splits); generation uses
+  {voc.get('min_energy_kept', 0.5):g} of its members' energy split by motion ({tr.get('energy_splits')} splits){_pairs_text(tr)}; generation uses
   **{summary['generated_count']}** of them (vocabularies of two or more windows whose mean is not a copy of a member)
 - music clusters **Kz = {model.n_music}**; seed {tr['seed']}
 - GP per vocabulary: k = 1 + a² exp(−λ/2 Δt²) + σ² δ, σ² ∈ [{voc.get('noise_var_bounds', ['?', '?'])[0]}, {voc.get('noise_var_bounds', ['?', '?'])[1]}];

@@ -89,6 +89,9 @@ def test_a_window_that_fits_no_vocabulary_does_not_fall_into_a_noise_cluster():
     assert np.all(noise <= gp.NOISE_VAR_MAX * (1 + 1e-9))
     odd_labels = vocab.labels[24:]
     assert np.bincount(odd_labels).max() <= 2            # no cluster gathers the odd windows
+    # the odd windows were split off (none of them pair up): the splits and pairs counted apart
+    assert vocab.energy_splits > 0 and vocab.single_window_pairs == 0
+    assert vocab.n_clusters == 4 + vocab.energy_splits - vocab.single_window_pairs
     for k in range(vocab.n_clusters):
         idx = np.flatnonzero(vocab.labels == k)
         if idx.size >= 2:

@@ -214,6 +214,7 @@ def fit_model(dances: Sequence[TrainingDance], grid_t: np.ndarray, *, n_vocab: i
         "n_vocab_requested": n_vocab,
         "duplicate_windows": int(original.size - unique.size),
         "energy_splits": int(vocab_fit.energy_splits),
+        "single_window_pairs": int(vocab_fit.single_window_pairs),
         "mean_speed_units_per_second": None if mean_log_speed is None else round(math.exp(mean_log_speed), 3),
         "n_music_requested": n_music,
         "training_log_predictive_per_window": vocab_ll / dance_z.shape[0],

@@ -92,6 +92,8 @@ class Vocabulary:
     BIC (empty when K was given); ``requested_clusters`` the K asked for (or the
     candidate chosen) before any cluster was dropped; ``split_merge_moves`` accepted;
     ``energy_splits`` clusters added by splitting vocabularies that kept too little energy;
+    ``single_window_pairs`` pairs the windows those splits left alone then formed (each one
+    cluster fewer);
     ``shifts (N,)`` each window's time shift in its vocabulary's registration (grid samples,
     ``vocabulary_energy.shift_windows``; None: not registered), ``mean_windows`` being the
     means of the registered windows.
@@ -112,6 +114,7 @@ class Vocabulary:
     requested_clusters: int = 0
     split_merge_moves: int = 0
     energy_splits: int = 0
+    single_window_pairs: int = 0
     shifts: np.ndarray | None = None
     _posteriors: dict = field(default_factory=dict, repr=False, compare=False)
 
@@ -192,6 +195,7 @@ def _split_still_vocabularies(vocab: Vocabulary, y: np.ndarray, min_kept: float)
         return gp.fit_theta_grid(stats, starts=(_data_start(stats),)).theta
 
     labels, judged, shifts = enforce_energy_kept(y, vocab.t, vocab.labels, fit_theta, min_kept=min_kept)
+    split_k = judged.shape[0]
     # windows the splits left alone pair up where a pair keeps min_kept (vocabulary_energy)
     labels, judged, shifts = pair_single_windows(y, vocab.t, labels, judged, shifts, fit_theta, min_kept=min_kept)
     k = int(labels.max()) + 1
@@ -204,7 +208,8 @@ def _split_still_vocabularies(vocab: Vocabulary, y: np.ndarray, min_kept: float)
         counts=np.array([st.count for st in state.stats], dtype=np.int64),
         mean_windows=np.stack([st.mean_window for st in state.stats]),
         residual_ss=np.array([st.residual_ss for st in state.stats]),
-        log_likelihood=float(np.sum(state.log_likelihoods)), energy_splits=k - vocab.n_clusters, shifts=shifts,
+        log_likelihood=float(np.sum(state.log_likelihoods)), energy_splits=split_k - vocab.n_clusters,
+        single_window_pairs=split_k - k, shifts=shifts,
         _posteriors={})
 
 
