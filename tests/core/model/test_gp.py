@@ -210,6 +210,15 @@ def test_fit_recovers_noise_and_paths_fit_the_same_theta():
     noise, lam, amp = gp.theta_to_params(fit.theta)
     assert noise == pytest.approx(0.04 ** 2, rel=0.1)
     assert not fit.at_bound
+    # the dance vocabularies' bound is the floor: σ² is held there, the other two still fit
+    pinned = gp.fit_theta_grid(gp.GridStatistics.from_windows(y, GRID),
+                               bounds=gp.theta_bounds(gp.DANCE_NOISE_VAR_MAX))
+    assert gp.DANCE_NOISE_VAR_MAX == gp.NOISE_VAR_MIN
+    assert gp.theta_to_params(pinned.theta)[0] == pytest.approx(gp.NOISE_VAR_MIN, rel=1e-9)
+    assert gp.theta_to_params(pinned.theta)[1] == pytest.approx(lam, rel=0.5)
+    assert pinned.log_likelihood < fit.log_likelihood
+    with pytest.raises(ValueError, match="NOISE_VAR_MIN"):
+        gp.theta_bounds(gp.NOISE_VAR_MIN / 2)
     small = y[:3, :, :2]
     start = gp.DEFAULT_STARTS[:1]
     a = gp.fit_theta_grid(gp.GridStatistics.from_windows(small, GRID), starts=start)

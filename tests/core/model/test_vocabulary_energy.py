@@ -84,9 +84,10 @@ def test_a_window_that_fits_no_vocabulary_does_not_fall_into_a_noise_cluster():
     windows = np.stack(tight + odd)
     mean, std = windows.mean(axis=(0, 1)), windows.std(axis=(0, 1))
     windows = (windows - mean) / std
-    vocab = vocabulary.fit_vocabulary(windows, GRID, 4, seed=0, min_energy_kept=MIN_ENERGY_KEPT)
+    vocab = vocabulary.fit_vocabulary(windows, GRID, 4, seed=0, min_energy_kept=MIN_ENERGY_KEPT,
+                                      noise_var_max=gp.DANCE_NOISE_VAR_MAX)
     noise = np.exp(vocab.thetas[:, 0])
-    assert np.all(noise <= gp.NOISE_VAR_MAX * (1 + 1e-9))
+    assert np.all(noise <= gp.DANCE_NOISE_VAR_MAX * (1 + 1e-9))
     odd_labels = vocab.labels[24:]
     assert np.bincount(odd_labels).max() <= 2            # no cluster gathers the odd windows
     # the odd windows were split off (none of them pair up): the splits and pairs counted apart
@@ -110,7 +111,7 @@ def test_without_the_bound_a_noise_cluster_would_take_them():
     loose = ((np.log(1e-3), np.log(10.0)),) + gp.THETA_BOUNDS[1:]
     stats = gp.GridStatistics.from_windows(windows[24:], GRID)
     fit = gp.fit_theta_grid(stats, bounds=loose)
-    assert np.exp(fit.theta[0]) > 10 * gp.NOISE_VAR_MAX
+    assert np.exp(fit.theta[0]) > 10 * gp.NOISE_VAR_MAX > 10 * gp.DANCE_NOISE_VAR_MAX
     assert energy.energy_kept(gp_posterior.GridPosterior(GRID, stats.mean_window, stats.count, fit.theta)
                               .mean_window_posterior(), windows[24:]) < 0.2
 

@@ -156,7 +156,7 @@ def fit_model(dances: Sequence[TrainingDance], grid_t: np.ndarray, *, n_vocab: i
     music_z = np.concatenate([normalise_music(d.music_windows, music_std, music_normalisation)
                               for d in with_music])
 
-    from .gp import NOISE_VAR_MAX, NOISE_VAR_MIN
+    from .gp import DANCE_NOISE_VAR_MAX, NOISE_VAR_MAX, NOISE_VAR_MIN
     from .vocabulary_energy import MIN_ENERGY_KEPT
 
     min_kept = MIN_ENERGY_KEPT if min_energy_kept is None else float(min_energy_kept)
@@ -167,7 +167,8 @@ def fit_model(dances: Sequence[TrainingDance], grid_t: np.ndarray, *, n_vocab: i
     k_start = None if n_vocab is None else min(int(n_vocab), unique.size)
     vocab_fit = fit_vocabulary(dance_z[unique], grid_t, n_clusters=k_start, seed=seed,
                                progress=_sub_progress(progress, 0.0, 0.75),
-                               min_energy_kept=min_kept if min_kept > 0 else None)
+                               min_energy_kept=min_kept if min_kept > 0 else None,
+                               noise_var_max=DANCE_NOISE_VAR_MAX)
     vocab, unique_labels = _clusters_from_vocabulary(vocab_fit, dance_z[unique], grid_t)
     position = np.full(original.size, -1, dtype=np.int64)
     position[unique] = np.arange(unique.size)
@@ -239,7 +240,8 @@ def fit_model(dances: Sequence[TrainingDance], grid_t: np.ndarray, *, n_vocab: i
             "std_floor_music": STD_FLOOR_MUSIC},
         "smoothing": {"initial": smoothing[0], "transition": smoothing[1], "music_given_vocab": smoothing[2]},
         "music_normalisation": music_normalisation,
-        "vocabularies": {"noise_var_bounds": [NOISE_VAR_MIN, NOISE_VAR_MAX],
+        "vocabularies": {"noise_var_bounds": [NOISE_VAR_MIN, DANCE_NOISE_VAR_MAX],
+                         "music_noise_var_bounds": [NOISE_VAR_MIN, NOISE_VAR_MAX],
                          "min_energy_kept": min_kept, "duplicate_mse": DUPLICATE_MSE},
         "generation": {"min_members": MIN_GENERATED_MEMBERS, "no_repeat_bars": NO_REPEAT_BARS,
                        "repeat_cost": REPEAT_COST, "horizon_bars": VITERBI_HORIZON},

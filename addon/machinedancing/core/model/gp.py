@@ -74,7 +74,7 @@ import numpy as np
 from scipy.linalg import cho_solve, cholesky
 
 __all__ = [
-    "THETA_BOUNDS", "THETA_SIZE", "OFFSET_VAR", "NOISE_VAR_MAX", "NOISE_VAR_MAX_FORMAT_2", "NOISE_VAR_MIN",
+    "THETA_BOUNDS", "THETA_SIZE", "OFFSET_VAR", "NOISE_VAR_MAX", "DANCE_NOISE_VAR_MAX", "theta_bounds", "NOISE_VAR_MAX_FORMAT_2", "NOISE_VAR_MIN",
     "DEFAULT_STARTS",
     "rbf_kernel", "kernel", "theta_to_params", "params_to_theta",
     "GridStatistics", "FitResult",
@@ -92,15 +92,21 @@ _LOG_2PI = math.log(2.0 * math.pi)
 #: clusters do not explain costs its squared distance / σ² wherever it goes, so it
 #: joins the nearest move (or stays alone), and the posterior mean of f shrinks the
 #: members' mean ȳ by no more than σ²/M against the unit signal variance.  The
-#: value is chosen by energy kept and by the report's held-out folds
-#: (docs/ARCHITECTURE.md: 0.01 left the posterior mean of a pair with ~0.83 of its
-#: plain mean's energy, and the WAVEFILE time split with 2 vocabularies to dance).
+#: dance vocabularies take a tighter bound still, :data:`DANCE_NOISE_VAR_MAX`; this
+#: one holds the music clusters and any fit not told otherwise (:func:`theta_bounds`).
 NOISE_VAR_MAX = 0.003
 #: The bound models of file format 2 were first trained with: their θ still loads.
 NOISE_VAR_MAX_FORMAT_2 = 0.01
 #: Smallest noise variance: 3 % of a dimension's spread, so a cluster of one or two
 #: near-identical windows cannot drive its noise to zero and its density to infinity.
 NOISE_VAR_MIN = 1e-3
+#: The dance vocabularies' bound: the floor, so a vocabulary's σ² is not fitted at all and
+#: the posterior mean of a pair shrinks its plain mean by no more than 0.001 / 2.  Chosen by
+#: energy kept and by the report's held-out folds (docs/ARCHITECTURE.md): 0.01 left the
+#: posterior mean of a pair with ~0.83 of its plain mean's energy; with vocabularies that
+#: must keep ``vocabulary_energy.MIN_ENERGY_KEPT`` = 0.55, 0.002 and 0.003 split the
+#: WAVEFILE time split's 30 windows until too few were left to dance.
+DANCE_NOISE_VAR_MAX = NOISE_VAR_MIN
 #: Bounds of θ = (log σ², log λ, log a²) for every fit: σ² ∈ [NOISE_VAR_MIN, NOISE_VAR_MAX];
 #: λ ∈ [1e-2, 1e4], i.e. lengthscales from 10 bars (constant) down to 0.01 bar (a
 #: third of a grid cell: white); a² ∈ [1e-2, 1e2] (standardised data: a tenth to ten
@@ -110,6 +116,16 @@ THETA_BOUNDS: tuple[tuple[float, float], ...] = (
     (math.log(1e-2), math.log(1e4)),
     (math.log(1e-2), math.log(1e2)),
 )
+
+
+def theta_bounds(noise_var_max: float | None = None) -> tuple[tuple[float, float], ...]:
+    """:data:`THETA_BOUNDS` with σ² ≤ ``noise_var_max`` (None: :data:`NOISE_VAR_MAX`); a bound
+    at the floor :data:`NOISE_VAR_MIN` fixes σ² there."""
+    if noise_var_max is None:
+        return THETA_BOUNDS
+    if not NOISE_VAR_MIN <= noise_var_max:
+        raise ValueError(f"noise_var_max must be at least NOISE_VAR_MIN = {NOISE_VAR_MIN}, got {noise_var_max}")
+    return ((math.log(NOISE_VAR_MIN), math.log(noise_var_max)),) + THETA_BOUNDS[1:]
 
 #: Deterministic multi-start points of every fit, θ = (log σ², log λ, log a²):
 #: (σ² 0.03, lengthscale 0.2 bar, a² 1), (σ² 0.01, 0.05 bar, a² 1), (σ² 0.05, 0.7 bar, a² 1).

@@ -165,7 +165,7 @@ class Vocabulary:
 
 def fit_vocabulary(windows, t, n_clusters: int | None = None, *, seed: int = 0, max_iter: int = 30,
                    candidates=DEFAULT_CANDIDATES, progress=None,
-                   min_energy_kept: float | None = None) -> Vocabulary:
+                   min_energy_kept: float | None = None, noise_var_max: float | None = None) -> Vocabulary:
     """Cluster ``windows (N,S,d)`` (standardised) on grid ``t (S,)`` into GP vocabularies.
 
     ``n_clusters``: K, or None to choose K by BIC over ``candidates`` (those ≤ N // 3,
@@ -176,23 +176,26 @@ def fit_vocabulary(windows, t, n_clusters: int | None = None, *, seed: int = 0, 
     keeps less than this fraction of its members' energy
     (:func:`.vocabulary_energy.enforce_energy_kept`; the dance vocabularies use
     ``MIN_ENERGY_KEPT``), so K may end above ``n_clusters``; None leaves hard EM's result.
+    ``noise_var_max``: every fit's σ² bound (:func:`gp.theta_bounds`; None: ``gp.NOISE_VAR_MAX``;
+    the dance vocabularies use ``gp.DANCE_NOISE_VAR_MAX``).
     Returns a :class:`Vocabulary`.
     """
+    bounds = gp.theta_bounds(noise_var_max)
     with gp.single_threaded_blas():   # S×S work: one BLAS thread is faster
         vocab = _fit_vocabulary(windows, t, n_clusters, seed=seed, max_iter=max_iter,
-                                candidates=candidates, progress=progress)
+                                candidates=candidates, progress=progress, bounds=bounds)
         if min_energy_kept is not None:
-            vocab = _split_still_vocabularies(vocab, np.asarray(windows, dtype=float), min_energy_kept)
+            vocab = _split_still_vocabularies(vocab, np.asarray(windows, dtype=float), min_energy_kept, bounds)
         return vocab
 
 
-def _split_still_vocabularies(vocab: Vocabulary, y: np.ndarray, min_kept: float) -> Vocabulary:
+def _split_still_vocabularies(vocab: Vocabulary, y: np.ndarray, min_kept: float, bounds) -> Vocabulary:
     """``vocab`` with every cluster that keeps too little energy split (θ refitted)."""
     from .vocabulary_energy import enforce_energy_kept, pair_single_windows, shift_windows
 
     def fit_theta(members):
         stats = gp.GridStatistics.from_windows(members, vocab.t)
-        return gp.fit_theta_grid(stats, starts=(_data_start(stats),)).theta
+        return gp.fit_theta_grid(stats, starts=(_data_start(stats, bounds),), bounds=bounds).theta
 
     labels, judged, shifts = enforce_energy_kept(y, vocab.t, vocab.labels, fit_theta, min_kept=min_kept)
     split_k = judged.shape[0]
@@ -202,7 +205,7 @@ def _split_still_vocabularies(vocab: Vocabulary, y: np.ndarray, min_kept: float)
     # every cluster fits its own θ now, pairs and single windows too: a vocabulary of a
     # move is as smooth as its own mean, not as the median cluster (σ² stays bounded);
     # clusters of two or more keep the θ they were judged at, on their registered members
-    state = _ClusterState(shift_windows(y, shifts), vocab.t, labels, k, judged, min_fit=1)
+    state = _ClusterState(shift_windows(y, shifts), vocab.t, labels, k, judged, min_fit=1, bounds=bounds)
     return replace(
         vocab, labels=labels, thetas=state.thetas.copy(),
         counts=np.array([st.count for st in state.stats], dtype=np.int64),
@@ -213,7 +216,7 @@ def _split_still_vocabularies(vocab: Vocabulary, y: np.ndarray, min_kept: float)
         _posteriors={})
 
 
-def _fit_vocabulary(windows, t, n_clusters, *, seed, max_iter, candidates, progress) -> Vocabulary:
+def _fit_vocabulary(windows, t, n_clusters, *, seed, max_iter, candidates, progress, bounds) -> Vocabulary:
     t = np.asarray(t, dtype=float).reshape(-1)
     y = _check_windows(windows, t.shape[0], None)
     n = y.shape[0]
@@ -222,7 +225,7 @@ def _fit_vocabulary(windows, t, n_clusters, *, seed, max_iter, candidates, progr
         k = int(n_clusters)
         if not 1 <= k <= n:
             raise ValueError(f"n_clusters must be in 1..{n} (the number of windows), got {n_clusters}")
-        vocab = _hard_em(y, t, k, seed, max_iter, lambda f, m: report(f, m))
+        vocab = _hard_em(y, t, k, seed, max_iter, lambda f, m: report(f, m), bounds)
         report(1.0, f"vocabulary: {vocab.n_clusters} clusters")
         return vocab
 
@@ -234,7 +237,7 @@ def _fit_vocabulary(windows, t, n_clusters, *, seed, max_iter, candidates, progr
     for i, k in enumerate(cands):
         def sub(f, m, i=i):
             report((i + f) / len(cands), f"K = {k}: {m}")
-        vocab = _hard_em(y, t, k, seed, max_iter, sub)
+        vocab = _hard_em(y, t, k, seed, max_iter, sub, bounds)
         fits.append(vocab)
         scores.append(_bic(vocab, n))
         # an improvement must beat rounding: equal BIC (e.g. a larger K that collapsed
@@ -268,14 +271,14 @@ def _check_windows(windows, s, d) -> np.ndarray:
     return y
 
 
-def _hard_em(y, t, k, seed, max_iter, report) -> Vocabulary:
+def _hard_em(y, t, k, seed, max_iter, report, bounds=gp.THETA_BOUNDS) -> Vocabulary:
     """Hard EM from the k-means++ start, then split-merge moves while they raise J."""
     n = y.shape[0]
     requested = k
     grams = gp_posterior.window_grams(y)
     labels = _initial_labels(y, k, seed) if k > 1 else np.zeros(n, dtype=np.int64)
     value, labels, k, state, scores, reseeds, iterations, converged = _em_run(
-        y, t, grams, labels, k, None, np.zeros(k, dtype=int), max_iter, report, 0)
+        y, t, grams, labels, k, None, np.zeros(k, dtype=int), max_iter, report, 0, bounds)
     rng = np.random.default_rng([seed, 1])
     moves = 0
     for _ in range(MAX_SPLIT_MERGE_MOVES):
@@ -287,7 +290,7 @@ def _hard_em(y, t, k, seed, max_iter, report) -> Vocabulary:
         reseeds_new = np.concatenate([reseeds, np.zeros(k_new - k, dtype=int)])
         thetas[list(proposal[1])] = np.nan      # changed clusters start their θ afresh
         result = _em_run(y, t, grams, proposal[0], k_new, thetas, reseeds_new, max_iter, report,
-                         iterations)
+                         iterations, bounds)
         iterations += result[6]
         if result[0] <= value + 1e-9 * abs(value):
             break

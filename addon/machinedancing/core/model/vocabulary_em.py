@@ -83,13 +83,13 @@ def _initial_labels(y, k, seed) -> np.ndarray:
     return best[0]
 
 
-def _data_start(stats: gp.GridStatistics) -> tuple[float, float, float]:
+def _data_start(stats: gp.GridStatistics, bounds=gp.THETA_BOUNDS) -> tuple[float, float, float]:
     """A start for θ from the data: σ² the within-cluster variance, lengthscale 0.2 bar,
     a² the mean square of the cluster's mean window."""
     s, d = stats.mean_window.shape
     var = stats.residual_ss / max(1, (stats.count - 1) * s * d)
     signal = float(np.mean(stats.mean_window ** 2))
-    (lo, hi), _, (alo, ahi) = gp.THETA_BOUNDS
+    (lo, hi), _, (alo, ahi) = bounds
     return (float(np.clip(math.log(max(var, 1e-12)), lo, hi)), math.log(25.0),
             float(np.clip(math.log(max(signal, 1e-12)), alo, ahi)))
 
@@ -116,7 +116,8 @@ def _principal_coordinates(x, n_components: int) -> np.ndarray:
 class _ClusterState:
     """Statistics and θ of the clusters for one labelling."""
 
-    def __init__(self, y, t, labels, k, previous_thetas=None, min_fit: int = MIN_FIT_COUNT):
+    def __init__(self, y, t, labels, k, previous_thetas=None, min_fit: int = MIN_FIT_COUNT,
+                 bounds=gp.THETA_BOUNDS):
         self.k = k
         self.stats = []
         fitted = np.full(k, False)
@@ -131,14 +132,14 @@ class _ClusterState:
                 if previous_thetas is not None and np.all(np.isfinite(previous_thetas[j])):
                     start = tuple(previous_thetas[j])               # warm start in later iterations
                 else:
-                    start = _data_start(st)
-                fit = gp.fit_theta_grid(st, starts=(start,))
+                    start = _data_start(st, bounds)
+                fit = gp.fit_theta_grid(st, starts=(start,), bounds=bounds)
                 self.thetas[j] = fit.theta
                 fitted[j] = True
         if np.any(fitted):
             pooled = np.median(self.thetas[fitted], axis=0)
         else:
-            pooled = gp.fit_theta_grid(gp.GridStatistics.from_windows(y, t)).theta
+            pooled = gp.fit_theta_grid(gp.GridStatistics.from_windows(y, t), bounds=bounds).theta
         self.thetas[~fitted] = pooled
         for j in range(k):
             self.log_likelihoods[j] = gp.log_likelihood_grid(self.thetas[j], self.stats[j])
@@ -164,7 +165,7 @@ def _objective(state: _ClusterState, n: int) -> float:
     return float(np.sum(state.log_likelihoods) + np.sum(counts * np.log(counts / n)))
 
 
-def _em_run(y, t, grams, labels, k, thetas, reseeds, max_iter, report, done):
+def _em_run(y, t, grams, labels, k, thetas, reseeds, max_iter, report, done, bounds=gp.THETA_BOUNDS):
     """Hard-EM iterations from ``labels`` until a fixed point, a repeated state or
     ``max_iter``.  Returns the state of highest objective J met on the way (hard EM
     with leave-one-out scoring is not guaranteed to increase J at every step):
@@ -176,7 +177,7 @@ def _em_run(y, t, grams, labels, k, thetas, reseeds, max_iter, report, done):
     iterations = 0
     for it in range(max_iter):
         iterations = it + 1
-        state = _ClusterState(y, t, labels, k, thetas)                          # (a)
+        state = _ClusterState(y, t, labels, k, thetas, bounds=bounds)           # (a)
         thetas = state.thetas.copy()
         scores = _scores(y, grams, labels, state.posteriors())                    # (b)
         value = _objective(state, n)
@@ -195,7 +196,7 @@ def _em_run(y, t, grams, labels, k, thetas, reseeds, max_iter, report, done):
             break
         seen.add(key)
     else:
-        state = _ClusterState(y, t, labels, k, thetas)
+        state = _ClusterState(y, t, labels, k, thetas, bounds=bounds)
         value = _objective(state, n)
         if value > best[0]:
             best = (value, labels, k, state, _scores(y, grams, labels, state.posteriors()), reseeds.copy())

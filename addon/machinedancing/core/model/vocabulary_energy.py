@@ -47,9 +47,11 @@ __all__ = ["MIN_ENERGY_KEPT", "MAX_SHIFT_SAMPLES", "MAX_PAIR_TRIES", "shift_wind
            "pair_single_windows"]
 
 #: Every vocabulary of two or more windows keeps at least this fraction of its
-#: members' mean energy in its posterior-mean window (two windows whose motions are
-#: unrelated keep about half).
-MIN_ENERGY_KEPT = 0.5
+#: members' mean energy in its posterior-mean window.  Two windows whose motions are
+#: unrelated keep about half; two windows of *different dances*, registered, keep more
+#: than 0.55 in only 5 % of pairs (0.551, ``training/energy_bound_probe.py``), so a
+#: vocabulary that keeps 0.55 agrees more than chance does (0.5 until 2026-12-18).
+MIN_ENERGY_KEPT = 0.55
 _LLOYD_STEPS = 10
 #: Largest time shift of a member in registration, in grid samples (2 × 1/32 bar).
 MAX_SHIFT_SAMPLES = 2
