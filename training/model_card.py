@@ -72,6 +72,7 @@ def energy_summary(rows) -> dict:
             "min_multi": min((r["kept"] for r in multi), default=float("nan")),
             "below_half": sum(r["kept"] < 0.5 for r in multi), "multi_count": len(multi),
             "singletons": sum(r["windows"] == 1 for r in rows), "still": sum(r["still"] for r in rows),
+            "singles_kept": float(np.mean([r["kept"] for r in judged if r["windows"] == 1] or [np.nan])),
             "generated_count": sum(r["generated"] for r in rows)}
 
 
@@ -110,6 +111,14 @@ def _pairs_text(training: dict) -> str:
     if pairs is None:
         return ""
     return f", then {pairs} pairs of the windows left alone that keep as much together"
+
+
+def _noise_text(vocabularies: dict) -> str:
+    """The σ² the card states: a range, or one value when the bound fixes it."""
+    lo, hi = vocabularies.get("noise_var_bounds", ["?", "?"])
+    text = f"σ² = {lo:g} (fixed at the floor, not fitted)" if lo == hi else f"σ² ∈ [{lo}, {hi}]"
+    music = vocabularies.get("music_noise_var_bounds")
+    return text + (f" (music clusters: σ² ∈ [{music[0]:g}, {music[1]:g}])" if music else "")
 
 
 def card_text(model, rows, summary, comparison, songs, folds, seconds) -> str:
@@ -152,7 +161,7 @@ why), file format version {m['format_version']}, created {m['created_utc']}.
   {voc.get('min_energy_kept', 0.5):g} of its members' energy split by motion ({tr.get('energy_splits')} splits){_pairs_text(tr)}; generation uses
   **{summary['generated_count']}** of them (vocabularies of two or more windows whose mean is not a copy of a member)
 - music clusters **Kz = {model.n_music}**; seed {tr['seed']}
-- GP per vocabulary: k = 1 + a² exp(−λ/2 Δt²) + σ² δ, σ² ∈ [{voc.get('noise_var_bounds', ['?', '?'])[0]}, {voc.get('noise_var_bounds', ['?', '?'])[1]}];
+- GP per vocabulary: k = 1 + a² exp(−λ/2 Δt²) + σ² δ, {_noise_text(voc)};
   members registered in time (up to 1/16 bar); {tr.get('duplicate_windows')} windows that copy another window
   (pasted choreography) seen once
 - generation: Viterbi with a vocabulary used in the last {gen.get('no_repeat_bars')} bars costing
@@ -183,14 +192,18 @@ window over its members' mean energy. Over the {summary['multi_count']} vocabula
 windows that move (`{summary['still']}` vocabularies of windows that hardly move are left out: 0 / 0):
 
 - weighted by size: **{summary['multi']:.2f}**; over the vocabularies generation uses: **{summary['generated']:.2f}**;
-  over every vocabulary including the {summary['singletons']} of one window (which keep ~1 and are never
-  generated): {summary['all']:.2f}
-- lowest: **{summary['min_multi']:.2f}** ({summary['below_half']} below 0.5)
+  over every vocabulary including the {summary['singletons']} of one window (never generated: their
+  posterior mean keeps {summary['singles_kept']:.2f} of their window's energy on mean): **{summary['all']:.2f}**
+- lowest: **{summary['min_multi']:.2f}** ({summary['below_half']} below 0.5; every vocabulary of two or more must keep
+  {voc.get('min_energy_kept', 0.5):g})
 
 The old bundled model (K = 20, unit amplitude, σ² up to 10) kept 0.066 weighted. Two windows
-whose moves are unrelated keep about half when averaged; in these dances a window's
-best-matching other window keeps 0.62 on median, so a vocabulary of several different windows
-cannot keep much more. The table of every vocabulary is at the end of this card.
+whose moves are unrelated keep about half when averaged, and a vocabulary keeps at most about
+what its best-agreeing pair of members keeps: half the windows of these dances have no partner
+keeping more than 0.65 (`training/energy_bound_probe.py` measures that ceiling), so vocabularies of
+several different windows cannot keep much more, and the more windows must share vocabularies
+(so that generation has moves to choose from) the lower the figure over two or more. The table
+of every vocabulary is at the end of this card.
 
 ## Choice of the starting K
 
