@@ -121,7 +121,7 @@ def judge_cluster(members, t, fit_theta) -> tuple[np.ndarray, np.ndarray, float]
 def mean_energy_kept(members) -> float:
     """Energy of the mean of ``members (M,S,d)`` over their mean energy (1 for one member).
 
-    The posterior mean of f is this mean shrunk by at most σ²/M (``gp.NOISE_VAR_MAX``) and
+    The posterior mean of f is this mean shrunk by at most σ²/M (``gp.DANCE_NOISE_VAR_MAX``) and
     smoothed at the cluster's own lengthscale, which the θ refitted after a split sets.
     """
     members = np.asarray(members, dtype=float)
