@@ -349,7 +349,7 @@ def test_held_out_evaluation_sees_the_structure():
     # danced 1/16 bar off is far from them; the music still picks the right vocabulary)
     assert np.isfinite(figures["mixture_per_element"])
     # the music picks the right motif: the chosen vocabulary beats most others on the held-out
-    # window's density (0.93 at σ² ≤ 0.01; 0.87 at σ² ≤ 0.003, where a bar danced 1/16 bar off
+    # window's density (0.93 at σ² ≤ 0.01; 0.87 at σ² ≤ 0.003 and at σ² = 0.001, where a bar danced 1/16 bar off
     # is farther, in units of σ², from its motif's vocabulary)
     assert figures["viterbi_rank"] >= 0.85
     assert figures["viterbi_per_element"] > figures["music_blind_per_element"] + 0.3

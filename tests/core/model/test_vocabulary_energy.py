@@ -73,6 +73,33 @@ def test_enforce_splits_until_every_cluster_keeps_its_energy():
         assert posterior_energy_kept(members, GRID, thetas[k], danced=windows[new == k]) >= MIN_ENERGY_KEPT
 
 
+def test_a_vocabulary_of_one_window_takes_the_fitted_vocabularies_median_theta():
+    """One window cannot tell its motion from its noise: fitted alone, a window that barely
+    moves got the floor amplitude and a flat posterior mean (0.00 of its energy in the bundled
+    data).  Single windows take the median θ of the vocabularies of two or more, and keep
+    their energy like every other vocabulary, the near-still one too."""
+    rng = np.random.default_rng(5)
+    moves = [_move(rng, 10, f) for f in (2.0, 3.0, 4.0)]
+    tight = [moves[i % 3] + 0.04 * rng.normal(size=(S, 10)) for i in range(24)]
+    still = _move(rng, 10, 2.0) * 0.02 + rng.normal(0, 1, 10)                # the same kind of move, barely
+    windows = np.stack(tight + [still, _move(rng, 10, 5.0)])
+    windows = (windows - windows.mean(axis=(0, 1))) / windows.std(axis=(0, 1))
+    vocab = vocabulary.fit_vocabulary(windows, GRID, 5, seed=0, min_energy_kept=MIN_ENERGY_KEPT,
+                                      noise_var_max=gp.DANCE_NOISE_VAR_MAX)
+    counts = np.bincount(vocab.labels, minlength=vocab.n_clusters)
+    alone = [k for k in range(vocab.n_clusters) if counts[k] == 1]
+    assert vocab.labels[24] in alone and vocab.labels[25] in alone
+    pooled = np.median(vocab.thetas[counts >= 2], axis=0)
+    for k in alone:
+        assert np.allclose(vocab.thetas[k], pooled)
+        idx = np.flatnonzero(vocab.labels == k)
+        assert posterior_energy_kept(windows[idx], GRID, vocab.thetas[k]) >= MIN_ENERGY_KEPT
+    # fitted alone, the near-still window's own θ would keep almost nothing
+    own = gp.fit_theta_grid(gp.GridStatistics.from_windows(windows[24:25], GRID),
+                            bounds=gp.theta_bounds(gp.DANCE_NOISE_VAR_MAX)).theta
+    assert posterior_energy_kept(windows[24:25], GRID, own) < MIN_ENERGY_KEPT
+
+
 def test_a_window_that_fits_no_vocabulary_does_not_fall_into_a_noise_cluster():
     """Tight moves plus windows unlike anything: no fitted noise escapes the bound, the odd
     windows do not gather in one cluster that calls them noise, and every vocabulary of two

@@ -202,10 +202,12 @@ def _split_still_vocabularies(vocab: Vocabulary, y: np.ndarray, min_kept: float,
     # windows the splits left alone pair up where a pair keeps min_kept (vocabulary_energy)
     labels, judged, shifts = pair_single_windows(y, vocab.t, labels, judged, shifts, fit_theta, min_kept=min_kept)
     k = int(labels.max()) + 1
-    # every cluster fits its own θ now, pairs and single windows too: a vocabulary of a
-    # move is as smooth as its own mean, not as the median cluster (σ² stays bounded);
-    # clusters of two or more keep the θ they were judged at, on their registered members
-    state = _ClusterState(shift_windows(y, shifts), vocab.t, labels, k, judged, min_fit=1, bounds=bounds)
+    # every cluster of two or more fits its own θ now: a vocabulary of a move is as smooth
+    # as its own mean, not as the median cluster (σ² stays bounded); they keep the θ they
+    # were judged at, on their registered members.  A single window cannot tell its motion
+    # from its noise (fitted alone, a window that barely moves got the floor amplitude and a
+    # flat mean): single windows, never generated, take the median θ of the others.
+    state = _ClusterState(shift_windows(y, shifts), vocab.t, labels, k, judged, min_fit=2, bounds=bounds)
     return replace(
         vocab, labels=labels, thetas=state.thetas.copy(),
         counts=np.array([st.count for st in state.stats], dtype=np.int64),
