@@ -70,6 +70,7 @@ def energy_summary(rows) -> dict:
     gen = [r for r in judged if r["generated"]]
     return {"all": weighted(judged), "multi": weighted(multi), "generated": weighted(gen),
             "min_multi": min((r["kept"] for r in multi), default=float("nan")),
+            "min_all": min((r["kept"] for r in judged), default=float("nan")),
             "below_half": sum(r["kept"] < 0.5 for r in multi), "multi_count": len(multi),
             "singletons": sum(r["windows"] == 1 for r in rows), "still": sum(r["still"] for r in rows),
             "singles_kept": float(np.mean([r["kept"] for r in judged if r["windows"] == 1] or [np.nan])),
@@ -195,7 +196,7 @@ windows that move (`{summary['still']}` vocabularies of windows that hardly move
   over every vocabulary including the {summary['singletons']} of one window (never generated: their
   posterior mean keeps {summary['singles_kept']:.2f} of their window's energy on mean): **{summary['all']:.2f}**
 - lowest: **{summary['min_multi']:.2f}** ({summary['below_half']} below 0.5; every vocabulary of two or more must keep
-  {voc.get('min_energy_kept', 0.5):g})
+  {voc.get('min_energy_kept', 0.5):g}); over every vocabulary that moves, single windows included: **{summary['min_all']:.2f}**
 
 The old bundled model (K = 20, unit amplitude, σ² up to 10) kept 0.066 weighted. Two windows
 whose moves are unrelated keep about half when averaged, and a vocabulary keeps at most about
