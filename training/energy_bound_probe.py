@@ -52,11 +52,11 @@ def pair_kept(z: np.ndarray, max_relative_shift: int) -> np.ndarray:
 
     A shift drops the steps that run past the window (the held edge does not move), so the
     shifted pair's true plain-mean energy kept is at most this."""
+    from machinedancing.core.model.vocabulary_energy import plain_pair_kept
+
     n = z.shape[0]
     steps = np.diff(z, axis=1)                                     # (N, S-1, d)
     flat = steps.reshape(n, -1)
-    energy = np.einsum("nf,nf->n", flat, flat)
-    denominator = np.maximum(energy[:, None] + energy[None, :], 1e-12)
     best = np.full((n, n), -np.inf)
     for r in range(-max_relative_shift, max_relative_shift + 1):
         moved = np.zeros_like(steps)
@@ -64,7 +64,7 @@ def pair_kept(z: np.ndarray, max_relative_shift: int) -> np.ndarray:
             moved[:, r:] = steps[:, :steps.shape[1] - r]
         else:
             moved[:, :r] = steps[:, -r:]
-        best = np.maximum(best, 0.5 + (flat @ moved.reshape(n, -1).T) / denominator)
+        best = np.maximum(best, plain_pair_kept(flat, moved.reshape(n, -1)))
     np.fill_diagonal(best, -np.inf)
     return best
 
@@ -91,7 +91,7 @@ def main() -> int:
     args = ap.parse_args()
 
     from machinedancing.core import manifest as manifest_mod, pipeline
-    from machinedancing.core.model import fitting, standardization
+    from machinedancing.core.model import fitting
     from machinedancing.core.model.vocabulary_energy import MAX_SHIFT_SAMPLES, MIN_ENERGY_KEPT
     from machinedancing.core.model.windows import GRID_T
     import model_card
@@ -101,12 +101,8 @@ def main() -> int:
     dances = pipeline.prepare_training_set(args.manifest)
     model = fitting.fit_model(dances, GRID_T, n_vocab=settings.n_vocab, n_music=settings.n_music,
                               seed=settings.seed)
-    poses = np.concatenate([d.pose_windows for d in dances]).astype(float)
-    z = model.pose_standardizer.transform(standardization.align_pose_windows(poses, model.quat_reference))
-    original = fitting.first_copies(z, fitting.DUPLICATE_MSE)
-    unique = original == np.arange(original.size)
-    labels = np.concatenate(model.training_labels.vocab)[unique]
-    z = z[unique]
+    z, labels, unique = model_card.training_windows(model, dances)
+    z, labels = z[unique], labels[unique]
     dance_of = np.concatenate([np.full(d.pose_windows.shape[0], i) for i, d in enumerate(dances)])[unique]
     kept_pairs = pair_kept(z, 2 * MAX_SHIFT_SAMPLES)
     ceiling = kept_pairs.max(axis=1)

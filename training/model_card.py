@@ -38,15 +38,23 @@ K_CANDIDATES = (50, 100, 150)
 STILL_ENERGY = 0.05
 
 
-def vocabulary_rows(model, dances) -> list[dict]:
-    """Per vocabulary of a freshly fitted ``model``: size, θ, energy kept, generated."""
-    from machinedancing.core.model import energy, fitting, standardization
+def training_windows(model, dances) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The training windows as a freshly fitted ``model`` clustered them: (standardised windows
+    (N, S, d), each one's vocabulary (N,), whether it is no copy of an earlier window (N,) bool:
+    the copies are seen once by the vocabularies, ``fitting.first_copies``)."""
+    from machinedancing.core.model import fitting, standardization
 
     poses = np.concatenate([d.pose_windows for d in dances]).astype(float)
     z = model.pose_standardizer.transform(standardization.align_pose_windows(poses, model.quat_reference))
-    labels = np.concatenate(model.training_labels.vocab)
     original = fitting.first_copies(z, fitting.DUPLICATE_MSE)
-    unique = original == np.arange(original.size)
+    return z, np.concatenate(model.training_labels.vocab), original == np.arange(original.size)
+
+
+def vocabulary_rows(model, dances) -> list[dict]:
+    """Per vocabulary of a freshly fitted ``model``: size, θ, energy kept, generated."""
+    from machinedancing.core.model import energy
+
+    z, labels, unique = training_windows(model, dances)
     posts = model.vocab.posteriors(model.grid_t)
     rows = []
     for k in range(model.n_vocab):

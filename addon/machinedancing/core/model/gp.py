@@ -107,7 +107,7 @@ NOISE_VAR_MIN = 1e-3
 #: must keep ``vocabulary_energy.MIN_ENERGY_KEPT`` = 0.55, 0.002 and 0.003 split the
 #: WAVEFILE time split's 30 windows until too few were left to dance.
 DANCE_NOISE_VAR_MAX = NOISE_VAR_MIN
-#: Bounds of θ = (log σ², log λ, log a²) for every fit: σ² ∈ [NOISE_VAR_MIN, NOISE_VAR_MAX];
+#: Bounds of θ = (log σ², log λ, log a²) of every fit not given others (:func:`theta_bounds`): σ² ∈ [NOISE_VAR_MIN, NOISE_VAR_MAX];
 #: λ ∈ [1e-2, 1e4], i.e. lengthscales from 10 bars (constant) down to 0.01 bar (a
 #: third of a grid cell: white); a² ∈ [1e-2, 1e2] (standardised data: a tenth to ten
 #: times a dimension's spread).

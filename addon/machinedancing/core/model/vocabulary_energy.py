@@ -43,8 +43,8 @@ from . import gp, gp_posterior
 from .energy import window_energy
 
 __all__ = ["MIN_ENERGY_KEPT", "MAX_SHIFT_SAMPLES", "MAX_PAIR_TRIES", "shift_windows", "register_members",
-           "posterior_energy_kept", "judge_cluster", "mean_energy_kept", "split_by_motion", "enforce_energy_kept",
-           "pair_single_windows"]
+           "posterior_energy_kept", "judge_cluster", "mean_energy_kept", "plain_pair_kept", "split_by_motion",
+           "enforce_energy_kept", "pair_single_windows"]
 
 #: Every vocabulary of two or more windows keeps at least this fraction of its
 #: members' mean energy in its posterior-mean window.  Two windows whose motions are
@@ -128,6 +128,17 @@ def mean_energy_kept(members) -> float:
     return float(window_energy(members.mean(axis=0)) / max(float(np.mean(window_energy(members))), 1e-12))
 
 
+def plain_pair_kept(steps, other=None) -> np.ndarray:
+    """What the plain mean of each pair of windows keeps of their energy, from their flattened
+    steps Δ ``steps (N, F)``: (N, N) 0.5 + ⟨Δ_i, Δ'_j⟩ / (|Δ_i|² + |Δ_j|²), Δ' = ``other (N, F)``
+    (the same windows' steps played otherwise, e.g. shifted; default ``steps``: the exact
+    figure, how far two motions agree)."""
+    gram = steps @ steps.T
+    energy = np.diag(gram)
+    cross = gram if other is None else steps @ other.T
+    return 0.5 + cross / np.maximum(energy[:, None] + energy[None, :], 1e-12)
+
+
 def split_by_motion(members) -> np.ndarray:
     """Cut ``members (M,S,d)`` (M ≥ 2) in two by motion -> (M,) bool (True: the second part).
 
@@ -199,8 +210,7 @@ def pair_single_windows(windows, t, labels, thetas, shifts, fit_theta, *, min_ke
     """Pair windows left alone by the splits, where the pair keeps ``min_kept`` of their energy.
 
     Candidate pairs of single windows are taken in decreasing order of the energy their
-    plain mean keeps (``0.5 + ⟨Δa, Δb⟩ / (|Δa|² + |Δb|²)`` for steps Δ: how far their
-    motions agree); a pair whose members are both still alone is registered, fitted
+    plain mean keeps (:func:`plain_pair_kept`: how far their motions agree); a pair whose members are both still alone is registered, fitted
     (``fit_theta``) and kept as a vocabulary when its posterior-mean window keeps
     ``min_kept`` of their energy as danced (:func:`posterior_energy_kept`).  Each window
     is tried with at most :data:`MAX_PAIR_TRIES` partners, which bounds the θ fits (the
@@ -216,10 +226,7 @@ def pair_single_windows(windows, t, labels, thetas, shifts, fit_theta, *, min_ke
     counts = np.bincount(labels, minlength=thetas.shape[0])
     single = np.flatnonzero(counts[labels] == 1)
     if single.size >= 2:
-        steps = np.diff(y[single], axis=1).reshape(single.size, -1)
-        gram = steps @ steps.T
-        energy = np.diag(gram)
-        kept = 0.5 + gram / np.maximum(energy[:, None] + energy[None, :], 1e-12)
+        kept = plain_pair_kept(np.diff(y[single], axis=1).reshape(single.size, -1))
         iu = np.triu_indices(single.size, 1)
         order = np.argsort(-kept[iu], kind="stable")
         alone = np.ones(single.size, dtype=bool)
