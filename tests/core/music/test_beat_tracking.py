@@ -145,24 +145,23 @@ def test_real_songs_beats_at_the_charts_level_or_half(tracked, name):
     assert abs(tracking.tempo_bpm / (s.level * s.reference_bpm) - 1.0) < 0.003
 
 
-@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.xfail(
-    strict=True, reason="the chart's measure lines sit one beat before every bar cue of the audio "
-                        "(see test_mutilated_mime_has_one_bar_phase_one_beat_after_the_chart)"))
-    if n == "mutilated_mime" else n for n in MUSIC])
+@pytest.mark.parametrize("name", MUSIC)
 def test_real_songs_bar_starts(tracked, name):
     _, _, reference, tracking = tracked[name]
     assert _scores(tracking, reference).downbeat_f >= 0.7
 
 
-def test_mutilated_mime_has_one_bar_phase_one_beat_after_the_chart(tracked):
-    """The chart is one 4/4 grid, and the song's repeated passages come back whole bars of it later (no odd
-    bar); held to one bar phase by them, the tracker puts every bar start on the chart's second beat, where
-    kick and bass onsets, cymbals, timbre change and section boundaries peak (without the repetition check
-    it followed the chart for 24 s, then moved by a 3- and a 2-beat bar)."""
+def test_mutilated_mime_has_one_bar_phase_on_the_corrected_chart(tracked):
+    """mutilated_mime's chart was one 4/4 grid whose measures started a beat before the music's bars (its
+    own chords fall 48 % on its second beat); ../shared now marks them one beat later. The song has no odd
+    bar: its repeated passages come back whole bars later, and held to one bar phase by them the tracker
+    puts every bar start on the corrected chart's bar starts (without the repetition check it followed the
+    old chart for 24 s, then moved by a 3- and a 2-beat bar)."""
     _, _, reference, tracking = tracked["mutilated_mime"]
     assert np.all(np.diff(np.flatnonzero(tracking.grid.is_bar_start())) == 4)
-    later = BeatGrid.from_beats(reference.times, np.roll(reference.is_bar_start(), 1)).bar_starts()
-    assert beat_evaluation.f_measure(tracking.grid.bar_starts(), later) >= 0.9
+    assert beat_evaluation.f_measure(tracking.grid.bar_starts(), reference.bar_starts()) >= 0.9
+    earlier = BeatGrid.from_beats(reference.times, np.roll(reference.is_bar_start(), -1)).bar_starts()
+    assert beat_evaluation.f_measure(tracking.grid.bar_starts(), earlier) <= 0.1  # the old, one-beat-early chart
 
 
 @pytest.mark.parametrize("name", MUSIC)
