@@ -44,6 +44,9 @@ N_MFCC = 16
 FEATURE_DIM = 2 * N_MFCC
 #: Peak level below which a song counts as silent (dBFS).
 SILENCE_DBFS = -60.0
+#: Frequency range of the chroma filters (Hz): E2 .. about D#8.
+CHROMA_FMIN = 80.0
+CHROMA_FMAX = 5000.0
 AUDIO_SUFFIXES = (".wav", ".flac", ".ogg", ".oga", ".mp3", ".aif", ".aiff")
 
 
@@ -267,6 +270,60 @@ def frame_times(n_frames: int, sr: int = SAMPLE_RATE, hop_length: int = HOP_LENG
     return np.arange(n_frames) * (hop_length / sr)
 
 
+def chroma_filterbank(sr: int = SAMPLE_RATE, n_fft: int = N_FFT, *, fmin: float = CHROMA_FMIN,
+                      fmax: float = CHROMA_FMAX) -> np.ndarray:
+    """(12, 1 + n_fft // 2) float32 weights mapping FFT bins to pitch classes C, C#, ..., B.
+
+    A bin of frequency f in [fmin, fmax] has the pitch p = 69 + 12 log2(f / 440) (MIDI numbers);
+    it feeds the two pitch classes nearest p, linearly (weight 1 - circular distance in
+    semitones).  Bins outside [fmin, fmax] feed none: below ~80 Hz a bin of a 2048-point FFT at
+    22050 Hz (10.8 Hz wide) spans several semitones, above ~5 kHz the partials are noise.
+    """
+    freqs = np.linspace(0.0, sr / 2.0, 1 + n_fft // 2)
+    weights = np.zeros((12, freqs.size), dtype=np.float32)
+    keep = (freqs >= fmin) & (freqs <= fmax)
+    pitch = 69.0 + 12.0 * np.log2(freqs[keep] / 440.0)
+    d = (pitch[None, :] - np.arange(12)[:, None]) % 12.0          # (12, bins) semitones above each class
+    d = np.minimum(d, 12.0 - d)
+    weights[:, keep] = np.maximum(0.0, 1.0 - d)
+    return weights
+
+
+def power_spectrogram_bands(y: np.ndarray, filterbanks, *, n_fft: int = N_FFT, hop_length: int = HOP_LENGTH,
+                            chunk_frames: int = 256) -> list[np.ndarray]:
+    """Power spectra of centred, zero-padded, Hann-windowed frames, summed by each filter bank.
+
+    Args:
+        y: (n,) mono samples.
+        filterbanks: a sequence of (B_i, 1 + n_fft // 2) weights (dense or scipy.sparse).
+
+    Returns:
+        per filter bank, (F, B_i) float32, F = 1 + n // hop_length (frame f centred on sample f * hop).
+    """
+    import scipy.fft
+    import scipy.sparse
+
+    y = np.ascontiguousarray(y, dtype=np.float32)
+    pad = n_fft // 2
+    padded = np.pad(y, (pad, pad), mode="constant")
+    frames = np.lib.stride_tricks.sliding_window_view(padded, n_fft)[::hop_length]
+    n = num_frames(len(y), hop_length)
+    frames = frames[:n]
+    window = (0.5 - 0.5 * np.cos(2 * np.pi * np.arange(n_fft) / n_fft)).astype(np.float32)
+    # the filters are sparse (each FFT bin feeds at most two bands): a sparse product
+    # is ~25x faster than the dense (frames, 1025) @ (1025, 128) one here
+    banks = [scipy.sparse.csr_matrix(fb) for fb in filterbanks]
+    outs = [np.empty((n, fb.shape[0]), dtype=np.float32) for fb in banks]
+    for start in range(0, n, chunk_frames):
+        block = frames[start:start + chunk_frames] * window
+        spec = scipy.fft.rfft(block, axis=1, overwrite_x=True)
+        power = np.square(spec.real)
+        power += np.square(spec.imag)
+        for fb, out in zip(banks, outs):
+            out[start:start + chunk_frames] = (fb @ power.T).T
+    return outs
+
+
 def mel_power_spectrogram(y: np.ndarray, sr: int = SAMPLE_RATE, *, n_fft: int = N_FFT,
                           hop_length: int = HOP_LENGTH, n_mels: int = N_MELS,
                           chunk_frames: int = 256) -> np.ndarray:
@@ -278,28 +335,15 @@ def mel_power_spectrogram(y: np.ndarray, sr: int = SAMPLE_RATE, *, n_fft: int = 
     Returns:
         (F, n_mels) float32, F = 1 + n // hop_length (frame f centred on sample f * hop).
     """
-    import scipy.fft
+    return power_spectrogram_bands(y, [mel_filterbank(sr, n_fft, n_mels)], n_fft=n_fft,
+                                   hop_length=hop_length, chunk_frames=chunk_frames)[0]
 
-    y = np.ascontiguousarray(y, dtype=np.float32)
-    pad = n_fft // 2
-    padded = np.pad(y, (pad, pad), mode="constant")
-    frames = np.lib.stride_tricks.sliding_window_view(padded, n_fft)[::hop_length]
-    n = num_frames(len(y), hop_length)
-    frames = frames[:n]
-    window = (0.5 - 0.5 * np.cos(2 * np.pi * np.arange(n_fft) / n_fft)).astype(np.float32)
-    # the mel filters are sparse (each FFT bin feeds at most two bands): a sparse product
-    # is ~25x faster than the dense (frames, 1025) @ (1025, 128) one here
-    import scipy.sparse
 
-    fb = scipy.sparse.csr_matrix(mel_filterbank(sr, n_fft, n_mels))
-    out = np.empty((n, n_mels), dtype=np.float32)
-    for start in range(0, n, chunk_frames):
-        block = frames[start:start + chunk_frames] * window
-        spec = scipy.fft.rfft(block, axis=1, overwrite_x=True)
-        power = np.square(spec.real)
-        power += np.square(spec.imag)
-        out[start:start + chunk_frames] = (fb @ power.T).T
-    return out
+def mel_and_chroma(y: np.ndarray, sr: int = SAMPLE_RATE) -> tuple[np.ndarray, np.ndarray]:
+    """The mel power spectrogram (F, 128) and the chroma power (F, 12) of one STFT pass
+    (:func:`chroma_filterbank`; pitch classes C .. B, not normalised)."""
+    mel, chroma = power_spectrogram_bands(y, [mel_filterbank(sr), chroma_filterbank(sr)])
+    return mel, chroma
 
 
 def power_to_db(power: np.ndarray, *, amin: float = 1e-10, top_db: float = 80.0) -> np.ndarray:
