@@ -31,7 +31,7 @@ from .model.training_data import prepare_dance
 from .motion.vmd_layout import VMD_FPS
 
 __all__ = ["BUNDLED_MODEL", "GeneratedDance", "resolve_model", "song_beat_grid",
-           "generate_dance", "dance_to_vmd", "write_dance_vmd", "write_dance_npz", "capture_dance", "train"]
+           "generate_dance", "dance_for_samples", "dance_to_vmd", "write_dance_vmd", "write_dance_npz", "capture_dance", "train"]
 
 #: The model shipped with the add-on.
 BUNDLED_MODEL = Path(__file__).resolve().parent.parent / "models" / "default.npz"
@@ -145,13 +145,10 @@ def generate_dance(audio_path, *, beats=None, bpm: float | None = None, downbeat
                                timings=timings)
 
 
-def _generate_dance(audio_path, *, beats, bpm, downbeat, model, fps, seed, variation, beat_accent, progress,
-                    timings):
-    from .music import audio
+def _checked_beat_accent(fps, variation, beat_accent):
+    """``beat_accent`` checked (None stays None), after checking ``fps`` and ``variation``."""
     from .model.beat_accent import check_beat_accent
 
-    progress = progress or _no_progress
-    lap = Laps(timings)
     if not (np.isfinite(variation) and variation >= 0.0):
         raise UserInputError(f"variation must be a number >= 0, got {variation}")
     if beat_accent is not None:
@@ -161,13 +158,51 @@ def _generate_dance(audio_path, *, beats, bpm, downbeat, model, fps, seed, varia
             raise UserInputError(str(exc)) from None
     if not (np.isfinite(fps) and 1.0 <= fps <= 1000.0):
         raise UserInputError(f"fps must be between 1 and 1000, got {fps}")
+    return beat_accent
+
+
+def _generate_dance(audio_path, *, beats, bpm, downbeat, model, fps, seed, variation, beat_accent, progress,
+                    timings):
+    from .music import audio
+
+    progress = progress or _no_progress
+    lap = Laps(timings)
+    beat_accent = _checked_beat_accent(fps, variation, beat_accent)
     progress(0.0, "loading the model")
     the_model = resolve_model(model)
     lap("model")
     progress(0.05, "reading the song")
     y, sr = audio.load_audio(audio_path)
-    duration = len(y) / sr
     lap("audio load")
+    return _dance_for_samples(y, sr, audio_path, beats=beats, bpm=bpm, downbeat=downbeat, model=the_model,
+                              fps=fps, seed=seed, variation=variation, beat_accent=beat_accent,
+                              progress=progress, lap=lap, timings=timings)
+
+
+def dance_for_samples(y: np.ndarray, sr: int, *, beats=None, bpm: float | None = None,
+                      downbeat: float | None = None, model=None, fps: float = 30.0, seed: int = 0,
+                      variation: float = 0.0, beat_accent: float | None = None,
+                      progress: Progress | None = None, timings: dict | None = None) -> GeneratedDance:
+    """:func:`generate_dance` for a song already in memory: ``y (n,)`` mono samples at ``sr``
+    (``audio.SAMPLE_RATE``), e.g. a song whose music a probe replaced.  The same arguments otherwise;
+    the samples are not checked for silence (a file is, by ``audio.load_audio``)."""
+    from .music import audio
+
+    if sr != audio.SAMPLE_RATE:
+        raise UserInputError(f"samples must be at {audio.SAMPLE_RATE} Hz (audio.load_audio), got {sr}")
+    beat_accent = _checked_beat_accent(fps, variation, beat_accent)
+    with single_threaded_blas():
+        return _dance_for_samples(np.asarray(y, dtype=np.float32), sr, "the song", beats=beats, bpm=bpm,
+                                  downbeat=downbeat, model=resolve_model(model), fps=fps, seed=seed,
+                                  variation=variation, beat_accent=beat_accent, progress=progress or _no_progress,
+                                  lap=Laps(timings), timings=timings)
+
+
+def _dance_for_samples(y, sr, name, *, beats, bpm, downbeat, model, fps, seed, variation, beat_accent, progress,
+                       lap, timings):
+    from .music import audio
+
+    duration = len(y) / sr
     progress(0.2, "audio features")
     mel = audio.mel_power_spectrogram(y, sr)
     features = audio.compute_features(y, sr, mel_power=mel)
@@ -176,14 +211,13 @@ def _generate_dance(audio_path, *, beats, bpm, downbeat, model, fps, seed, varia
     try:
         grid = song_beat_grid(y, sr, beats=beats, bpm=bpm, downbeat=downbeat, mel_power=mel)
     except AudioError as exc:
-        if str(audio_path) in str(exc):
+        if str(name) in str(exc):
             raise
-        raise AudioError(f"{audio_path}: {exc}") from None
-    audio.check_covers_two_bars(duration, grid, path=audio_path)
+        raise AudioError(f"{name}: {exc}") from None
+    audio.check_covers_two_bars(duration, grid, path=name)
     lap("beats")
-    return the_model.generate(features, grid, duration, fps=fps, seed=seed, variation=variation,
-                              beat_accent=beat_accent,
-                              progress=_sub(progress, 0.5, 1.0), timings=timings)
+    return model.generate(features, grid, duration, fps=fps, seed=seed, variation=variation,
+                          beat_accent=beat_accent, progress=_sub(progress, 0.5, 1.0), timings=timings)
 
 
 def _resample_to_vmd_frames(dance: GeneratedDance) -> np.ndarray:

@@ -118,6 +118,8 @@ class GeneratedDance:
         bars: (N,) int the bars whose windows were generated.
         vocab: (N,) int the vocabulary chosen for each bar.
         duration: the song's length in seconds.
+        emission: (N, K) the log music emission the path was decoded with (every music term;
+            None where not recorded).
     """
 
     pose: np.ndarray
@@ -127,6 +129,7 @@ class GeneratedDance:
     bars: np.ndarray
     vocab: np.ndarray
     duration: float
+    emission: np.ndarray | None = None
 
 
 def single_threaded_blas():
@@ -290,6 +293,11 @@ class Model:
             out[i] = [p.log_predictive_at(t, z[i][inside[i]][None])[0] for p in posts]
         return out
 
+    def music_emission(self, music_windows: np.ndarray, inside: np.ndarray | None = None) -> np.ndarray:
+        """(N, K) log P(M_n | v): the mixture-GP emission of eq. (11) for raw feature windows (N, S, 32)."""
+        return hmm.music_emission(self.music_log_likelihood(music_windows, inside),
+                                  self.tables.log_music_given_vocab)
+
     @property
     def generated_vocabularies(self) -> np.ndarray:
         """(K,) bool: the vocabularies generation may use (:func:`copy_free_vocabularies`);
@@ -311,7 +319,8 @@ class Model:
         return self._vocab_speed
 
     def choose_vocabularies(self, music_windows: np.ndarray, inside: np.ndarray | None = None,
-                            bar_seconds: np.ndarray | None = None) -> np.ndarray:
+                            bar_seconds: np.ndarray | None = None, *,
+                            emission: np.ndarray | None = None) -> np.ndarray:
         """The song's vocabulary per bar: (N,).
 
         Viterbi (eq. 13) over the music emission (eq. 11), among the vocabularies of
@@ -324,8 +333,8 @@ class Model:
         without any known tempo has no target).
         """
         tables = self.tables
-        emission = hmm.music_emission(self.music_log_likelihood(music_windows, inside),
-                                      tables.log_music_given_vocab)
+        if emission is None:
+            emission = self.music_emission(music_windows, inside)
         allowed = self.generated_vocabularies
 
         def decode(tilt):
@@ -396,7 +405,8 @@ class Model:
         inside = (sample_times >= 0.0) & (sample_times <= duration)
         lap("music windows")
         bar_seconds = bar_durations(grid, bars)
-        path = self.choose_vocabularies(music, inside, bar_seconds)
+        emission = self.music_emission(music, inside)
+        path = self.choose_vocabularies(music, inside, bar_seconds, emission=emission)
         lap("emissions + viterbi")
         progress(0.4, "dance windows")
         num_frames = int(math.floor(duration * fps + 1e-9)) + 1
@@ -416,7 +426,7 @@ class Model:
         lap("blending")
         progress(1.0, "done")
         return GeneratedDance(pose=pose, times=times, fps=float(fps), grid=grid, bars=bars,
-                              vocab=path, duration=float(duration))
+                              vocab=path, duration=float(duration), emission=emission)
 
     # -- file
     def to_arrays(self) -> dict[str, np.ndarray]:
