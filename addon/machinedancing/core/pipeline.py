@@ -27,6 +27,7 @@ from .errors import AudioError, BeatGridError, TrainingDataError, UserInputError
 from .model.fitting import TrainingDance, fit_model
 from .model.generation import DATA_TERMS_UNKNOWN, GeneratedDance, Laps, Model, single_threaded_blas
 from .model.model_file import load_model
+from .model.song_plan import Direction
 from .model.training_data import prepare_dance
 from .motion.vmd_layout import VMD_FPS
 
@@ -114,8 +115,8 @@ def song_beat_grid(y: np.ndarray, sr: int, *, beats=None, bpm: float | None = No
 
 def generate_dance(audio_path, *, beats=None, bpm: float | None = None, downbeat: float | None = None,
                    model=None, fps: float = 30.0, seed: int = 0, variation: float = 0.0,
-                   beat_accent: float | None = None, progress: Progress | None = None,
-                   timings: dict | None = None) -> GeneratedDance:
+                   beat_accent: float | None = None, direction: Direction = Direction(),
+                   progress: Progress | None = None, timings: dict | None = None) -> GeneratedDance:
     """Generate a dance for a song.
 
     Args:
@@ -128,6 +129,8 @@ def generate_dance(audio_path, *, beats=None, bpm: float | None = None, downbeat
         variation: ≥ 0; 0 is the posterior mean, the same dance every run.
         beat_accent: α in [0, 1] of the beat accent warp (:mod:`.model.beat_accent`; 0 = off);
             None = the model's (``beat_accent.DEFAULT_BEAT_ACCENT``).
+        direction: how far the song's structure directs the dance (``model.song_plan.Direction``:
+            repeats danced alike, mirrored or varied; contrasting sections; energy following the music).
         progress: ``progress(fraction, message)``.
         timings: if a dict, the seconds of each stage are added to it (profiling).
 
@@ -141,8 +144,8 @@ def generate_dance(audio_path, *, beats=None, bpm: float | None = None, downbeat
     """
     with single_threaded_blas():
         return _generate_dance(audio_path, beats=beats, bpm=bpm, downbeat=downbeat, model=model, fps=fps,
-                               seed=seed, variation=variation, beat_accent=beat_accent, progress=progress,
-                               timings=timings)
+                               seed=seed, variation=variation, beat_accent=beat_accent, direction=direction,
+                               progress=progress, timings=timings)
 
 
 def _checked_beat_accent(fps, variation, beat_accent):
@@ -161,8 +164,8 @@ def _checked_beat_accent(fps, variation, beat_accent):
     return beat_accent
 
 
-def _generate_dance(audio_path, *, beats, bpm, downbeat, model, fps, seed, variation, beat_accent, progress,
-                    timings):
+def _generate_dance(audio_path, *, beats, bpm, downbeat, model, fps, seed, variation, beat_accent, direction,
+                    progress, timings):
     from .music import audio
 
     progress = progress or _no_progress
@@ -176,13 +179,14 @@ def _generate_dance(audio_path, *, beats, bpm, downbeat, model, fps, seed, varia
     lap("audio load")
     return _dance_for_samples(y, sr, audio_path, beats=beats, bpm=bpm, downbeat=downbeat, model=the_model,
                               fps=fps, seed=seed, variation=variation, beat_accent=beat_accent,
-                              progress=progress, lap=lap, timings=timings)
+                              direction=direction, progress=progress, lap=lap, timings=timings)
 
 
 def dance_for_samples(y: np.ndarray, sr: int, *, beats=None, bpm: float | None = None,
                       downbeat: float | None = None, model=None, fps: float = 30.0, seed: int = 0,
                       variation: float = 0.0, beat_accent: float | None = None,
-                      progress: Progress | None = None, timings: dict | None = None) -> GeneratedDance:
+                      direction: Direction = Direction(), progress: Progress | None = None,
+                      timings: dict | None = None) -> GeneratedDance:
     """:func:`generate_dance` for a song already in memory: ``y (n,)`` mono samples at ``sr``
     (``audio.SAMPLE_RATE``), e.g. a song whose music a probe replaced.  The same arguments otherwise;
     the samples are not checked for silence (a file is, by ``audio.load_audio``)."""
@@ -194,17 +198,18 @@ def dance_for_samples(y: np.ndarray, sr: int, *, beats=None, bpm: float | None =
     with single_threaded_blas():
         return _dance_for_samples(np.asarray(y, dtype=np.float32), sr, "the song", beats=beats, bpm=bpm,
                                   downbeat=downbeat, model=resolve_model(model), fps=fps, seed=seed,
-                                  variation=variation, beat_accent=beat_accent, progress=progress or _no_progress,
-                                  lap=Laps(timings), timings=timings)
+                                  variation=variation, beat_accent=beat_accent, direction=direction,
+                                  progress=progress or _no_progress, lap=Laps(timings), timings=timings)
 
 
-def _dance_for_samples(y, sr, name, *, beats, bpm, downbeat, model, fps, seed, variation, beat_accent, progress,
-                       lap, timings):
-    from .music import audio
+def _dance_for_samples(y, sr, name, *, beats, bpm, downbeat, model, fps, seed, variation, beat_accent,
+                       direction, progress, lap, timings):
+    from .model.generation import song_bars
+    from .music import audio, bar_features
 
     duration = len(y) / sr
     progress(0.2, "audio features")
-    mel = audio.mel_power_spectrogram(y, sr)
+    mel, chroma = audio.mel_and_chroma(y, sr)
     features = audio.compute_features(y, sr, mel_power=mel)
     lap("features")
     progress(0.35, "beats" if beats is None and bpm is None else "beat grid")
@@ -216,8 +221,11 @@ def _dance_for_samples(y, sr, name, *, beats, bpm, downbeat, model, fps, seed, v
         raise AudioError(f"{name}: {exc}") from None
     audio.check_covers_two_bars(duration, grid, path=name)
     lap("beats")
+    music = bar_features.bar_music(mel, chroma, grid, song_bars(grid, duration))
+    lap("bar music")
     return model.generate(features, grid, duration, fps=fps, seed=seed, variation=variation,
-                          beat_accent=beat_accent, progress=_sub(progress, 0.5, 1.0), timings=timings)
+                          beat_accent=beat_accent, bar_music=music, direction=direction,
+                          progress=_sub(progress, 0.5, 1.0), timings=timings)
 
 
 def _resample_to_vmd_frames(dance: GeneratedDance) -> np.ndarray:

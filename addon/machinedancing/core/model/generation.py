@@ -37,11 +37,12 @@ from typing import Callable
 
 import numpy as np
 
-from . import beat_accent as beat_accent_mod, blend, hmm
+from . import beat_accent as beat_accent_mod, blend, hmm, music_link
+from .song_plan import VARY_VARIATION, Direction, SongPlan, plan_song
 from ..motion import quat
 from ..errors import ModelFileError
 from ..fileio import atomic_output
-from ..motion.skeleton import POSE_BONES, POSE_ROTATION_BONES
+from ..motion.skeleton import POSE_BONES, POSE_ROTATION_BONES, mirrored_pose
 from .gp_clusters import GpClusters
 from .standardization import Standardizer, normalise_music
 
@@ -71,6 +72,11 @@ MIN_GENERATED_MEMBERS = 2
 NO_REPEAT_BARS = 32
 REPEAT_COST = 3.0
 VITERBI_HORIZON = 4
+#: A vocabulary used in a section of another letter costs this much more (``hmm.varied_viterbi``).
+CONTRAST_COST = 3.0
+#: A vocabulary at a bar whose music recalls earlier bars costs this many nats per unit of its
+#: mean distance (``model.vocabulary_distance``, about 1 for typical pairs) to their moves.
+RECALL_COST = 3.0
 
 #: Used when the training data's terms are not known (a folder of dances).
 DATA_TERMS_UNKNOWN = ("The terms of the training data were not recorded: check the licences of the "
@@ -120,6 +126,7 @@ class GeneratedDance:
         duration: the song's length in seconds.
         emission: (N, K) the log music emission the path was decoded with (every music term;
             None where not recorded).
+        plan: the :class:`.song_plan.SongPlan` the dance followed (None where not recorded).
     """
 
     pose: np.ndarray
@@ -130,6 +137,7 @@ class GeneratedDance:
     vocab: np.ndarray
     duration: float
     emission: np.ndarray | None = None
+    plan: SongPlan | None = None
 
 
 def single_threaded_blas():
@@ -229,6 +237,7 @@ class Model:
             generation.get("beat_accent", beat_accent_mod.DEFAULT_BEAT_ACCENT))
         self._tables: hmm.HmmTables | None = None
         self._vocab_speed: np.ndarray | None = None
+        self._vocab_distance: np.ndarray | None = None
 
     # -- facts
     @property
@@ -318,9 +327,45 @@ class Model:
             self._vocab_speed = window_speed_per_bar(windows, float(np.median(np.diff(self.grid_t))))
         return self._vocab_speed
 
+    @property
+    def vocabulary_distance(self) -> np.ndarray:
+        """(K, K) how different the generated vocabularies' moves look (``move_distance``), divided by
+        the median over pairs of them (about 1 for typical pairs; 0 for the others)."""
+        if self._vocab_distance is None:
+            from .move_distance import vocabulary_distance
+
+            generated = np.flatnonzero(self.generated_vocabularies)
+            d = vocabulary_distance(self, generated)
+            sub = d[np.ix_(generated, generated)]
+            median = float(np.median(sub[~np.eye(generated.size, dtype=bool)])) if generated.size > 1 else 1.0
+            self._vocab_distance = d / (median if median > 0 else 1.0)
+        return self._vocab_distance
+
+    @property
+    def unpaired_share(self) -> np.ndarray:
+        """(K,) how little paired music each vocabulary was danced with (``music_link.unpaired_share``):
+        the weight of what needs no pairs (the intensity link, the song's structure) on it."""
+        return music_link.unpaired_share(self.counts.cooccurrence.sum(axis=1))
+
+    @property
+    def vocabulary_energy_rank(self) -> np.ndarray:
+        """(K,) each vocabulary's speed as a quantile among the generated ones (``music_link``)."""
+        return music_link.vocabulary_energy_rank(self.vocabulary_speed_per_bar, self.generated_vocabularies)
+
+    def music_emissions(self, music_windows: np.ndarray, inside: np.ndarray | None,
+                        plan: SongPlan | None) -> np.ndarray:
+        """(N, K) every music term of the emission: eq. (11), plus the intensity link
+        (``music_link.intensity_emission``) when the plan has the bars' intensity."""
+        emission = self.music_emission(music_windows, inside)
+        if plan is not None and plan.intensity is not None:
+            weights = music_link.INTENSITY_WEIGHT * self.unpaired_share
+            emission = emission + music_link.intensity_emission(plan.intensity, self.vocabulary_energy_rank,
+                                                                weights)
+        return emission
+
     def choose_vocabularies(self, music_windows: np.ndarray, inside: np.ndarray | None = None,
                             bar_seconds: np.ndarray | None = None, *,
-                            emission: np.ndarray | None = None) -> np.ndarray:
+                            emission: np.ndarray | None = None, plan: SongPlan | None = None) -> np.ndarray:
         """The song's vocabulary per bar: (N,).
 
         Viterbi (eq. 13) over the music emission (eq. 11), among the vocabularies of
@@ -330,17 +375,26 @@ class Model:
         chosen vocabulary's speed per bar over its bar's duration) is outside the band
         of :attr:`speed_target`, the emission is tilted towards livelier or calmer
         vocabularies until it is inside (``hmm.balanced_speed_path``; a model trained
-        without any known tempo has no target).
+        without any known tempo has no target).  ``emission (N, K)``: the log emission to decode
+        with (default eq. 11 alone); ``plan``: the song's plan (bars that copy earlier ones, section
+        groups whose moves differ; ``song_plan``).
         """
         tables = self.tables
         if emission is None:
             emission = self.music_emission(music_windows, inside)
         allowed = self.generated_vocabularies
+        copy_of = None if plan is None else plan.copy_of
+        groups = None if plan is None else plan.groups
+        recall = None if plan is None else plan.recall
+        distance = self.vocabulary_distance if recall is not None else None
 
         def decode(tilt):
             return hmm.varied_viterbi(tables.log_initial, tables.log_transition, emission + tilt,
                                       no_repeat=self.no_repeat_bars, repeat_cost=self.repeat_cost,
-                                      horizon=self.viterbi_horizon, allowed=allowed)
+                                      horizon=self.viterbi_horizon, allowed=allowed, copy_of=copy_of,
+                                      groups=groups, contrast_cost=CONTRAST_COST, recall=recall,
+                                      state_distance=distance, recall_cost=RECALL_COST,
+                                      prior_scale=self.unpaired_share)
         if bar_seconds is None or not self.speed_target[1] > 0:
             return decode(0.0)
         seconds = np.maximum(np.asarray(bar_seconds, dtype=float), 1e-6)
@@ -368,7 +422,8 @@ class Model:
         return pose
 
     def generate(self, features, grid, duration: float, *, fps: float = 30.0, seed: int = 0,
-                 variation: float = 0.0, beat_accent: float | None = None, progress: Progress | None = None,
+                 variation: float = 0.0, beat_accent: float | None = None, bar_music=None,
+                 direction: Direction = Direction(), progress: Progress | None = None,
                  timings: dict | None = None) -> GeneratedDance:
         """A dance for a song given its feature frames and beat grid.
 
@@ -381,6 +436,10 @@ class Model:
             variation: ≥ 0; 0 gives the posterior mean (the same dance every run).
             beat_accent: α in [0, 1] of the beat accent warp (``beat_accent``: the motion slows
                 on each beat and hurries between; 0 = off); None = :attr:`beat_accent`.
+            bar_music: the song's ``music.bar_features.BarMusic`` over :func:`song_bars`, whose
+                structure (``music.song_structure.analyse_song``: repeats, sections, intensity) the
+                dance follows; None: no structure is followed (the paper's path).
+            direction: what of the structure the dance follows (``song_plan.Direction``).
             timings: if a dict, the seconds of each stage are added to it.
 
         Returns:
@@ -393,9 +452,11 @@ class Model:
         accent = self.beat_accent if beat_accent is None else beat_accent_mod.check_beat_accent(beat_accent)
         with single_threaded_blas():
             return self._generate(features, grid, duration, fps=fps, seed=seed, variation=variation,
-                                  accent=accent, progress=progress or _no_progress, lap=Laps(timings))
+                                  accent=accent, bar_music=bar_music, direction=direction,
+                                  progress=progress or _no_progress, lap=Laps(timings))
 
-    def _generate(self, features, grid, duration, *, fps, seed, variation, accent, progress, lap) -> GeneratedDance:
+    def _generate(self, features, grid, duration, *, fps, seed, variation, accent, bar_music, direction,
+                  progress, lap) -> GeneratedDance:
         from .windows import bar_durations, feature_windows, window_times
 
         bars = song_bars(grid, duration)
@@ -405,8 +466,17 @@ class Model:
         inside = (sample_times >= 0.0) & (sample_times <= duration)
         lap("music windows")
         bar_seconds = bar_durations(grid, bars)
-        emission = self.music_emission(music, inside)
-        path = self.choose_vocabularies(music, inside, bar_seconds, emission=emission)
+        structure = None
+        if bar_music is not None:
+            from ..music.song_structure import analyse_song
+
+            if not np.array_equal(np.asarray(bar_music.bars), bars):
+                raise ValueError("bar_music must describe the song's bars (generation.song_bars)")
+            structure = analyse_song(bar_music)
+            lap("song structure")
+        plan = plan_song(structure, direction, bars.size)
+        emission = self.music_emissions(music, inside, plan)
+        path = self.choose_vocabularies(music, inside, bar_seconds, emission=emission, plan=plan)
         lap("emissions + viterbi")
         progress(0.4, "dance windows")
         num_frames = int(math.floor(duration * fps + 1e-9)) + 1
@@ -414,7 +484,14 @@ class Model:
         positions = beat_accent_mod.accented_positions(grid, times, accent)
         frames = blend.window_frames(positions, bars)
         rng = np.random.default_rng(seed)
-        poses = [self.window_poses(v, t, variation=variation, rng=rng) for v, (_, t) in zip(path, frames)]
+        poses = []
+        for n, (v, (_, t)) in enumerate(zip(path, frames)):
+            if plan.varied[n]:              # a varied repeat: a draw of its own
+                own = np.random.default_rng([seed, n])
+                pose_n = self.window_poses(v, t, variation=max(variation, VARY_VARIATION), rng=own)
+            else:
+                pose_n = self.window_poses(v, t, variation=variation, rng=rng)
+            poses.append(mirrored_pose(pose_n) if plan.mirrored[n] else pose_n)
         lap("GP means" if variation == 0 else "GP means + samples")
         progress(0.8, "cross-fading")
         pose = blend.blend_windows(num_frames, frames, poses)
@@ -426,7 +503,7 @@ class Model:
         lap("blending")
         progress(1.0, "done")
         return GeneratedDance(pose=pose, times=times, fps=float(fps), grid=grid, bars=bars,
-                              vocab=path, duration=float(duration), emission=emission)
+                              vocab=path, duration=float(duration), emission=emission, plan=plan)
 
     # -- file
     def to_arrays(self) -> dict[str, np.ndarray]:

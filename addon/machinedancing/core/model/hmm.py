@@ -197,7 +197,10 @@ def viterbi(log_initial: np.ndarray, log_transition: np.ndarray,
 
 def varied_viterbi(log_initial: np.ndarray, log_transition: np.ndarray, log_emission: np.ndarray, *,
                    no_repeat: int = 8, repeat_cost: float = 4.0, horizon: int = 4,
-                   allowed: np.ndarray | None = None) -> np.ndarray:
+                   allowed: np.ndarray | None = None, copy_of: np.ndarray | None = None,
+                   groups: np.ndarray | None = None, contrast_cost: float = 0.0,
+                   recall: np.ndarray | None = None, state_distance: np.ndarray | None = None,
+                   recall_cost: float = 0.0, prior_scale: np.ndarray | None = None) -> np.ndarray:
     """The most likely state sequence with a cost on recurring states, by receding-horizon Viterbi.
 
     Plain Viterbi (:func:`viterbi`) returns the single most probable path, and when
@@ -212,6 +215,25 @@ def varied_viterbi(log_initial: np.ndarray, log_transition: np.ndarray, log_emis
     than the cost (music that asks for the same move again) still repeats a state.
     ``no_repeat`` = 0 gives :func:`viterbi`'s path.
 
+    The song's structure, when given:
+
+    * ``copy_of (N,)``: bar n ≥ 0 with ``copy_of[n]`` = m ≥ 0 (m < n) takes bar m's state
+      (repeated music, the same move), whatever its cost; the bars before it know it
+      within their horizon and lead into it.  The recurring-state cost does not apply to
+      such a copy (it applies to new music).
+    * ``groups (N,)``: a group per bar (a section's letter); a state the path used in a bar
+      of another group costs ``contrast_cost`` more (contrasting sections, different moves).
+    * ``recall (N, N)`` ≥ 0: ``[n, m]`` how much bar n's music repeats the earlier bar m's; with
+      ``state_distance (K, K)`` (how different two states' moves are, about 1 for typical
+      pairs), a state at bar n costs ``recall_cost`` × its recall-weighted mean distance to the
+      states of the bars it recalls (similar music, similar moves), and the recurring-state
+      cost does not apply to those bars' states (it applies within new music, not across
+      repeats of the music).
+    * ``prior_scale (K,)`` in [0, 1] (default 1) scales the contrast and recall costs per state
+      (a state the emission knows well from paired music is not pushed by the structure).
+
+    With none of them, the path is the one above.
+
     Args:
         log_initial: (K,).  log_transition: (K, K) ``[from, to]``.  log_emission: (N, K).
         allowed: (K,) bool, the states the path may use (default all; at least one).
@@ -224,6 +246,9 @@ def varied_viterbi(log_initial: np.ndarray, log_transition: np.ndarray, log_emis
     allowed = np.ones(k, dtype=bool) if allowed is None else np.asarray(allowed, dtype=bool)
     if allowed.shape != (k,) or not np.any(allowed):
         raise ValueError(f"allowed must be ({k},) with at least one state")
+    copy_of = np.full(n_bars, -1, dtype=np.int64) if copy_of is None else np.asarray(copy_of, dtype=np.int64)
+    if copy_of.shape != (n_bars,) or np.any(copy_of >= np.arange(n_bars)):
+        raise ValueError(f"copy_of must be ({n_bars},) with each copy of an earlier bar (or -1)")
     states = np.flatnonzero(allowed)              # decode over the allowed states only
     log_initial = np.asarray(log_initial, dtype=float)[states]
     log_transition = np.asarray(log_transition, dtype=float)[np.ix_(states, states)]
@@ -232,20 +257,53 @@ def varied_viterbi(log_initial: np.ndarray, log_transition: np.ndarray, log_emis
     to_go = np.zeros((n_bars, k))                 # best continuation after bar n from each state
     for n in range(n_bars - 2, -1, -1):
         to_go[n] = np.max(log_transition + (emission[n + 1] + to_go[n + 1])[None, :], axis=1)
+    scale = np.ones(k) if prior_scale is None else np.asarray(prior_scale, dtype=float)[states]
+    if recall is not None and recall_cost:
+        recall = np.asarray(recall, dtype=float)
+        distance = np.asarray(state_distance, dtype=float)[np.ix_(states, states)] * scale[:, None]
+    else:
+        recall = None
+    used_by_group: dict = {}                      # group -> set of states its bars used
     path = np.empty(n_bars, dtype=np.int64)
     cols = np.arange(k)
     for n in range(n_bars):
-        e = emission[n:n + min(horizon, n_bars - n)].copy()
-        if no_repeat > 0 and n > 0:
-            e[:, np.unique(path[max(0, n - no_repeat):n])] -= repeat_cost
-        score = (log_initial if n == 0 else log_transition[path[n - 1]]) + e[0]
-        first = cols
-        for h in range(1, e.shape[0]):
-            cand = score[:, None] + log_transition
-            best = np.argmax(cand, axis=0)
-            score = cand[best, cols] + e[h]
-            first = first[best]
-        path[n] = first[int(np.argmax(score + to_go[n + e.shape[0] - 1]))]
+        if copy_of[n] >= 0:
+            path[n] = path[copy_of[n]]
+        else:
+            span = min(horizon, n_bars - n)
+            e = emission[n:n + span].copy()
+            recent = np.unique(path[max(0, n - no_repeat):n]) if no_repeat > 0 and n > 0 else np.zeros(0, int)
+            for h in range(span):
+                penalised = recent
+                if recall is not None and n > 0:
+                    w = recall[n + h, :n]
+                    m = np.flatnonzero(w > 0)
+                    if m.size:
+                        e[h] -= recall_cost * (distance[:, path[m]] @ w[m]) / w[m].sum()
+                        penalised = np.setdiff1d(recent, path[m])
+                e[h, penalised] -= repeat_cost
+            if groups is not None and contrast_cost:
+                for h in range(span):
+                    other = [s for g, used in used_by_group.items() if g != groups[n + h] for s in used]
+                    if other:
+                        other = np.unique(other)
+                        e[h, other] -= contrast_cost * scale[other]
+            for h in range(1, span):              # copies within the horizon are known: only their state
+                m = copy_of[n + h]
+                if 0 <= m < n:
+                    keep = e[h, path[m]]
+                    e[h] = -np.inf
+                    e[h, path[m]] = keep
+            score = (log_initial if n == 0 else log_transition[path[n - 1]]) + e[0]
+            first = cols
+            for h in range(1, e.shape[0]):
+                cand = score[:, None] + log_transition
+                best = np.argmax(cand, axis=0)
+                score = cand[best, cols] + e[h]
+                first = first[best]
+            path[n] = first[int(np.argmax(score + to_go[n + e.shape[0] - 1]))]
+        if groups is not None:
+            used_by_group.setdefault(groups[n], set()).add(int(path[n]))
     return states[path]
 
 

@@ -89,6 +89,31 @@ def pose_rotation_slice(k: int) -> slice:
     return slice(3 + 4 * k, 7 + 4 * k)
 
 
+def _mirror_columns() -> np.ndarray:
+    """(79,) the column of the pose vector each mirrored column takes its value from."""
+    def other_side(name: str) -> str:
+        return ("右" + name[1:]) if name.startswith("左") else ("左" + name[1:]) if name.startswith("右") else name
+
+    cols = list(range(3))
+    for name in POSE_ROTATION_BONES:
+        k = POSE_ROTATION_BONES.index(other_side(name))
+        cols.extend(range(3 + 4 * k, 7 + 4 * k))
+    return np.array(cols)
+
+
+_MIRROR_COLUMNS = _mirror_columns()
+#: (79,) signs of the mirrored pose: the centre's x, and every rotation's y and z (reflection in x = 0).
+_MIRROR_SIGNS = np.concatenate([[-1.0, 1.0, 1.0], np.tile([1.0, -1.0, -1.0, 1.0], len(POSE_ROTATION_BONES))])
+
+
+def mirrored_pose(pose: np.ndarray) -> np.ndarray:
+    """Poses ``(..., 79)`` mirrored left to right: the dance seen in a mirror (the standard skeleton is
+    symmetric in x).  The centre's x changes sign; each bone takes its other side's rotation
+    reflected in the plane x = 0, (x, y, z, w) → (x, −y, −z, w).  Mirroring twice is the identity."""
+    pose = np.asarray(pose)
+    return pose[..., _MIRROR_COLUMNS] * _MIRROR_SIGNS.astype(pose.dtype)
+
+
 @dataclass(frozen=True)
 class Skeleton:
     """A bone hierarchy in rest pose.

@@ -1,0 +1,123 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""The plan of a song's dance: what its music asks of each bar, before any move is chosen.
+
+A :class:`SongPlan` is made from the song's structure (``music.song_structure``) and the
+user's :class:`Direction`; Viterbi and the windows then follow it:
+
+* ``copy_of (N,)``: the earlier bar whose move each bar takes (repeated music; −1: new music).
+  Off with ``Direction.follow_repeats`` = False.
+* ``groups (N,)``: the section letter of each bar (an int; −1 for all when repeats are not
+  followed): moves of sections of other letters cost more, so contrasting sections get
+  different sets of moves.
+* ``intensity (N,)`` in [0, 1] or None: how intense each bar is within the song, which the
+  moves' energy follows (``music_link``); None with ``Direction.follow_energy`` = False.
+* ``recall (N, N)`` ≥ 0 or None: ``[n, m]`` how much bar n's music recalls the earlier bar m's
+  (m ≤ n − :data:`RECALL_MIN_LAG`; 1 − context distance / :data:`RECALL_DISTANCE`, clipped at 0):
+  similar music asks for similar moves, where it does not repeat closely enough to copy.
+* ``mirrored (N,)`` / ``varied (N,)`` bool: how a copied bar is rendered, by
+  ``Direction.repeat_mode``: ``"same"`` the same move; ``"mirror"`` its mirror image, every other
+  occurrence (a copy of a mirrored bar is upright again); ``"vary"`` the same vocabulary with a
+  posterior draw of its own (``Model.window_poses`` with at least :data:`VARY_VARIATION`).
+
+Later edits of the dance bar by bar (a user's sections, a move kept) change the plan, not the
+decoder.  Shapes: N bars of the song (``generation.song_bars``).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["REPEAT_MODES", "VARY_VARIATION", "Direction", "SongPlan", "plan_song", "check_repeat_mode"]
+
+#: How repeated music is danced: the same move, its mirror image, or a variation of it.
+REPEAT_MODES = ("same", "mirror", "vary")
+#: The variation a varied repeat is drawn with at least (``Model.window_poses``).
+VARY_VARIATION = 0.6
+#: Context distance (``song_structure``, about 2 for two typical bars) under which a bar recalls another.
+RECALL_DISTANCE = 1.6
+#: Bars recall bars at least this far back (a phrase; within one, the moves go on).
+RECALL_MIN_LAG = 4
+
+
+def check_repeat_mode(mode: str) -> str:
+    if mode not in REPEAT_MODES:
+        raise ValueError(f"repeat mode must be one of {', '.join(REPEAT_MODES)}, got {mode!r}")
+    return mode
+
+
+@dataclass(frozen=True)
+class Direction:
+    """How far the music directs the dance (the panel's and the CLI's switches).
+
+    Attributes:
+        follow_repeats: repeated music is danced with the moves of its first occurrence, and
+            contrasting sections with different moves.
+        repeat_mode: ``"same"``, ``"mirror"`` or ``"vary"`` (see the module doc).
+        follow_energy: the moves' energy follows the music's intensity.
+    """
+
+    follow_repeats: bool = True
+    repeat_mode: str = "same"
+    follow_energy: bool = True
+
+    def __post_init__(self):
+        check_repeat_mode(self.repeat_mode)
+
+
+#: Both switches off: the dance of the paper's HMM alone.
+UNDIRECTED = Direction(follow_repeats=False, follow_energy=False)
+
+
+@dataclass(frozen=True)
+class SongPlan:
+    """What the music asks of each bar (see the module doc).  ``structure`` is the analysis it came
+    from (``song_structure.SongStructure``, or None)."""
+
+    copy_of: np.ndarray
+    groups: np.ndarray | None
+    intensity: np.ndarray | None
+    mirrored: np.ndarray
+    varied: np.ndarray
+    recall: np.ndarray | None = None
+    structure: object = None
+
+    @property
+    def num_bars(self) -> int:
+        return int(self.copy_of.size)
+
+
+def plan_song(structure, direction: Direction, num_bars: int) -> SongPlan:
+    """The plan of ``num_bars`` bars from ``structure`` (a ``SongStructure`` of those bars, or None:
+    nothing asked) and the user's ``direction``."""
+    none = np.full(num_bars, -1, dtype=np.int64)
+    no = np.zeros(num_bars, dtype=bool)
+    if structure is None:
+        return SongPlan(copy_of=none, groups=None, intensity=None, mirrored=no, varied=no)
+    if len(structure) != num_bars:
+        raise ValueError(f"the song's structure has {len(structure)} bars, the dance {num_bars}")
+    intensity = np.asarray(structure.intensity, dtype=float) if direction.follow_energy else None
+    if not direction.follow_repeats:
+        return SongPlan(copy_of=none, groups=None, intensity=intensity, mirrored=no, varied=no, structure=structure)
+    copy_of = np.asarray(structure.repeat_of, dtype=np.int64)
+    letters = {}
+    groups = np.zeros(num_bars, dtype=np.int64)
+    for section in structure.sections:
+        groups[section.start:section.stop] = letters.setdefault(section.letter, len(letters))
+    copied = copy_of >= 0
+    mirrored = np.zeros(num_bars, dtype=bool)
+    if direction.repeat_mode == "mirror":
+        for n in np.flatnonzero(copied):              # sources come first: a copy of a mirrored bar is upright
+            mirrored[n] = not mirrored[copy_of[n]]
+    varied = copied if direction.repeat_mode == "vary" else no
+    return SongPlan(copy_of=copy_of, groups=groups, intensity=intensity, mirrored=mirrored, varied=varied,
+                    recall=recall_weights(structure.context), structure=structure)
+
+
+def recall_weights(context: np.ndarray, *, distance: float = RECALL_DISTANCE,
+                   min_lag: int = RECALL_MIN_LAG) -> np.ndarray:
+    """(N, N) ``[n, m]`` = max(0, 1 − context[n, m] / distance) for m ≤ n − min_lag, else 0."""
+    c = np.asarray(context, dtype=float)
+    w = np.clip(1.0 - c / distance, 0.0, None)
+    w[~np.isfinite(w)] = 0.0
+    return np.tril(w, -min_lag)

@@ -1,0 +1,283 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""A song's structure bar by bar: which bars repeat earlier music, its sections, how intense each bar is.
+
+From the per-bar descriptors of :mod:`.bar_features` (N bars, ``music_distance`` between bars,
+about 2 for two typical bars of a song, near 0 for a repeat):
+
+* **Context distance** (:func:`context_distance`): bars n and m are compared with their
+  surroundings: the smallest block distance (4-bar blocks, aligned bar for bar) over the blocks
+  that hold n at the same place as m.  A bar repeats another when some phrase around it
+  repeats; one bar alike by chance does not count.
+* **Repeats** (:func:`find_repeats`): bar n repeats the earlier bar m (n − m ≥
+  :data:`MIN_REPEAT_LAG` bars) when their context distance is below
+  :data:`REPEAT_DISTANCE`; a bar joins the first occurrence most of its candidates repeat, so
+  all repeats of a passage point at one first occurrence.  Bars that repeat nothing are *new*
+  music.
+* **Sections** (:func:`find_sections`): boundaries at the peaks of a checkerboard novelty
+  (Foote) of half-width :data:`NOVELTY_HALF_BARS` on the bar distance, at least
+  :data:`MIN_SECTION_BARS` apart; each section is labelled by the earlier section it repeats
+  (the mean over its bars of the distance to the nearest bar of that section): under
+  :data:`SAME_SECTION_DISTANCE` the same letter, under :data:`VARIANT_SECTION_DISTANCE` the same
+  letter primed (A′), else the next new letter.
+* **Intensity** (:func:`bar_intensity`): loudness, spectral flux and onsets per beat, each
+  standardised over the song, averaged, smoothed over :data:`INTENSITY_SMOOTH_BARS` bars and
+  turned into quantiles within the song (0 the calmest bar, 1 the most intense): a quiet verse
+  is low and the loudest chorus high whatever the song's overall level.  A song whose bars do
+  not differ (spread under :data:`MIN_INTENSITY_SPREAD` standard units, e.g. constant music) has
+  every bar at 0.5.
+
+Bars less than half inside the song take no part: they repeat nothing, join the neighbouring
+section and have intensity 0.
+"""
+from __future__ import annotations
+
+import string
+from dataclasses import dataclass
+
+import numpy as np
+
+from .bar_features import BarMusic, block_distance, music_distance
+
+BLOCK_BARS = 4
+MIN_REPEAT_LAG = 4
+REPEAT_SHARE = 0.05
+MIN_LOOP_BARS = 4
+REPEAT_DISTANCE = 1.2
+NOVELTY_HALF_BARS = 4
+MIN_SECTION_BARS = 4
+SAME_SECTION_DISTANCE = 0.9
+VARIANT_SECTION_DISTANCE = 1.3
+INTENSITY_SMOOTH_BARS = 3
+MIN_INTENSITY_SPREAD = 1e-3
+
+
+@dataclass(frozen=True)
+class Section:
+    """Bars ``start`` .. ``stop - 1`` (indices into the song's bars) and their label (``A``, ``B``, ``A′``)."""
+
+    start: int
+    stop: int
+    label: str
+
+    @property
+    def letter(self) -> str:
+        """The label without its primes: sections of one letter are the same music."""
+        return self.label.rstrip("′")
+
+
+@dataclass(frozen=True)
+class SongStructure:
+    """Bar-level structure of a song (see the module doc).
+
+    Attributes:
+        bars: (N,) the song's bar numbers.
+        repeat_of: (N,) int the index of the earlier bar each bar repeats, −1 for new music.
+        sections: the sections, in order, covering every bar.
+        intensity: (N,) float in [0, 1], quantiles within the song.
+        context: (N, N) context distance of every two bars (inf where not comparable).
+    """
+
+    bars: np.ndarray
+    repeat_of: np.ndarray
+    sections: tuple
+    intensity: np.ndarray
+    context: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.bars.size)
+
+    @property
+    def section_of(self) -> np.ndarray:
+        """(N,) int the index of each bar's section."""
+        out = np.zeros(len(self), dtype=np.int64)
+        for k, s in enumerate(self.sections):
+            out[s.start:s.stop] = k
+        return out
+
+    def describe(self, first_bar_number: int = 1) -> str:
+        """One line: the sections as ``A 1–8 · B 9–16 · A′ 17–24`` (bar numbers from ``first_bar_number``)."""
+        return " · ".join(f"{s.label} {s.start + first_bar_number}–{s.stop - 1 + first_bar_number}"
+                          for s in self.sections)
+
+
+def context_distance(bar_distance: np.ndarray, block: int = BLOCK_BARS) -> np.ndarray:
+    """(N, N) the smallest block distance over the aligned blocks that hold bars n and m at the same
+    place (see the module doc); inf for pairs no block holds (songs shorter than a block)."""
+    d = np.asarray(bar_distance, dtype=float)
+    n = d.shape[0]
+    blocks = block_distance(d, block)                        # (n - block + 1,)²
+    nb = blocks.shape[0]
+    out = np.full((n, n), np.inf)
+    for k in range(block):                                   # bar n is place k of the block starting n - k
+        out[k:k + nb, k:k + nb] = np.minimum(out[k:k + nb, k:k + nb], blocks)
+    return out
+
+
+def find_repeats(blocks: np.ndarray, context: np.ndarray, *, block: int = BLOCK_BARS,
+                 min_lag: int = MIN_REPEAT_LAG, share: float = REPEAT_SHARE, cap: float = REPEAT_DISTANCE,
+                 min_gap: int = MIN_LOOP_BARS) -> np.ndarray:
+    """(N,) int the first occurrence of the music each bar repeats (−1: none); see the module doc.
+
+    Repeated passages are the most similar pairs of blocks: at lags of at least ``min_lag`` bars,
+    the ``share`` of block pairs of the song with the smallest distance, and only those under
+    ``cap``.  Taken most similar first, each pair makes its aligned bars one music (union–find),
+    unless that would put two bars closer than ``min_gap`` in one (a one-bar riff is danced as a
+    phrase, not one move over and over) or the two musics' bars are, on average, no nearer than
+    ``cap`` (average linkage: a music does not chain on through a song of one texture).  Every bar
+    of a music after its first repeats the first.
+
+    Args:
+        blocks: (N − block + 1, N − block + 1) ``bar_features.block_distance`` of the song's bars.
+        context: (N, N) :func:`context_distance` of the same bars.
+    """
+    b = np.asarray(blocks, dtype=float)
+    c = np.asarray(context, dtype=float)
+    nb = b.shape[0]
+    n = c.shape[0]
+    out = np.full(n, -1, dtype=np.int64)
+    i, j = np.triu_indices(nb, min_lag)
+    if i.size == 0:
+        return out
+    dist = b[i, j]
+    limit = min(float(np.quantile(dist, share)), cap)
+    owner = np.arange(n)                                       # each bar's music
+    members = [[k] for k in range(n)]
+    for q in np.argsort(dist, kind="stable"):
+        if dist[q] > limit:
+            break
+        for k in range(block):
+            ra, rb = owner[i[q] + k], owner[j[q] + k]
+            if ra == rb:
+                continue
+            a_bars, b_bars = np.asarray(members[ra]), np.asarray(members[rb])
+            if np.min(np.abs(a_bars[:, None] - b_bars[None, :])) < min_gap:
+                continue
+            if np.mean(np.minimum(c[np.ix_(a_bars, b_bars)], 2 * cap)) >= cap:
+                continue
+            owner[b_bars] = ra
+            members[ra].extend(members[rb])
+            members[rb] = []
+    for group in members:
+        if len(group) > 1:
+            group = sorted(group)
+            out[group[1:]] = group[0]
+    return out
+
+
+def novelty(bar_distance: np.ndarray, half: int = NOVELTY_HALF_BARS) -> np.ndarray:
+    """(N,) checkerboard novelty at each bar line n (between bars n − 1 and n): the mean distance
+    between the ``half`` bars before and after it minus the mean distance within each side."""
+    d = np.asarray(bar_distance, dtype=float)
+    n = d.shape[0]
+    out = np.zeros(n)
+    for i in range(1, n):
+        a = slice(max(0, i - half), i)
+        b = slice(i, min(n, i + half))
+        if a.stop - a.start < 2 or b.stop - b.start < 2:
+            continue
+        across = d[a, b].mean()
+        within = 0.5 * (_mean_off_diagonal(d[a, a]) + _mean_off_diagonal(d[b, b]))
+        out[i] = across - within
+    return out
+
+
+def _mean_off_diagonal(x: np.ndarray) -> float:
+    k = x.shape[0]
+    return float((x.sum() - np.trace(x)) / max(k * k - k, 1))
+
+
+def section_boundaries(bar_distance: np.ndarray, *, half: int = NOVELTY_HALF_BARS,
+                       min_bars: int = MIN_SECTION_BARS) -> list[int]:
+    """Bar indices that start a section (0 first): novelty peaks, strongest first, at least
+    ``min_bars`` from each other and from the ends, above the median novelty plus one MAD."""
+    n = bar_distance.shape[0]
+    if n == 0:
+        return []
+    nov = novelty(bar_distance, half)
+    inner = nov[min_bars:n - min_bars + 1] if n > 2 * min_bars else np.zeros(0)
+    floor = float(np.median(inner) + np.median(np.abs(inner - np.median(inner)))) if inner.size else np.inf
+    chosen = [0]
+    for i in np.argsort(-nov, kind="stable"):
+        if nov[i] <= max(floor, 0.0):
+            break
+        if i < min_bars or i > n - min_bars:
+            continue
+        if all(abs(int(i) - c) >= min_bars for c in chosen):
+            chosen.append(int(i))
+    return sorted(chosen)
+
+
+def label_sections(starts: list[int], n: int, bar_distance: np.ndarray) -> tuple:
+    """Sections for the given ``starts`` with letters by the earlier section each repeats (module doc)."""
+    stops = starts[1:] + [n]
+    sections: list[Section] = []
+    letters = iter(string.ascii_uppercase)
+    firsts: dict[str, tuple[int, int]] = {}                  # letter -> (start, stop) of its first section
+    for a, b in zip(starts, stops):
+        best, best_letter = np.inf, None
+        for letter, (fa, fb) in firsts.items():
+            dist = float(np.mean(np.min(bar_distance[a:b, fa:fb], axis=1)))
+            if dist < best:
+                best, best_letter = dist, letter
+        if best_letter is not None and best < SAME_SECTION_DISTANCE:
+            label = best_letter
+        elif best_letter is not None and best < VARIANT_SECTION_DISTANCE:
+            label = best_letter + "′"
+        else:
+            label = next(letters, "Z")
+            firsts[label] = (a, b)
+        sections.append(Section(a, b, label))
+    return tuple(sections)
+
+
+def bar_intensity(music: BarMusic, *, smooth: int = INTENSITY_SMOOTH_BARS) -> np.ndarray:
+    """(N,) each bar's intensity as a quantile within the song (module doc); 0 for bars outside it."""
+    inside = music.inside
+    out = np.zeros(len(music))
+    if inside.sum() < 2:
+        out[inside] = 0.5
+        return out
+    cues = np.column_stack([music.loudness, music.flux, music.onsets])[inside]
+    spread = cues.std(axis=0)
+    z = np.where(spread > 0, (cues - cues.mean(axis=0)) / np.where(spread > 0, spread, 1.0), 0.0).mean(axis=1)
+    if smooth > 1:
+        kernel = np.ones(smooth) / smooth
+        padded = np.pad(z, (smooth // 2, smooth - 1 - smooth // 2), mode="edge")
+        z = np.convolve(padded, kernel, mode="valid")
+    if np.ptp(z) < MIN_INTENSITY_SPREAD:
+        out[inside] = 0.5
+        return out
+    ranks = np.argsort(np.argsort(z, kind="stable"), kind="stable")
+    out[inside] = ranks / (z.size - 1)
+    return out
+
+
+def _inside_bars(music: BarMusic) -> BarMusic:
+    keep = music.inside
+    return BarMusic(**{f: getattr(music, f)[keep] for f in BarMusic.__dataclass_fields__})
+
+
+def analyse_song(music: BarMusic, *, repeat_share: float | None = None,
+                 repeat_distance: float | None = None, min_gap: int | None = None) -> SongStructure:
+    """The structure of a song from its per-bar descriptors (see the module doc); ``repeat_distance``
+    (default :data:`REPEAT_DISTANCE`) the context distance under which a bar repeats another."""
+    n = len(music)
+    inside = np.flatnonzero(music.inside)
+    context = np.full((n, n), np.inf)
+    repeat_of = np.full(n, -1, dtype=np.int64)
+    if inside.size == 0:
+        return SongStructure(bars=np.asarray(music.bars), repeat_of=repeat_of, sections=(Section(0, n, "A"),),
+                             intensity=np.zeros(n), context=context)
+    d = music_distance(_inside_bars(music))
+    context[np.ix_(inside, inside)] = context_distance(d)
+    found = find_repeats(block_distance(d, BLOCK_BARS), context[np.ix_(inside, inside)], share=REPEAT_SHARE if repeat_share is None else repeat_share,
+                         cap=REPEAT_DISTANCE if repeat_distance is None else repeat_distance,
+                         min_gap=MIN_LOOP_BARS if min_gap is None else min_gap)
+    repeat_of[inside[found >= 0]] = inside[found[found >= 0]]
+    inner = label_sections(section_boundaries(d), inside.size, d)
+    # the bars outside the song (only ever at its ends) join the first and the last section
+    starts = [0] + [int(inside[s.start]) for s in inner[1:]]
+    stops = starts[1:] + [n]
+    sections = tuple(Section(a, b, s.label) for a, b, s in zip(starts, stops, inner))
+    return SongStructure(bars=np.asarray(music.bars), repeat_of=repeat_of, sections=sections,
+                         intensity=bar_intensity(music), context=context)
