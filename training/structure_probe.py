@@ -144,13 +144,18 @@ def main():
             for r in mr.REPLACEMENTS:
                 kept_all[r].append(res[r]["pairs_kept"])
                 changed_all[r].append(res[r]["bars_changed"])
-                cells.append(f"kept {res[r]['pairs_kept']:.0%} chg {res[r]['bars_changed']:.0%}")
+                cells.append(f"kept {fmt(res[r]['pairs_kept'], '{:.0%}')} chg {fmt(res[r]['bars_changed'], '{:.0%}')}")
             print(f"{case.name:24s}" + "".join(f"{c:>22s}" for c in cells), flush=True)
-        allk = np.concatenate([kept_all[r] for r in mr.REPLACEMENTS])
-        print(f"pairs kept over all replacements {allk.min():.0%}–{allk.max():.0%}; constant music keeps "
-              f"{min(kept_all['constant']):.0%}–{max(kept_all['constant']):.0%} and changes "
-              f"{min(changed_all['constant']):.0%}–{max(changed_all['constant']):.0%} of the bars "
-              f"(the other song: the next in the list)")
+            for r in mr.REPLACEMENTS:
+                if "note" in res[r]:
+                    print(f"  {r}: not measured: {res[r]['note']}")
+        def span(values):
+            v = np.asarray(values, dtype=float)
+            v = v[np.isfinite(v)]
+            return f"{v.min():.0%}–{v.max():.0%}" if v.size else "—"
+        print(f"pairs kept over all replacements {span(sum(kept_all.values(), []))}; constant music keeps "
+              f"{span(kept_all['constant'])} of the pairs and changes {span(changed_all['constant'])} of the bars "
+              "(another song: the next in the list)")
     print(f"\n{time.perf_counter() - t0:.0f} s")
 
 

@@ -177,11 +177,17 @@ Listener = Callable[[SongMusic], np.ndarray]
 def probe(listener: Listener, song: SongMusic, other: SongMusic | None, *, seed: int = 0,
           original=None) -> dict:
     """``{replacement: {"pairs_kept", "bars_changed"}}`` of ``listener`` (music -> (N,) labels per bar) on
-    ``song`` and its :func:`replacements`; ``original`` = the listener's labels of ``song`` if known."""
+    ``song`` and its :func:`replacements`; ``original`` = the listener's labels of ``song`` if known.  A
+    replacement the listener refuses (``ValueError``) gets nan and its ``"note"``."""
     base = listener(song) if original is None else np.asarray(original)
     out = {}
     for name, music in replacements(song, other, seed=seed).items():
-        kept, changed = kept_and_changed(base, listener(music))
+        try:
+            labels = listener(music)
+        except ValueError as exc:               # e.g. an option the constant-music path cannot apply
+            out[name] = {"pairs_kept": float("nan"), "bars_changed": float("nan"), "note": str(exc)}
+            continue
+        kept, changed = kept_and_changed(base, labels)
         out[name] = {"pairs_kept": kept, "bars_changed": changed}
     return out
 
