@@ -111,7 +111,7 @@ def whole_songs(model, manifest_path: Path, music_dir: Path | None, work: Path) 
 
     dances = folds.load_dances(manifest_path)
     dirs = [music_dir] if music_dir is not None and music_dir.is_dir() else []
-    return whole_song_checks(dances, manifest_path, dirs, work, model, lambda f, m="": None)
+    return whole_song_checks(dances, manifest_path, dirs, work, model, lambda f, m="": None, structure=False)
 
 
 def _pairs_text(training: dict) -> str:

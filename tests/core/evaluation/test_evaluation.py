@@ -344,3 +344,27 @@ def test_targets_are_judged_on_the_fold_means_of_the_measured_numbers():
     targets = {t["target"]: t for t in protocol.check_targets(result)}
     assert targets[copies_target]["holds"] is False      # under the copy threshold
     assert targets["distribution distance (FID_k) no worse than retrieval's"]["holds"] is False   # no retrieval
+
+
+def test_the_report_shows_the_whole_songs_structure(dances, tmp_path):
+    result = protocol.evaluate(dances[:2], seeds=1, variation=0.0, time_split=False, train_model=stand_in_trainer)
+    row = {"song": "x", "tempo_bpm": 120.0, "bars": 40, "beat_accent": 0.2, "speed": 5.0, "speed_ratio": 1.0,
+           "fact": 0.5, "bailando": 0.5, "fact_shifted": 0.2, "bailando_shifted": 0.2, "beat_ratio": 2.5,
+           "distinct_vocabularies": 9, "copies": 0.0}
+    structure = {"songs": ["x", "y"], "options": {},
+                 "rows": [{"song": "x", "method": "model", "dance": "x", "bars": 40, "repeat_auc": 0.61,
+                           "strongest_repeat_percentile": 36.2, "loudness_speed_spearman": 0.07,
+                           "emission_advantage": 0.2, "transition_advantage": 2.7}],
+                 "across": {"model": {"twins": [[float("nan"), 0.7], [0.6, float("nan")]],
+                                      "pairs": [[float("nan"), 0.75], [0.6, float("nan")]]}},
+                 "replaced": {"model": {"x": {r: {"pairs_kept": 0.9, "bars_changed": 0.3} for r in
+                                              ("reversed", "bars shuffled", "another song", "constant")}}}}
+    songs = {"rows": [row], "speeds": {"a": 5.0}, "model": "m", "structure": structure}
+    text = eval_report.write_report(result, tmp_path, songs=songs).read_text(encoding="utf-8")
+    assert "## Whole songs" in text and "## Structure: does the music direct the dance?" in text
+    assert "| x | model | 40 | 0.61 | 36.2 % | 0.07 | 0.20 | 2.70 |" in text
+    assert "| model | 60%–70% (median 65%) | 60%–75% (median 68%) |" in text
+    targets = {t["target"].split(":")[0]: t["holds"] for t in protocol.check_targets(result, songs)}
+    assert targets["repeats danced alike"] is False and targets["the music counts"] is False
+    saved = json.loads((tmp_path / "results.json").read_text(encoding="utf-8"))
+    assert saved["whole_songs"]["structure"]["rows"][0]["repeat_auc"] == 0.61

@@ -66,7 +66,8 @@ def test_pairs_kept_and_bars_changed():
 
 def test_a_method_that_does_not_listen_keeps_everything():
     song = _stepped_song("a", 120.0, 8, np.linspace(0.1, 0.8, 8))
-    out = mr.probe(mr.deaf_listener([3, 1, 4, 1, 5, 9, 2, 6, 5, 3]), song, None)
+    fixed = np.array([3, 1, 4, 1, 5, 9, 2, 6, 5, 3])
+    out = mr.probe(lambda music: fixed, song, None)
     assert set(out) == {"reversed", "bars shuffled", "constant"}
     assert all(r == {"pairs_kept": 1.0, "bars_changed": 0.0} for r in out.values())
 

@@ -21,6 +21,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from . import baselines
+from ..motion.vmd_layout import VMD_FPS
 
 __all__ = ["EVAL_FPS", "DEFAULT_SEEDS", "DEFAULT_VARIATION", "TIME_SPLIT_FRACTION", "MUSIC_DIM", "EvalDance",
            "load_dances", "Fold", "make_folds", "TrainedModel", "default_train_model"]
@@ -63,6 +64,8 @@ class EvalDance:
         pose_windows: (N, S, 79) poses on the window grid (``pose_at`` at the window times).
         music_windows: (N, S, 32) feature windows, or None (no song).
         info: facts for the report (grid source, tempo, offset ...).
+        span: (start, end) seconds on ``grid``'s axis of the motion's frames (its keys), or None
+            (unknown: the windows' span).
     """
 
     name: str
@@ -72,6 +75,7 @@ class EvalDance:
     pose_windows: np.ndarray
     music_windows: np.ndarray | None = None
     info: dict = field(default_factory=dict)
+    span: tuple | None = None
 
     @property
     def has_music(self) -> bool:
@@ -83,7 +87,7 @@ class EvalDance:
         return EvalDance(name=f"{self.name} {suffix}", grid=self.grid, bars=self.bars[keep],
                          pose_at=self.pose_at, pose_windows=self.pose_windows[keep],
                          music_windows=None if self.music_windows is None else self.music_windows[keep],
-                         info=dict(self.info, part=suffix))
+                         info=dict(self.info, part=suffix), span=self.span)
 
     def training_dance(self):
         from ..model.fitting import TrainingDance
@@ -135,7 +139,9 @@ def load_dances(manifest_or_dir, *, progress: Progress | None = None) -> list[Ev
                 "frames": f"{d.first_frame:g}-{d.last_frame:g}",
                 **({"audio": spec.audio.name} if spec.audio is not None else {}), **d.info}
         out.append(EvalDance(name=spec.name, grid=d.grid, bars=d.bars, pose_at=d.pose_at,
-                             pose_windows=d.pose_windows, music_windows=d.music_windows, info=info))
+                             pose_windows=d.pose_windows, music_windows=d.music_windows, info=info,
+                             span=((d.first_frame - d.offset_frames) / VMD_FPS,
+                                   (d.last_frame - d.offset_frames) / VMD_FPS)))
     progress(1.0, f"{len(out)} dances")
     return out
 

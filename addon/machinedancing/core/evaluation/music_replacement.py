@@ -19,8 +19,7 @@ share of bars whose choice differs.  A method that does not listen keeps 100 % a
 
 :func:`model_listener` chooses with the model through ``pipeline.dance_for_samples`` (samples) or
 ``Model.generate`` (constant features; a ``bar_music`` argument is passed when ``Model.generate`` takes
-one), with the generation options given; :func:`retrieval_listener` and :func:`deaf_listener` are the
-baselines'.  Shapes: n samples, F feature frames, N bars.
+one), with the generation options given; :func:`retrieval_listener` is music retrieval's.  Shapes: n samples, F feature frames, N bars.
 """
 from __future__ import annotations
 
@@ -35,7 +34,7 @@ from ..music.bar_features import BarMusic
 
 __all__ = ["REPLACEMENTS", "SongMusic", "song_music", "constant_features", "constant_bar_music", "reversed_music",
            "shuffled_bars_music", "other_song_music", "replacements", "kept_and_changed", "probe",
-           "model_listener", "retrieval_listener", "deaf_listener"]
+           "model_listener", "retrieval_listener"]
 
 REPLACEMENTS = ("reversed", "bars shuffled", "another song", "constant")
 _BAR_FIELDS = ("chroma", "mfcc", "loudness", "flux", "onsets", "accents")
@@ -175,13 +174,13 @@ Listener = Callable[[SongMusic], np.ndarray]
 
 
 def probe(listener: Listener, song: SongMusic, other: SongMusic | None, *, seed: int = 0,
-          original=None) -> dict:
+          original=None, replaced: dict | None = None) -> dict:
     """``{replacement: {"pairs_kept", "bars_changed"}}`` of ``listener`` (music -> (N,) labels per bar) on
-    ``song`` and its :func:`replacements`; ``original`` = the listener's labels of ``song`` if known.  A
-    replacement the listener refuses (``ValueError``) gets nan and its ``"note"``."""
+    ``song`` and its :func:`replacements` (``replaced``, if already made); ``original`` = the listener's labels
+    of ``song`` if known.  A replacement the listener refuses (``ValueError``) gets nan and its ``"note"``."""
     base = listener(song) if original is None else np.asarray(original)
     out = {}
-    for name, music in replacements(song, other, seed=seed).items():
+    for name, music in (replaced if replaced is not None else replacements(song, other, seed=seed)).items():
         try:
             labels = listener(music)
         except ValueError as exc:               # e.g. an option the constant-music path cannot apply
@@ -233,8 +232,3 @@ def retrieval_listener(sources: Sequence) -> Listener:
         return baselines.retrieval_choices(sources, feature_windows(music.features, music.grid, bars))
     return listen
 
-
-def deaf_listener(labels) -> Listener:
-    """A method that does not listen (random cut-and-paste): the same ``labels`` for any music."""
-    fixed = np.asarray(labels)
-    return lambda music: fixed

@@ -459,6 +459,10 @@ def check_targets(result: EvaluationResult, songs: dict | None = None) -> list[d
                                else "no fold has retrieval (needs music in training and target)")})
     if songs:
         out += _song_targets(songs)
+        if songs.get("structure"):
+            from .structure_checks import structure_targets
+
+            out += structure_targets(songs["structure"])
     return out
 
 

@@ -136,6 +136,10 @@ def write_report(result: EvaluationResult, outdir, *, command: str = "", songs: 
             lines += ["Contact sheets (Workbench; 8 frames over 2 bars, one per beat): the generated dance "
                       "(top row) beside a real training dance at a similar tempo (bottom row).", ""]
             lines += [f"![{p.stem}](sheets/{p.name})" for p in sheets] + [""]
+        if songs.get("structure"):
+            from .structure_checks import markdown_section as structure_section
+
+            lines += structure_section(songs["structure"])
     lines += ["", "## Summary over folds", "",
               f"Mean over folds of each fold's mean over {s['seeds']} seed(s); a method appears in the folds "
               "where it applies (retrieval needs music in training and target).", ""]

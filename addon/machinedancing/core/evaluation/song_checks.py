@@ -108,12 +108,13 @@ def training_solo_joints(model, pose_windows) -> np.ndarray:
     return metrics.pose_body_joints(np.asarray(pose_windows, dtype=float)[:, blend.solo_mask(model.grid_t)])
 
 
-def check_song(model, case: SongCase, reference_speed: float, training_joints: np.ndarray) -> dict:
+def check_song(model, case: SongCase, reference_speed: float, training_joints: np.ndarray, dance=None) -> dict:
     """The measures of the module docstring for one song (the dance generated at variation 0 and the
-    model's beat accent, ``model.beat_accent``)."""
+    model's beat accent, ``model.beat_accent``; or ``dance``, that dance already generated)."""
     from ..pipeline import generate_dance
 
-    dance = generate_dance(case.audio, beats=case.beats, model=model)
+    if dance is None:
+        dance = generate_dance(case.audio, beats=case.beats, model=model)
     pose = np.asarray(dance.pose, dtype=float)
     speed = dance_speed(pose, dance.fps)
     body = metrics.pose_body_joints(pose)
@@ -155,13 +156,16 @@ def markdown_section(rows: list[dict], speeds: dict, *, credit: str = "") -> lis
     return lines + [""]
 
 
-def whole_song_checks(dances, source, song_dirs, output, model, progress) -> dict:
+def whole_song_checks(dances, source, song_dirs, output, model, progress, *, structure: bool = True) -> dict:
     """:func:`check_song` rows of ``model`` (a Model, a model file, or None for the bundled one)
     for the songs of ``song_dirs``, the songs of the manifest ``source`` with beats files, and two
     synthesised songs written into ``output/songs``; the training dances' speeds from ``dances``
-    (``folds.EvalDance``): ``{"rows": [...], "speeds": {dance: u/s}, "model": path}``."""
+    (``folds.EvalDance``); and on the real songs (not the synthesised), the structure section
+    (``structure_checks.structure_checks`` of the model, the baselines on ``dances`` and the real dances
+    on their songs): ``{"rows": [...], "speeds": {dance: u/s}, "model": path, "structure": {...}}``."""
     from .. import manifest as manifest_mod, pipeline
     from ..errors import UserInputError
+    from .structure_checks import structure_checks
 
     cases = []
     for d in song_dirs:
@@ -177,9 +181,16 @@ def whole_song_checks(dances, source, song_dirs, output, model, progress) -> dic
     speeds = training_dance_speeds(dances)
     reference = sum(speeds.values()) / len(speeds)
     joints = training_solo_joints(model, np.concatenate([d.pose_windows for d in dances]))
-    rows = []
+    rows, generated = [], {}
+    share = 0.5 if structure else 1.0
     for i, case in enumerate(cases):
-        progress(i / len(cases), case.name)
-        rows.append(check_song(model, case, reference, joints))
+        progress(share * i / len(cases), case.name)
+        generated[case.name] = pipeline.generate_dance(case.audio, beats=case.beats, model=model)
+        rows.append(check_song(model, case, reference, joints, dance=generated[case.name]))
+    out = {"rows": rows, "speeds": speeds, "model": str(model.path or "the given model")}
+    real = [c for c in cases if not c.name.startswith("synthesised")]
+    if structure and real:
+        out["structure"] = structure_checks(real, model, dances=dances, generated=generated,
+                                            progress=lambda f, m="": progress(share + (1 - share) * f, m))
     progress(1.0, "done")
-    return {"rows": rows, "speeds": speeds, "model": str(model.path or "the given model")}
+    return out
