@@ -29,9 +29,10 @@ def _music(identity, seed: int = 0, noise: float = 0.02) -> BarMusic:
                     coverage=np.ones(n))
 
 
-def _dance(moves, grid, n_bars: int, seed: int = 0, wander: float = 0.0) -> sm.DanceJoints:
-    """Joints at 30 fps: in bar n, every joint swings along its own direction by the move ``moves[n]``;
-    each bar danced ``wander`` (random, per bar) units elsewhere on the stage."""
+def _dance(moves, grid, n_bars: int, seed: int = 0, wander: float = 0.0, duration=None) -> sm.DanceJoints:
+    """Joints at 30 fps over [0, ``duration``] (default: the bars, from 0): in bar n, every joint swings along
+    its own direction by the move ``moves[n]``; each bar danced ``wander`` (random, per bar) units elsewhere
+    on the stage."""
     rng = np.random.default_rng(seed)
     moves = np.asarray(moves)
     kinds = {int(m): np.random.default_rng([seed, int(m)]) for m in np.unique(moves)}   # a move is its number
@@ -39,9 +40,9 @@ def _dance(moves, grid, n_bars: int, seed: int = 0, wander: float = 0.0) -> sm.D
     phase = {m: r.uniform(0, 2 * np.pi, J) for m, r in kinds.items()}
     offset = np.zeros((n_bars, 3))
     offset[:, [0, 2]] = wander * rng.normal(size=(n_bars, 2))
-    times = np.arange(int(n_bars * 240.0 / BPM * 30) + 1) / 30.0
+    times = np.arange(int((n_bars * 240.0 / BPM if duration is None else duration) * 30) + 1) / 30.0
     pos = grid.time_to_position(times)
-    bar = np.minimum(np.floor(pos).astype(int), n_bars - 1)
+    bar = np.clip(np.floor(pos).astype(int), 0, n_bars - 1)
     rest = np.random.default_rng(99).normal(0, 5, (J, 3))
     joints = np.empty((times.size, J, 3))
     for k, (b, p) in enumerate(zip(bar, pos)):
@@ -202,3 +203,34 @@ def test_the_real_wavefile_dance_repeats_its_song(shared_data):
     assert 45 <= row["bars"] <= 50
     assert row["strongest_repeat_percentile"] < 10.0
     assert row["repeat_auc"] > 0.55
+
+
+def test_repeats_found_in_audio_whose_a_passages_are_identical():
+    """From samples: an AABA song whose A passages are the same audio; a dance repeating at the As scores
+    AUC 1 and its strongest repeat lowest, one that ignores them does not."""
+    from machinedancing.core.music import audio, synth
+
+    section = 8
+    y, sr, grid = synth.synthesize_song(bpm=BPM, bars=4 * section, sections=[(0, section), (1, section),
+                                                                                 (2, section), (0, section)], seed=4)
+    start = np.round(grid.position_to_time(np.arange(4 * section + 1, dtype=float)) * sr).astype(int)
+    a = y[start[0]:start[section]]
+    for k in (1, 3):                                              # the As: bars 0-7 again
+        y[start[k * section]:start[(k + 1) * section]] = a
+    duration = len(y) / sr
+    bars = sm.whole_bars(grid, 0.0, duration)
+    music = sm.bar_music_of(y, sr, grid, bars)
+    identity = np.array(list(range(section)) * 2 + list(range(100, 100 + section)) + list(range(section)))
+    n = bars.size
+
+    def row(moves):
+        d = _dance(moves, grid, n, duration=duration)
+        sd = sm.song_dance("aaba", d, grid, music, duration)
+        assert sd.bars.size == n
+        return sm.structure_row(sd)
+    repeating = row(identity[:n])
+    # among the exact repeats (about 5 % of the pairs), which differ by the interpolation between frames only
+    assert repeating["repeat_auc"] > 0.95 and repeating["strongest_repeat_percentile"] < 4.0
+    i, j = repeating["strongest_repeat_bars"]
+    assert (j - i) % section == 0 and np.all(identity[i:i + 4] == identity[j:j + 4])
+    assert row(np.arange(n))["repeat_auc"] < 0.8
