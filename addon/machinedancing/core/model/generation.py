@@ -74,9 +74,13 @@ REPEAT_COST = 3.0
 VITERBI_HORIZON = 4
 #: A vocabulary used in a section of another letter costs this much more (``hmm.varied_viterbi``).
 CONTRAST_COST = 3.0
+#: A bar whose music repeats an earlier bar's favours that bar's vocabulary by this much (times the
+#: vocabulary's unpaired share): more than any transition or emission of the bundled model, so
+#: repeats are danced alike, while a vocabulary the mixture knows well still follows its music.
+COPY_BONUS = 12.0
 #: A vocabulary at a bar whose music recalls earlier bars costs this many nats per unit of its
 #: mean distance (``model.vocabulary_distance``, about 1 for typical pairs) to their moves.
-RECALL_COST = 3.0
+RECALL_COST = 6.0
 
 #: Used when the training data's terms are not known (a folder of dances).
 DATA_TERMS_UNKNOWN = ("The terms of the training data were not recorded: check the licences of the "
@@ -393,7 +397,7 @@ class Model:
                                       no_repeat=self.no_repeat_bars, repeat_cost=self.repeat_cost,
                                       horizon=self.viterbi_horizon, allowed=allowed, copy_of=copy_of,
                                       groups=groups, contrast_cost=CONTRAST_COST, recall=recall,
-                                      state_distance=distance, recall_cost=RECALL_COST,
+                                      state_distance=distance, recall_cost=RECALL_COST, copy_bonus=COPY_BONUS,
                                       prior_scale=self.unpaired_share)
         if bar_seconds is None or not self.speed_target[1] > 0:
             return decode(0.0)
@@ -484,14 +488,15 @@ class Model:
         positions = beat_accent_mod.accented_positions(grid, times, accent)
         frames = blend.window_frames(positions, bars)
         rng = np.random.default_rng(seed)
+        mirrored, varied = plan.renderings(path)
         poses = []
         for n, (v, (_, t)) in enumerate(zip(path, frames)):
-            if plan.varied[n]:              # a varied repeat: a draw of its own
+            if varied[n]:                   # a varied repeat: a draw of its own
                 own = np.random.default_rng([seed, n])
                 pose_n = self.window_poses(v, t, variation=max(variation, VARY_VARIATION), rng=own)
             else:
                 pose_n = self.window_poses(v, t, variation=variation, rng=rng)
-            poses.append(mirrored_pose(pose_n) if plan.mirrored[n] else pose_n)
+            poses.append(mirrored_pose(pose_n) if mirrored[n] else pose_n)
         lap("GP means" if variation == 0 else "GP means + samples")
         progress(0.8, "cross-fading")
         pose = blend.blend_windows(num_frames, frames, poses)

@@ -200,7 +200,8 @@ def varied_viterbi(log_initial: np.ndarray, log_transition: np.ndarray, log_emis
                    allowed: np.ndarray | None = None, copy_of: np.ndarray | None = None,
                    groups: np.ndarray | None = None, contrast_cost: float = 0.0,
                    recall: np.ndarray | None = None, state_distance: np.ndarray | None = None,
-                   recall_cost: float = 0.0, prior_scale: np.ndarray | None = None) -> np.ndarray:
+                   recall_cost: float = 0.0, copy_bonus: float = 0.0,
+                   prior_scale: np.ndarray | None = None) -> np.ndarray:
     """The most likely state sequence with a cost on recurring states, by receding-horizon Viterbi.
 
     Plain Viterbi (:func:`viterbi`) returns the single most probable path, and when
@@ -217,20 +218,20 @@ def varied_viterbi(log_initial: np.ndarray, log_transition: np.ndarray, log_emis
 
     The song's structure, when given:
 
-    * ``copy_of (N,)``: bar n ≥ 0 with ``copy_of[n]`` = m ≥ 0 (m < n) takes bar m's state
-      (repeated music, the same move), whatever its cost; the bars before it know it
-      within their horizon and lead into it.  The recurring-state cost does not apply to
-      such a copy (it applies to new music).
+    * ``copy_of (N,)``: bar n with ``copy_of[n]`` = m ≥ 0 (m < n) repeats bar m's music: bar m's
+      state gains ``copy_bonus`` nats there (the same move; the bars before it know it within
+      their horizon and lead into it), and neither the recurring-state cost nor the contrast
+      applies to it (they apply to new music).
     * ``groups (N,)``: a group per bar (a section's letter); a state the path used in a bar
       of another group costs ``contrast_cost`` more (contrasting sections, different moves).
     * ``recall (N, N)`` ≥ 0: ``[n, m]`` how much bar n's music repeats the earlier bar m's; with
       ``state_distance (K, K)`` (how different two states' moves are, about 1 for typical
       pairs), a state at bar n costs ``recall_cost`` × its recall-weighted mean distance to the
-      states of the bars it recalls (similar music, similar moves), and the recurring-state
-      cost does not apply to those bars' states (it applies within new music, not across
-      repeats of the music).
-    * ``prior_scale (K,)`` in [0, 1] (default 1) scales the contrast and recall costs per state
-      (a state the emission knows well from paired music is not pushed by the structure).
+      states of the bars it recalls: similar music, similar moves (the recurring-state cost still
+      applies, so a recalled move is a relative of the earlier one, not a copy).
+    * ``prior_scale (K,)`` in [0, 1] (default 1) scales the copy bonus, the contrast and the recall
+      costs per state (a state the emission knows well from paired music is not pushed by the
+      structure).
 
     With none of them, the path is the one above.
 
@@ -267,41 +268,35 @@ def varied_viterbi(log_initial: np.ndarray, log_transition: np.ndarray, log_emis
     path = np.empty(n_bars, dtype=np.int64)
     cols = np.arange(k)
     for n in range(n_bars):
-        if copy_of[n] >= 0:
-            path[n] = path[copy_of[n]]
-        else:
-            span = min(horizon, n_bars - n)
-            e = emission[n:n + span].copy()
-            recent = np.unique(path[max(0, n - no_repeat):n]) if no_repeat > 0 and n > 0 else np.zeros(0, int)
-            for h in range(span):
-                penalised = recent
-                if recall is not None and n > 0:
-                    w = recall[n + h, :n]
-                    m = np.flatnonzero(w > 0)
-                    if m.size:
-                        e[h] -= recall_cost * (distance[:, path[m]] @ w[m]) / w[m].sum()
-                        penalised = np.setdiff1d(recent, path[m])
-                e[h, penalised] -= repeat_cost
+        span = min(horizon, n_bars - n)
+        e = emission[n:n + span].copy()
+        recent = np.unique(path[max(0, n - no_repeat):n]) if no_repeat > 0 and n > 0 else np.zeros(0, int)
+        for h in range(span):
+            exempt = []                           # states this bar may take again without the recurring cost
+            if recall is not None and n > 0:
+                w = recall[n + h, :n]
+                m = np.flatnonzero(w > 0)
+                if m.size:
+                    e[h] -= recall_cost * (distance[:, path[m]] @ w[m]) / w[m].sum()
+            source = copy_of[n + h]
+            if 0 <= source < n:                   # repeated music: the move of its first occurrence
+                v = path[source]
+                e[h, v] += copy_bonus * scale[v]
+                exempt.append(int(v))
             if groups is not None and contrast_cost:
-                for h in range(span):
-                    other = [s for g, used in used_by_group.items() if g != groups[n + h] for s in used]
-                    if other:
-                        other = np.unique(other)
-                        e[h, other] -= contrast_cost * scale[other]
-            for h in range(1, span):              # copies within the horizon are known: only their state
-                m = copy_of[n + h]
-                if 0 <= m < n:
-                    keep = e[h, path[m]]
-                    e[h] = -np.inf
-                    e[h, path[m]] = keep
-            score = (log_initial if n == 0 else log_transition[path[n - 1]]) + e[0]
-            first = cols
-            for h in range(1, e.shape[0]):
-                cand = score[:, None] + log_transition
-                best = np.argmax(cand, axis=0)
-                score = cand[best, cols] + e[h]
-                first = first[best]
-            path[n] = first[int(np.argmax(score + to_go[n + e.shape[0] - 1]))]
+                other = [st for g, used in used_by_group.items() if g != groups[n + h] for st in used]
+                if other:
+                    other = np.setdiff1d(np.unique(other), exempt)
+                    e[h, other] -= contrast_cost * scale[other]
+            e[h, np.setdiff1d(recent, exempt)] -= repeat_cost
+        score = (log_initial if n == 0 else log_transition[path[n - 1]]) + e[0]
+        first = cols
+        for h in range(1, e.shape[0]):
+            cand = score[:, None] + log_transition
+            best = np.argmax(cand, axis=0)
+            score = cand[best, cols] + e[h]
+            first = first[best]
+        path[n] = first[int(np.argmax(score + to_go[n + e.shape[0] - 1]))]
         if groups is not None:
             used_by_group.setdefault(groups[n], set()).add(int(path[n]))
     return states[path]

@@ -27,9 +27,9 @@ import numpy as np
 __all__ = ["INTENSITY_WEIGHT", "PAIRED_EVIDENCE_BARS", "vocabulary_energy_rank", "unpaired_share",
            "intensity_emission"]
 
-INTENSITY_WEIGHT = 16.0
+INTENSITY_WEIGHT = 32.0
 #: Bars of paired music at which a vocabulary's intensity link has half its weight.
-PAIRED_EVIDENCE_BARS = 4.0
+PAIRED_EVIDENCE_BARS = 2.0
 
 
 def vocabulary_energy_rank(speed_per_bar: np.ndarray, allowed: np.ndarray) -> np.ndarray:

@@ -4,8 +4,9 @@
 A :class:`SongPlan` is made from the song's structure (``music.song_structure``) and the
 user's :class:`Direction`; Viterbi and the windows then follow it:
 
-* ``copy_of (N,)``: the earlier bar whose move each bar takes (repeated music; −1: new music).
-  Off with ``Direction.follow_repeats`` = False.
+* ``copy_of (N,)``: the earlier bar whose move each bar is asked to take (repeated music; −1: new
+  music); Viterbi favours it strongly (``hmm.varied_viterbi``).  Off with
+  ``Direction.follow_repeats`` = False.
 * ``groups (N,)``: the section letter of each bar (an int; −1 for all when repeats are not
   followed): moves of sections of other letters cost more, so contrasting sections get
   different sets of moves.
@@ -14,10 +15,10 @@ user's :class:`Direction`; Viterbi and the windows then follow it:
 * ``recall (N, N)`` ≥ 0 or None: ``[n, m]`` how much bar n's music recalls the earlier bar m's
   (m ≤ n − :data:`RECALL_MIN_LAG`; 1 − context distance / :data:`RECALL_DISTANCE`, clipped at 0):
   similar music asks for similar moves, where it does not repeat closely enough to copy.
-* ``mirrored (N,)`` / ``varied (N,)`` bool: how a copied bar is rendered, by
-  ``Direction.repeat_mode``: ``"same"`` the same move; ``"mirror"`` its mirror image, every other
-  occurrence (a copy of a mirrored bar is upright again); ``"vary"`` the same vocabulary with a
-  posterior draw of its own (``Model.window_poses`` with at least :data:`VARY_VARIATION`).
+* ``repeat_mode``: how a bar that did take its first occurrence's move is rendered
+  (:meth:`SongPlan.renderings`): ``"same"`` the same move; ``"mirror"`` its mirror image, every
+  other occurrence (a copy of a mirrored bar is upright again); ``"vary"`` the same vocabulary with
+  a posterior draw of its own (``Model.window_poses`` with at least :data:`VARY_VARIATION`).
 
 Later edits of the dance bar by bar (a user's sections, a move kept) change the plan, not the
 decoder.  Shapes: N bars of the song (``generation.song_bars``).
@@ -36,8 +37,8 @@ REPEAT_MODES = ("same", "mirror", "vary")
 VARY_VARIATION = 0.6
 #: Context distance (``song_structure``, about 2 for two typical bars) under which a bar recalls another.
 RECALL_DISTANCE = 1.6
-#: Bars recall bars at least this far back (a phrase; within one, the moves go on).
-RECALL_MIN_LAG = 4
+#: Bars recall bars at least this far back.
+RECALL_MIN_LAG = 1
 
 
 def check_repeat_mode(mode: str) -> str:
@@ -77,8 +78,7 @@ class SongPlan:
     copy_of: np.ndarray
     groups: np.ndarray | None
     intensity: np.ndarray | None
-    mirrored: np.ndarray
-    varied: np.ndarray
+    repeat_mode: str = "same"
     recall: np.ndarray | None = None
     structure: object = None
 
@@ -86,31 +86,40 @@ class SongPlan:
     def num_bars(self) -> int:
         return int(self.copy_of.size)
 
+    def copied(self, path: np.ndarray) -> np.ndarray:
+        """(N,) bool: the bars whose vocabulary in ``path (N,)`` is their first occurrence's."""
+        path = np.asarray(path)
+        src = self.copy_of
+        return (src >= 0) & (path == path[np.maximum(src, 0)])
+
+    def renderings(self, path: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(mirrored (N,), varied (N,)) bool: how each bar of ``path`` is rendered (module doc)."""
+        copied = self.copied(path)
+        mirrored = np.zeros(copied.size, dtype=bool)
+        if self.repeat_mode == "mirror":
+            for n in np.flatnonzero(copied):          # sources come first: a copy of a mirrored bar is upright
+                mirrored[n] = not mirrored[self.copy_of[n]]
+        varied = copied if self.repeat_mode == "vary" else np.zeros(copied.size, dtype=bool)
+        return mirrored, varied
+
 
 def plan_song(structure, direction: Direction, num_bars: int) -> SongPlan:
     """The plan of ``num_bars`` bars from ``structure`` (a ``SongStructure`` of those bars, or None:
     nothing asked) and the user's ``direction``."""
     none = np.full(num_bars, -1, dtype=np.int64)
-    no = np.zeros(num_bars, dtype=bool)
     if structure is None:
-        return SongPlan(copy_of=none, groups=None, intensity=None, mirrored=no, varied=no)
+        return SongPlan(copy_of=none, groups=None, intensity=None)
     if len(structure) != num_bars:
         raise ValueError(f"the song's structure has {len(structure)} bars, the dance {num_bars}")
     intensity = np.asarray(structure.intensity, dtype=float) if direction.follow_energy else None
     if not direction.follow_repeats:
-        return SongPlan(copy_of=none, groups=None, intensity=intensity, mirrored=no, varied=no, structure=structure)
+        return SongPlan(copy_of=none, groups=None, intensity=intensity, structure=structure)
     copy_of = np.asarray(structure.repeat_of, dtype=np.int64)
     letters = {}
     groups = np.zeros(num_bars, dtype=np.int64)
     for section in structure.sections:
         groups[section.start:section.stop] = letters.setdefault(section.letter, len(letters))
-    copied = copy_of >= 0
-    mirrored = np.zeros(num_bars, dtype=bool)
-    if direction.repeat_mode == "mirror":
-        for n in np.flatnonzero(copied):              # sources come first: a copy of a mirrored bar is upright
-            mirrored[n] = not mirrored[copy_of[n]]
-    varied = copied if direction.repeat_mode == "vary" else no
-    return SongPlan(copy_of=copy_of, groups=groups, intensity=intensity, mirrored=mirrored, varied=varied,
+    return SongPlan(copy_of=copy_of, groups=groups, intensity=intensity, repeat_mode=direction.repeat_mode,
                     recall=recall_weights(structure.context), structure=structure)
 
 

@@ -19,12 +19,12 @@ about 2 for two typical bars of a song, near 0 for a repeat):
   (the mean over its bars of the distance to the nearest bar of that section): under
   :data:`SAME_SECTION_DISTANCE` the same letter, under :data:`VARIANT_SECTION_DISTANCE` the same
   letter primed (A′), else the next new letter.
-* **Intensity** (:func:`bar_intensity`): loudness, spectral flux and onsets per beat, each
-  standardised over the song, averaged, smoothed over :data:`INTENSITY_SMOOTH_BARS` bars and
-  turned into quantiles within the song (0 the calmest bar, 1 the most intense): a quiet verse
-  is low and the loudest chorus high whatever the song's overall level.  A song whose bars do
-  not differ (spread under :data:`MIN_INTENSITY_SPREAD` standard units, e.g. constant music) has
-  every bar at 0.5.
+* **Intensity** (:func:`intensity_level`, :func:`bar_intensity`): loudness, spectral flux and
+  onsets per beat about the song's median bar, in natural units (6 dB, a doubling of flux, one
+  onset a beat), averaged, smoothed over :data:`INTENSITY_SMOOTH_BARS` bars and turned into
+  quantiles within the song (0 the calmest bar, 1 the most intense), the distribution blurred by
+  :data:`INTENSITY_BANDWIDTH` units: a quiet verse is low and the loudest chorus high whatever the
+  song's overall level, while a song of even level (constant music) stays near 0.5.
 
 Bars less than half inside the song take no part: they repeat nothing, join the neighbouring
 section and have intensity 0.
@@ -41,14 +41,19 @@ from .bar_features import BarMusic, block_distance, music_distance
 BLOCK_BARS = 4
 MIN_REPEAT_LAG = 4
 REPEAT_SHARE = 0.05
-MIN_LOOP_BARS = 4
-REPEAT_DISTANCE = 1.2
+MIN_LOOP_BARS = 2
+LINKAGE_DISTANCE = 1.8
+REPEAT_INTENSITY_GAP = 0.3
+MAX_OCCURRENCES = 8
+MAX_BAR_DISTANCE = 1.8
+REPEAT_DISTANCE = 1.4
 NOVELTY_HALF_BARS = 4
 MIN_SECTION_BARS = 4
 SAME_SECTION_DISTANCE = 0.9
 VARIANT_SECTION_DISTANCE = 1.3
 INTENSITY_SMOOTH_BARS = 3
-MIN_INTENSITY_SPREAD = 1e-3
+INTENSITY_BANDWIDTH = 0.25
+LOUDNESS_UNIT_DB = 6.0
 
 
 @dataclass(frozen=True)
@@ -115,7 +120,10 @@ def context_distance(bar_distance: np.ndarray, block: int = BLOCK_BARS) -> np.nd
 
 def find_repeats(blocks: np.ndarray, context: np.ndarray, *, block: int = BLOCK_BARS,
                  min_lag: int = MIN_REPEAT_LAG, share: float = REPEAT_SHARE, cap: float = REPEAT_DISTANCE,
-                 min_gap: int = MIN_LOOP_BARS) -> np.ndarray:
+                 min_gap: int = MIN_LOOP_BARS, linkage: float = LINKAGE_DISTANCE,
+                 intensity: np.ndarray | None = None, intensity_gap: float = REPEAT_INTENSITY_GAP,
+                 max_occurrences: int = MAX_OCCURRENCES, bar_distance: np.ndarray | None = None,
+                 max_bar_distance: float = MAX_BAR_DISTANCE) -> np.ndarray:
     """(N,) int the first occurrence of the music each bar repeats (−1: none); see the module doc.
 
     Repeated passages are the most similar pairs of blocks: at lags of at least ``min_lag`` bars,
@@ -140,6 +148,9 @@ def find_repeats(blocks: np.ndarray, context: np.ndarray, *, block: int = BLOCK_
         return out
     dist = b[i, j]
     limit = min(float(np.quantile(dist, share)), cap)
+    if bar_distance is not None:                 # every bar of a repeated block repeats its partner
+        worst = np.max(np.stack([bar_distance[i + k, j + k] for k in range(block)]), axis=0)
+        dist = np.where(worst < max_bar_distance, dist, np.inf)
     owner = np.arange(n)                                       # each bar's music
     members = [[k] for k in range(n)]
     for q in np.argsort(dist, kind="stable"):
@@ -150,9 +161,13 @@ def find_repeats(blocks: np.ndarray, context: np.ndarray, *, block: int = BLOCK_
             if ra == rb:
                 continue
             a_bars, b_bars = np.asarray(members[ra]), np.asarray(members[rb])
+            if a_bars.size + b_bars.size > max_occurrences:
+                continue
             if np.min(np.abs(a_bars[:, None] - b_bars[None, :])) < min_gap:
                 continue
-            if np.mean(np.minimum(c[np.ix_(a_bars, b_bars)], 2 * cap)) >= cap:
+            if np.mean(np.minimum(c[np.ix_(a_bars, b_bars)], 2 * linkage)) >= linkage:
+                continue
+            if intensity is not None and abs(intensity[a_bars].mean() - intensity[b_bars].mean()) > intensity_gap:
                 continue
             owner[b_bars] = ra
             members[ra].extend(members[rb])
@@ -230,25 +245,44 @@ def label_sections(starts: list[int], n: int, bar_distance: np.ndarray) -> tuple
     return tuple(sections)
 
 
-def bar_intensity(music: BarMusic, *, smooth: int = INTENSITY_SMOOTH_BARS) -> np.ndarray:
-    """(N,) each bar's intensity as a quantile within the song (module doc); 0 for bars outside it."""
+def intensity_level(music: BarMusic) -> np.ndarray:
+    """(N,) how intense each bar is, in natural units about its song's median bar: the mean of its
+    loudness over 6 dB, the log2 of its spectral flux over the median's (a doubling is 1) and its
+    onsets per beat over the median's (one more onset a beat is 1).  Bars outside the song: 0."""
+    inside = music.inside
+    out = np.zeros(len(music))
+    if not np.any(inside):
+        return out
+    loud = np.asarray(music.loudness, dtype=float)[inside]
+    flux = np.maximum(np.asarray(music.flux, dtype=float)[inside], 1e-9)
+    onsets = np.asarray(music.onsets, dtype=float)[inside]
+    out[inside] = ((loud - np.median(loud)) / LOUDNESS_UNIT_DB + np.log2(flux / np.median(flux))
+                   + (onsets - np.median(onsets))) / 3.0
+    return out
+
+
+def bar_intensity(music: BarMusic, *, smooth: int = INTENSITY_SMOOTH_BARS,
+                  bandwidth: float = INTENSITY_BANDWIDTH) -> np.ndarray:
+    """(N,) each bar's intensity as a quantile within the song (module doc); 0 for bars outside it.
+
+    The quantile is the song's distribution of :func:`intensity_level` (smoothed over ``smooth``
+    bars) blurred by a Gaussian of ``bandwidth`` natural units: q_n = mean_m Φ((z_n − z_m) / h).
+    Bars of about one level share one quantile, so a song of even loudness stays near 0.5 (its
+    noise is not spread over the whole range) and one of quiet verses and loud choruses spans it.
+    """
+    from scipy.special import ndtr
+
     inside = music.inside
     out = np.zeros(len(music))
     if inside.sum() < 2:
         out[inside] = 0.5
         return out
-    cues = np.column_stack([music.loudness, music.flux, music.onsets])[inside]
-    spread = cues.std(axis=0)
-    z = np.where(spread > 0, (cues - cues.mean(axis=0)) / np.where(spread > 0, spread, 1.0), 0.0).mean(axis=1)
+    z = intensity_level(music)[inside]
     if smooth > 1:
         kernel = np.ones(smooth) / smooth
         padded = np.pad(z, (smooth // 2, smooth - 1 - smooth // 2), mode="edge")
         z = np.convolve(padded, kernel, mode="valid")
-    if np.ptp(z) < MIN_INTENSITY_SPREAD:
-        out[inside] = 0.5
-        return out
-    ranks = np.argsort(np.argsort(z, kind="stable"), kind="stable")
-    out[inside] = ranks / (z.size - 1)
+    out[inside] = ndtr((z[:, None] - z[None, :]) / bandwidth).mean(axis=1)
     return out
 
 
@@ -270,9 +304,12 @@ def analyse_song(music: BarMusic, *, repeat_share: float | None = None,
                              intensity=np.zeros(n), context=context)
     d = music_distance(_inside_bars(music))
     context[np.ix_(inside, inside)] = context_distance(d)
+    intensity = bar_intensity(music)
     found = find_repeats(block_distance(d, BLOCK_BARS), context[np.ix_(inside, inside)], share=REPEAT_SHARE if repeat_share is None else repeat_share,
                          cap=REPEAT_DISTANCE if repeat_distance is None else repeat_distance,
-                         min_gap=MIN_LOOP_BARS if min_gap is None else min_gap)
+                         min_gap=MIN_LOOP_BARS if min_gap is None else min_gap, linkage=LINKAGE_DISTANCE,
+                         intensity=intensity[inside], intensity_gap=REPEAT_INTENSITY_GAP,
+                         max_occurrences=MAX_OCCURRENCES, bar_distance=d, max_bar_distance=MAX_BAR_DISTANCE)
     repeat_of[inside[found >= 0]] = inside[found[found >= 0]]
     inner = label_sections(section_boundaries(d), inside.size, d)
     # the bars outside the song (only ever at its ends) join the first and the last section
@@ -280,4 +317,4 @@ def analyse_song(music: BarMusic, *, repeat_share: float | None = None,
     stops = starts[1:] + [n]
     sections = tuple(Section(a, b, s.label) for a, b, s in zip(starts, stops, inner))
     return SongStructure(bars=np.asarray(music.bars), repeat_of=repeat_of, sections=sections,
-                         intensity=bar_intensity(music), context=context)
+                         intensity=intensity, context=context)
