@@ -7,7 +7,8 @@ F frames at 22050 / 512 ≈ 43 per second):
 * ``onset``: the mean over the 128 mel bands of the positive dB difference to
   the previous frame (spectral flux; librosa's ``onset_strength``, placed one
   frame earlier), and ``low_onset``: the same over the bands below ~160 Hz
-  (kick drum and bass notes);
+  (kick drum and bass notes), ``snare_onset`` over ~1.1-2.4 kHz (a snare's crack;
+  ``beat_phase`` reads it);
 * ``timbre``: bands 4-59 (~100 Hz - 1.6 kHz) minus each frame's mean: the shape
   of the spectrum (chords, instrumentation), not its loudness.
 
@@ -34,6 +35,8 @@ import numpy as np
 
 #: Mel bands of the low-band onset (below ~160 Hz at 22050 Hz, 128 bands).
 LOW_BANDS = slice(0, 6)
+#: Mel bands of the snare-band onset (~1.1 - 2.4 kHz: a snare's crack, above a guitar's body).
+SNARE_BANDS = slice(40, 70)
 #: Mel bands of the timbre features (~100 Hz - 1.6 kHz).
 TIMBRE_BANDS = slice(4, 60)
 
@@ -69,12 +72,14 @@ class SongFeatures:
     Attributes:
         onset: (F,) full-band spectral flux.
         low_onset: (F,) spectral flux below ~160 Hz.
+        snare_onset: (F,) spectral flux over ~1.1 - 2.4 kHz.
         timbre: (F, 56) mid-band dB minus each frame's mean.
         frame_rate: frames per second.
     """
 
     onset: np.ndarray
     low_onset: np.ndarray
+    snare_onset: np.ndarray
     timbre: np.ndarray
     frame_rate: float
 
@@ -84,6 +89,7 @@ class SongFeatures:
         mel_db = np.asarray(mel_db, dtype=float)
         timbre = mel_db[:, TIMBRE_BANDS]
         return cls(onset=onset_envelope_from_mel(mel_db), low_onset=onset_envelope_from_mel(mel_db, bands=LOW_BANDS),
+                   snare_onset=onset_envelope_from_mel(mel_db, bands=SNARE_BANDS),
                    timbre=timbre - timbre.mean(axis=1, keepdims=True), frame_rate=float(frame_rate))
 
     def __len__(self) -> int:

@@ -54,6 +54,7 @@ import numpy as np
 
 from .bar_repetition import prefer_repeating
 from .beat_evidence import EvidenceWeights, SongFeatures, bar_evidence, beat_evidence, rough_period
+from .beat_phase import PhaseWeights, better_parity, half_beat_choice, phase_cues, phase_margins
 
 BEATS_PER_BAR = 4
 #: Tempo range searched by the tracker (beats per minute).
@@ -69,6 +70,7 @@ class TrackerSettings:
     """Costs of the decoding and of leaving a steady grid (see the module doc)."""
 
     evidence: EvidenceWeights = EvidenceWeights()
+    phase: PhaseWeights = PhaseWeights()
     interval_weight: float = 300.0        # α
     tempo_change_cost: float = 1.0        # γ per 2 % of tempo change
     tempo_step: float = 0.03              # between the first pass's tempo states
@@ -234,14 +236,27 @@ def steady_tempo_bpm(beat_times: np.ndarray, span: int = 8) -> float:
     return float(60.0 / np.median((t[span:] - t[:-span]) / span))
 
 
-def halve_tempo(path: BeatPath, bar_score: np.ndarray) -> BeatPath:
-    """Every other beat (bar positions 0 and 2) in bars of four: of each two old bars, the one with
-    the stronger ``bar_score (F,)`` at its start, summed over the song, starts a new bar."""
+def halve_tempo(path: BeatPath, bar_score: np.ndarray, cues: np.ndarray | None = None,
+                weights: PhaseWeights = PhaseWeights()) -> BeatPath:
+    """Every other beat in bars of four.
+
+    Which beats: with ``cues (F, C)`` (``beat_phase.phase_cues``), the even or the odd ones, whichever
+    ``beat_phase.better_parity`` scores higher; without them, or on a tie, those on bar positions 0 and 2
+    (beats 1 and 3).  Which bars: if kept beats started old bars, of each two old bars the one with the
+    stronger ``bar_score (F,)`` at its start, summed over the song, starts a new bar; else the kept beats
+    ≡ o (mod 4) of the strongest summed bar score do.
+    """
     keep = path.bar_positions % 2 == 0
+    parity = None if cues is None else better_parity(cues, path.frames, weights)
+    if parity is not None:
+        starts0 = np.flatnonzero(path.bar_positions == 0)
+        if len(starts0) == 0 or starts0[0] % 2 != parity:
+            keep = np.arange(len(path.frames)) % 2 == parity
     frames, old = path.frames[keep], path.bar_positions[keep]
     starts = np.flatnonzero(old == 0)
     if len(starts) == 0:
-        positions = np.arange(len(frames)) % BEATS_PER_BAR
+        totals = [bar_score[frames[o::BEATS_PER_BAR]].sum() for o in range(BEATS_PER_BAR)]
+        positions = (np.arange(len(frames)) - int(np.argmax(totals))) % BEATS_PER_BAR
         return BeatPath(frames, positions, path.tempo_states[keep], path.score)
     parity = np.arange(len(starts)) % 2
     totals = [bar_score[frames[starts[parity == p]]].sum() for p in (0, 1)]
@@ -334,9 +349,10 @@ def fit_constant_grid(score: np.ndarray, first: float, last: float, period: floa
 
 
 def grid_prior(score: np.ndarray, beat_times: np.ndarray, skips: np.ndarray, frame_rate: float,
-               settings: TrackerSettings = TrackerSettings()) -> np.ndarray:
+               settings: TrackerSettings = TrackerSettings(), cues: np.ndarray | None = None) -> np.ndarray:
     """(F,) score of a beat at each frame for lying on the steady stretches' grids (see the module doc):
-    within a stretch, a frame d frames from its grid's nearest beat scores -w min(1, (d / width)²)."""
+    within a stretch, a frame d frames from its grid's nearest beat scores -w min(1, (d / width)²).
+    With ``cues (F, C)`` each grid's half-beat phase is checked (``beat_phase.half_beat_choice``)."""
     prior = np.zeros(len(score))
     runs = steady_runs(beat_times, tolerance=settings.run_tolerance, min_beats=settings.run_min_beats)
     frames = np.arange(len(score), dtype=float)
@@ -345,6 +361,8 @@ def grid_prior(score: np.ndarray, beat_times: np.ndarray, skips: np.ndarray, fra
         lo, hi = beat_times[first] * frame_rate - period / 2, beat_times[last] * frame_rate + period / 2
         fit_period, phase = fit_constant_grid(score, lo, hi, period)
         a, b = max(0, int(lo)), min(len(score), int(hi) + 1)
+        if cues is not None:
+            phase = half_beat_choice(cues, phase, fit_period, a, b, settings.phase)
         d = np.abs(((frames[a:b] - phase) / fit_period + 0.5) % 1.0 - 0.5) * fit_period
         prior[a:b] = -settings.grid_weight * np.minimum(1.0, (d / settings.grid_width) ** 2)
     return prior
@@ -360,6 +378,9 @@ class Tracked:
         tempo_bpm: the steady tempo of the beats (:func:`steady_tempo_bpm`).
         halved: the beats are every other beat of a faster level (:data:`HALF_TEMPO_ABOVE_BPM`).
         beat_score: (F,) beat evidence; bar_score: (F,) bar-start evidence.
+        phase_margin: (B,) each beat's phase margin (``beat_phase.phase_margins``).
+        unsure: (B,) the beats of low confidence: a phase margin below ``PhaseWeights.confidence``, or
+            within :data:`SHIFT_REACH` beats of a decoded shift (a half-beat skip, a bar of two or three beats).
     """
 
     times: np.ndarray
@@ -368,6 +389,28 @@ class Tracked:
     halved: bool
     beat_score: np.ndarray
     bar_score: np.ndarray
+    phase_margin: np.ndarray
+    unsure: np.ndarray
+
+
+#: Beats on either side of a decoded shift that are reported unsure.
+SHIFT_REACH = 2
+
+
+def decoded_shifts(path: BeatPath) -> np.ndarray:
+    """(S,) indices of the beats after which the path shifts: a half-beat skip, or a bar that ends after
+    two or three beats."""
+    odd_bar = np.flatnonzero(np.diff(path.bar_positions) % BEATS_PER_BAR != 1)
+    return np.union1d(half_beat_skips(path.frames), odd_bar).astype(int)
+
+
+def unsure_beats(margins: np.ndarray, shifts: np.ndarray, threshold: float) -> np.ndarray:
+    """(B,) bool: ``margins (B,)`` below ``threshold``, or within :data:`SHIFT_REACH` beats of a beat of
+    ``shifts`` (the shift lies between beats s and s + 1)."""
+    out = np.asarray(margins) < threshold
+    for s in np.asarray(shifts, dtype=int):
+        out[max(0, s + 1 - SHIFT_REACH):s + 1 + SHIFT_REACH] = True
+    return out
 
 
 def track(features: SongFeatures, settings: TrackerSettings = TrackerSettings(), *,
@@ -383,6 +426,7 @@ def track(features: SongFeatures, settings: TrackerSettings = TrackerSettings(),
     beat = beat_evidence(features, settings.evidence)
     period = rough_period(features.onset, rate) if bpm is None else 60.0 * rate / bpm
     bar = bar_evidence(features, period, settings.evidence)
+    cues = phase_cues(features, beat)
     evidence = np.repeat(beat[:, None], BEATS_PER_BAR, axis=1)
     evidence[:, 0] += bar
     lo, hi = SEARCH_BPM if bpm is None else (bpm / (1 + GIVEN_BPM_SPAN), bpm * (1 + GIVEN_BPM_SPAN))
@@ -394,7 +438,7 @@ def track(features: SongFeatures, settings: TrackerSettings = TrackerSettings(),
     if len(path.frames) < 2:
         return None
     times = refine_subframe(beat, path.frames) / rate
-    prior = grid_prior(beat, times, half_beat_skips(path.frames), rate, settings)
+    prior = grid_prior(beat, times, half_beat_skips(path.frames), rate, settings, cues)
     used = tempi.bpm[path.tempo_states]
     near = TempoStates.spanning(used.min() / (1 + 3 * settings.tempo_step), used.max() * (1 + 3 * settings.tempo_step),
                                 rate, settings.fine_tempo_step)
@@ -408,10 +452,18 @@ def track(features: SongFeatures, settings: TrackerSettings = TrackerSettings(),
     if changes_bar_phase(path):
         steady = viterbi_beats(held, near, **dict(fine, skip_cost=None, short_bar_cost=None))
         path = prefer_repeating(features.timbre, rate, path, steady)
+    refined = refine_subframe(beat, path.frames)
+    margins = phase_margins(cues, refined, settings.phase)       # at the level tracked, before any halving
+    unsure = unsure_beats(margins, decoded_shifts(path), settings.phase.confidence)
     halved = False
-    tempo = steady_tempo_bpm(refine_subframe(beat, path.frames) / rate)
-    if bpm is None and tempo > HALF_TEMPO_ABOVE_BPM:
-        path, halved = halve_tempo(path, bar), True
-    times = refine_subframe(beat, path.frames) / rate
-    return Tracked(times=times, bar_positions=path.bar_positions, tempo_bpm=steady_tempo_bpm(times),
-                   halved=halved, beat_score=beat, bar_score=bar)
+    if bpm is None and steady_tempo_bpm(refined / rate) > HALF_TEMPO_ABOVE_BPM:
+        fast = path.frames
+        path, halved = halve_tempo(path, bar, cues, settings.phase), True
+        kept = np.searchsorted(fast, path.frames)
+        after = np.minimum(kept + 1, len(fast) - 1)
+        refined = refine_subframe(beat, path.frames)
+        # the fast level's phase (kept beats and the dropped ones after them), and which half was kept
+        margins = np.minimum(np.minimum(margins[kept], margins[after]), phase_margins(cues, refined, settings.phase))
+        unsure = unsure[kept] | unsure[after] | (margins < settings.phase.confidence)
+    return Tracked(times=refined / rate, bar_positions=path.bar_positions, tempo_bpm=steady_tempo_bpm(refined / rate),
+                   halved=halved, beat_score=beat, bar_score=bar, phase_margin=margins, unsure=unsure)

@@ -23,11 +23,19 @@ than the kick), ``kick_on_beats=False`` leaves the kick out (only the timbres
 and the accents mark the time), and ``beats_per_bar`` may give a bar two or
 three beats (a 2/4 or 3/4 bar: the first beats of a normal bar).
 
+**Stress songs** (:func:`synthesize_rock_song`, :data:`STRESS_SONGS`): what makes
+a tracker lock half a beat off in rock and metal.  Distorted power-chord guitar
+and bass play palm-muted eighth-note chugs of equal weight on and off the beat;
+a kick on beats 1 and 3, a snare on 2 and 4; optionally closed hi-hats on every
+off-beat and syncopated accents: the next bar's chord pushed onto the "and" of
+4 (a crash with it, the bar line's chug tied over), and a stab on the "and" of 2.
+
 Everything is deterministic given ``seed``.
 """
 from __future__ import annotations
 
 import functools
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -224,6 +232,150 @@ def synthesize_song(*, bpm, bars: int, sections, sr: int = 22050, seed: int = 0,
     positions = np.concatenate([bar + np.arange(counts[bar]) / counts[bar] for bar in range(bars)] + [[bars]])
     grid = BeatGrid(times, positions, source="synthesised song")
     return out.astype(np.float32), sr, grid
+
+
+# ----------------------------------------------------------------------------- stress songs (rock / metal)
+
+#: Roots of the riff's chords (E2, G2, A2, C3, D3 in Hz), one per bar.
+_RIFF_ROOTS = 82.41 * 2 ** (np.array([0, 3, 5, 8, 10]) / 12)
+
+
+def _chug(root: float, n: int, sr: int, drive: float) -> np.ndarray:
+    """A palm-muted power chord (root, fifth, octave; band-limited saws through tanh), n samples."""
+    sig = sum(_bandlimited(root * r, n, sr) for r in (1.0, 1.5, 2.0))
+    return np.tanh(drive * sig) * _env(n, sr, 0.002, 0.07)
+
+
+def _bass(root: float, n: int, sr: int) -> np.ndarray:
+    """A picked bass note an octave below ``root`` (a saw, one-pole low-passed at ~300 Hz)."""
+    from scipy.signal import lfilter
+
+    a = np.exp(-2 * np.pi * 300.0 / sr)
+    return lfilter([1 - a], [1, -a], _bandlimited(root / 2, n, sr)) * _env(n, sr, 0.003, 0.12)
+
+
+def _rock_kick(sr: int, rng) -> np.ndarray:
+    """The kick with a beater click (a 5 ms noise burst), as metal mixes have it."""
+    click_n = int(0.005 * sr)
+    out = _kick(sr)
+    out[:click_n] += 0.4 * _hp_noise(rng, click_n) * _env(click_n, sr, 0.0005, 0.002)
+    return out
+
+
+def _snare(sr: int, rng) -> np.ndarray:
+    n = int(0.2 * sr)
+    t = np.arange(n) / sr
+    body = np.sin(2 * np.pi * 185.0 * t) * _env(n, sr, 0.001, 0.05)
+    return 0.5 * body + 0.5 * rng.standard_normal(n) * _env(n, sr, 0.001, 0.07)
+
+
+def _hat(sr: int, rng) -> np.ndarray:
+    n = int(0.06 * sr)
+    return _hp_noise(rng, n) * _env(n, sr, 0.001, 0.02)
+
+
+@dataclass(frozen=True)
+class RockParts:
+    """Gains of a stress song's parts (0 leaves a part out).
+
+    Attributes:
+        guitar, bass: eighth-note chugs, equal on and off the beat.
+        kick: beats 1 and 3.  snare: beats 2 and 4.
+        hats: closed hi-hats on every off-beat.
+        push: the next bar's chord (long, with a crash) on the "and" of 4, the bar line's chug tied over,
+            at the end of every ``push_every``-th bar.
+        stab: an accented chord on the "and" of 2.
+    """
+
+    guitar: float = 0.4
+    bass: float = 0.3
+    kick: float = 1.0
+    snare: float = 1.0
+    hats: float = 0.0
+    push: float = 0.0
+    stab: float = 0.0
+    push_every: int = 1
+
+
+def synthesize_rock_song(*, bpm: float, bars: int, parts: RockParts = RockParts(), sr: int = 22050, seed: int = 0,
+                         lead_in: float = 0.5, tail: float = 1.0, drive: float = 4.0) -> tuple[np.ndarray, int, BeatGrid]:
+    """Render a 4/4 rock song of eighth-note chugs (see the module doc) with known beats and bars.
+
+    Args:
+        bpm: the constant tempo.  bars: number of bars.  parts: the gains of its parts.
+        drive: the guitar's distortion (tanh gain).
+
+    Returns:
+        y (n,) float32 peaking at 0.9, sr, and the true BeatGrid (bar 0 starts at ``lead_in``).
+    """
+    if bars < 1 or not bpm > 0:
+        raise ValueError("bpm must be positive and bars at least 1")
+    rng = np.random.default_rng(seed)
+    beat = int(round(60.0 / bpm * sr))
+    eighth = beat // 2
+    first = int(round(lead_in * sr))
+    out = np.zeros(first + (bars * BEATS_PER_BAR + 1) * beat + int(tail * sr))
+    roots = _RIFF_ROOTS[rng.permutation(np.resize(np.arange(len(_RIFF_ROOTS)), bars)) % len(_RIFF_ROOTS)]
+    kick, snare = _rock_kick(sr, rng), _snare(sr, rng)
+    chug_n = int(0.9 * eighth)
+    was_pushed = False
+    for bar in range(bars):
+        start = first + bar * BEATS_PER_BAR * beat
+        root = roots[bar]
+        following = roots[bar + 1] if bar + 1 < bars else root
+        pushed = parts.push > 0 and bar + 1 < bars and (bar + 1) % parts.push_every == 0
+        for k in range(2 * BEATS_PER_BAR):
+            at = start + k * eighth
+            tied = was_pushed and k == 0                          # held over from the push
+            if k == 7 and pushed:
+                long_n = 3 * eighth
+                _add(out, at, parts.push * parts.guitar * np.tanh(drive * sum(
+                    _bandlimited(following * r, long_n, sr) for r in (1.0, 1.5, 2.0))) * _env(long_n, sr, 0.002, 0.25))
+                _add(out, at, parts.push * parts.bass * _bass(following, long_n, sr))
+                crash_n = int(0.6 * sr)
+                _add(out, at, 0.5 * parts.push * _hp_noise(rng, crash_n) * _env(crash_n, sr, 0.001, 0.3))
+            elif not tied:
+                gain = 1.0 + (parts.stab if k == 3 else 0.0)
+                _add(out, at, gain * parts.guitar * _chug(root, chug_n, sr, drive))
+                _add(out, at, gain * parts.bass * _bass(root, chug_n, sr))
+            if parts.hats > 0 and k % 2 == 1:
+                _add(out, at, parts.hats * _hat(sr, rng))
+        was_pushed = pushed
+        for b in range(BEATS_PER_BAR):
+            at = start + b * beat
+            if b % 2 == 0 and parts.kick > 0:
+                _add(out, at, parts.kick * kick)
+            if b % 2 == 1 and parts.snare > 0:
+                _add(out, at, parts.snare * snare)
+    out *= 0.9 / max(1e-9, np.max(np.abs(out)))
+    times = (first + np.arange(bars * BEATS_PER_BAR + 1) * beat) / sr
+    grid = BeatGrid(times, np.arange(bars * BEATS_PER_BAR + 1) / BEATS_PER_BAR, source="synthesised rock song")
+    return out.astype(np.float32), sr, grid
+
+
+#: The stress songs of the tests and of ``evaluate-beats``: name -> (tempo in BPM, parts).  Each has
+#: eighth-note chugs of guitar and bass, a kick on 1 and 3 and a snare on 2 and 4; they differ in the
+#: off-beat hi-hats, the syncopated accents and how far the drums stand out of the guitars.
+STRESS_SONGS = {
+    "chugs_140": (140.0, RockParts()),
+    "offbeat_hats_150": (150.0, RockParts(hats=1.0)),
+    "pushes_140": (140.0, RockParts(hats=0.5, push=1.0)),
+    "push_stabs_150": (150.0, RockParts(hats=0.5, push=1.0, stab=0.5)),
+    "quiet_drums_pushes_140": (140.0, RockParts(kick=0.4, snare=0.4, hats=0.4, push=1.0)),
+    "buried_drums_150": (150.0, RockParts(kick=0.35, snare=0.35, hats=0.6)),
+    "buried_drums_pushes_140": (140.0, RockParts(kick=0.4, snare=0.4, hats=0.4, push=1.0, push_every=2)),
+    "buried_drums_stabs_150": (150.0, RockParts(kick=0.35, snare=0.35, hats=0.6, stab=1.0)),
+    "pushes_120": (120.0, RockParts(hats=0.5, push=1.0)),
+    "syncopated_95": (95.0, RockParts(hats=0.5, push=1.0, stab=0.5)),
+}
+#: Bars of every stress song.
+STRESS_BARS = 48
+
+
+def stress_song(name: str, *, seed: int = 1, bars: int = STRESS_BARS) -> tuple[np.ndarray, int, BeatGrid]:
+    """The stress song ``name`` of :data:`STRESS_SONGS` (``synthesize_rock_song``)."""
+    bpm, parts = STRESS_SONGS[name]
+    return synthesize_rock_song(bpm=bpm, bars=bars, parts=parts, seed=seed)
 
 
 def bar_timbres(bars: int, sections) -> np.ndarray:
