@@ -78,7 +78,9 @@ def test_bpm_alone_tracks_at_that_tempo(song, tmp_path):
     (lambda d: (d / "b.beats.txt").write_text("0.5 bar\n1\n1.5\n2\n2.5 bar\n3\n3.5\n4\n4.5 bar\n")
      and d / "b.beats.txt", ["--bpm", "120"], "apply to a song, not to a beats file"),
     (lambda d: (d / "c.beats.txt").write_text("0.5 bar\n1\n1.5\n2\n2.5 bar\n3\n3.5\n4\n4.5 bar\n")
-     and d / "c.beats.txt", ["--from", "2"], "--from needs --shift-bars"),
+     and d / "c.beats.txt", ["--from", "2"], "--from needs --shift-beats or --shift-bars"),
+    (lambda d: (d / "e.beats.txt").write_text("0.5 bar\n1\n1.5\n2\n2.5 bar\n3\n3.5\n4\n4.5 bar\n")
+     and d / "e.beats.txt", ["--shift-beats", "1"], ("--shift-beats 1", "half a beat", "--shift-bars")),
     (lambda d: (d / "d.beats.txt").write_text("0.5 bar\n1\n1.5\n2\n2.5 bar\n3\n3.5\n4\n4.5 bar\n")
      and d / "d.beats.txt", ["--halve"], "cannot halve"),
     (lambda d: d / "none.beats.txt", ["--double"], "no such beats file"),
@@ -125,6 +127,49 @@ def test_correct_a_beats_file_in_place(tmp_path):
     assert beats.read_beats_file(path).num_beats == edited.num_beats
 
 
+def test_half_a_beat_later_on_a_beats_file_and_back(tmp_path):
+    path = tmp_path / "song.beats.txt"
+    grid = beats.BeatGrid.from_bpm(120.0, 0.5, 12.0)
+    beats.write_beats_file(path, grid)
+    proc = run(path, "--shift-beats", "0.5", "--from", "4.4", "-o", path, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert "beats half a beat later from 4.4 s" in proc.stdout
+    later = beats.read_beats_file(path)
+    moved = grid.times >= 4.4
+    np.testing.assert_allclose(later.times, np.where(moved, grid.times + 0.25, grid.times), atol=1e-4)
+    np.testing.assert_array_equal(later.is_bar_start(), grid.is_bar_start())      # the bars move with the beats
+    proc = run(path, "--shift-beats", "-0.5", "--from", "4.6", "-o", path, cwd=tmp_path)
+    assert proc.returncode == 0 and "beats half a beat earlier from 4.6 s" in proc.stdout
+    back = beats.read_beats_file(path)
+    np.testing.assert_allclose(back.times, grid.times, atol=1e-4)
+    np.testing.assert_allclose(back.positions, grid.positions)
+
+
+def test_beats_reports_the_stretch_of_low_confidence(tmp_path):
+    """A rock song whose drums stop for 12 bars: the chugs alone sound alike on and off the beat there. The
+    beats stay on the beat (the grid holds), and the stretch is reported where the user should listen."""
+    y, sr, truth = synth.synthesize_rock_song(bpm=140.0, bars=40, parts=synth.RockParts(hats=0.5), seed=2,
+                                              without_drums=(16, 28))
+    song = tmp_path / "rock.wav"
+    soundfile.write(song, y, sr)
+    out = tmp_path / "rock.beats.txt"
+    proc = run(song, "-o", out, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    lo, hi = truth.bar_starts()[16], truth.bar_starts()[28]              # 27.9 s .. 48.5 s
+    said = proc.stdout.split("low confidence", 1)[1]
+    spans = [tuple(float(x) for x in part.split(" s")[0].split("–")) for part in said.split(" at ", 1)[1].split(", ")
+             if "–" in part]
+    assert spans and all(lo <= a and b <= hi for a, b in spans)           # only inside the drumless stretch
+    assert sum(b - a for a, b in spans) > 0.5 * (hi - lo)                  # and most of it
+    text = out.read_text()
+    unsure = [float(line.split()[0]) for line in text.splitlines() if line and line[0].isdigit() and "unsure" in line]
+    assert unsure and lo <= min(unsure) and max(unsure) <= hi
+    assert "low confidence" in text.splitlines()[1]
+    grid = beats.read_beats_file(out)                                      # the comments do not get in the way
+    d = np.abs(grid.times[:, None] - truth.times[None, :]).min(axis=1)
+    assert d.max() < 0.03                                                  # every beat on the beat, there too
+
+
 def test_evaluate_beats_prints_the_table(song, tmp_path):
     path, truth = song
     folder = tmp_path / "refs"
@@ -132,17 +177,40 @@ def test_evaluate_beats_prints_the_table(song, tmp_path):
     (folder / "synth.wav").write_bytes(path.read_bytes())
     beats.write_beats_file(folder / "synth.beats.txt", truth)
     (folder / "lonely.wav").write_bytes(path.read_bytes())          # no reference: not evaluated
-    proc = run(folder, "--no-peer", "-q", cwd=tmp_path, command="evaluate-beats")
+    (folder / "again.wav").write_bytes(path.read_bytes())           # a second song: a leave-one-out refit
+    beats.write_beats_file(folder / "again.beats.txt", truth)
+    proc = run(folder, "--no-peer", "--no-stress", "-q", cwd=tmp_path, command="evaluate-beats")
     assert proc.returncode == 0, proc.stderr
     lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("| song |")]
-    assert len(lines) == 1 and "librosa" not in proc.stdout
+    assert len(lines) == 2 and "librosa" not in proc.stdout            # the scores and the confidence
+    assert "leave-one-out: best" in lines[0] and "Leave-one-out fits on the other songs (without again: backbeat" \
+        in proc.stdout
+    assert "Synthesised stress songs" not in proc.stdout
     header = [c.strip() for c in lines[0].strip("|").split("|")]
     row = next(ln for ln in proc.stdout.splitlines() if ln.startswith("| synth |"))
     cells = dict(zip(header, [c.strip() for c in row.strip("|").split("|")]))
     # an 8-bar song: no beat before 5 s is scored, the rest all on the reference
     assert cells["reference BPM"] == "126.0" and cells["ours: BPM (level)"].endswith("(chart)")
     assert float(cells["beat F"]) >= 0.95 and float(cells["downbeat F"]) >= 0.9 and cells["off run"] == "0"
+    assert float(cells["leave-one-out: best"].strip("*")) >= 0.95
     assert "lonely" not in proc.stdout
+
+
+def test_evaluate_beats_scores_the_stress_songs(song, tmp_path):
+    path, truth = song
+    folder = tmp_path / "one"
+    folder.mkdir()
+    (folder / "synth.wav").write_bytes(path.read_bytes())
+    beats.write_beats_file(folder / "synth.beats.txt", truth)
+    proc = run(folder, "--no-peer", "-q", cwd=tmp_path, command="evaluate-beats")
+    assert proc.returncode == 0, proc.stderr
+    assert "leave-one-out" not in proc.stdout                          # one song: nothing to leave out
+    table = proc.stdout.split("Synthesised stress songs", 1)[1]
+    rows = {ln.split("|")[1].strip(): [c.strip() for c in ln.strip("|").split("|")]
+            for ln in table.splitlines() if ln.startswith("| ") and not ln.startswith("| song")}
+    assert set(synth.STRESS_SONGS) <= set(rows)
+    for name in synth.STRESS_SONGS:
+        assert float(rows[name][3]) >= 0.95 and int(rows[name][7]) <= 4, name     # beat F, off run
 
 
 def test_evaluate_beats_on_a_folder_without_references(tmp_path):

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""A user's corrections of a beat grid: halve / double the tempo, shift the bar starts."""
+"""A user's corrections of a beat grid: halve / double the tempo, shift the bar starts, move the beats by half a beat."""
 import numpy as np
 import pytest
 
@@ -66,7 +66,37 @@ def test_shift_bars_from_a_time_changes_only_the_bars_after_it():
     assert np.diff(e.bar_starts())[1] == pytest.approx(1.5)
 
 
+def test_half_a_beat_later_from_a_time_and_back():
+    g = grid(bars=6)                                       # a beat every 0.5 s from 0.5 s
+    later = beat_edits.shift_half_beat(g, 1, from_time=4.4)
+    moved = g.times >= 4.4
+    np.testing.assert_allclose(later.times[~moved[:len(later.times)]], g.times[~moved])
+    np.testing.assert_allclose(later.times[moved], g.times[moved] + 0.25)
+    np.testing.assert_allclose(later.positions, g.positions)         # every beat keeps its place in the bars
+    np.testing.assert_array_equal(later.is_bar_start(), g.is_bar_start())
+    assert np.diff(later.times)[np.argmax(moved) - 1] == pytest.approx(0.75)   # the interval where it begins
+    back = beat_edits.shift_half_beat(later, -1, from_time=4.4)
+    np.testing.assert_allclose(back.times, g.times, atol=1e-12)
+    np.testing.assert_allclose(back.positions, g.positions)
+    everything = beat_edits.shift_half_beat(g, -1)
+    np.testing.assert_allclose(everything.times, g.times - 0.25)
+
+
+def test_half_a_beat_twice_makes_a_bar_of_five_or_three_beats():
+    g = grid(bars=6)
+    later = beat_edits.shift_half_beat(beat_edits.shift_half_beat(g, 1, from_time=4.4), 1, from_time=4.4)
+    assert later.num_beats == g.num_beats + 1                          # a beat half-way across the gap
+    np.testing.assert_allclose(np.diff(later.times), 0.5)
+    assert np.diff(np.flatnonzero(later.is_bar_start())).tolist() == [4, 5, 4, 4, 4, 4]
+    earlier = beat_edits.shift_half_beat(beat_edits.shift_half_beat(g, -1, from_time=4.4), -1, from_time=4.1)
+    assert earlier.num_beats == g.num_beats - 1                        # the beat overrun is dropped
+    np.testing.assert_allclose(np.diff(earlier.times), 0.5)
+    assert np.diff(np.flatnonzero(earlier.is_bar_start())).tolist() == [4, 3, 4, 4, 4, 4]
+
+
 @pytest.mark.parametrize("call,needle", [
+    (lambda g: beat_edits.shift_half_beat(g, 2), "half a beat"),
+    (lambda g: beat_edits.shift_half_beat(g, 1, from_time=99.0), "no beat at or after 99"),
     (lambda g: beat_edits.shift_bars(g, 0), "other than 0"),
     (lambda g: beat_edits.shift_bars(g, 1, from_time=99.0), "no beat at or after 99"),
     (lambda g: beat_edits.halve_tempo(BeatGrid(g.times[:9], g.positions[:9])), "cannot halve"),

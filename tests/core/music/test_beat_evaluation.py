@@ -53,3 +53,32 @@ def test_score_beats_on_a_grid():
     assert s.beat_f_best == 1.0 and s.beat_f == pytest.approx(2 / 3, abs=0.01)
     table = ev.format_table([ev.SongResult("x", 100.0, s, None, 0.1)])
     assert "| x | 120.0 | 60.0 (½) | 0.67 | 1.00 | **1.00** | 1.00 | 0 |" in table and "librosa" not in table
+
+
+def test_confidence_counts_how_unsure_beats_meet_the_errors():
+    det = REF.copy()
+    det[40:52] += 0.25                                             # twelve beats on the off-beat
+    unsure = np.zeros(len(det), bool)
+    unsure[38:50] = True                                           # ten of them flagged, and two good beats
+    c = ev.confidence_of(det, unsure, REF)
+    assert (c.errors, c.errors_unsure, c.unsure) == (12, 10, 12)
+    assert c.beats == int(np.sum(REF >= 5.0))                       # the first 5 s are not scored
+    table = ev.format_confidence([ev.SongResult("x", 100.0, ev.score_beats(det, None, 120.0, BeatGrid(REF, np.arange(200) / 4.0)),
+                                                None, 0.1, c)])
+    assert "| x | 190 | 12 (6%) | 12 | 10 (83%) | 83% |" in table
+
+
+def test_the_fit_takes_the_best_mean_and_the_defaults_on_a_tie():
+    from machinedancing.core.music import beat_refit
+
+    def s(beat, down):
+        return ev.BeatScores(120.0, 120.0, 1.0, beat, beat, down, 0)
+
+    table = [[s(0.9, 0.9), s(0.5, 0.5), s(1.0, 1.0)],              # the defaults
+             [s(0.9, 0.9), s(1.0, 1.0), s(1.0, 1.0)],              # better on song 1 only
+             [s(0.9, 0.9), s(0.5, 0.5), s(1.0, 1.0)]]              # the same as the defaults
+    assert beat_refit.fit(table, [0, 2]) == 0 and beat_refit.fit(table, [0, 1, 2]) == 1
+    assert beat_refit.fit(table, [1]) == 1
+    settings = beat_refit.candidates()
+    assert settings[0] == beat_refit.TrackerSettings() and len(settings) == len(set(settings))
+    assert beat_refit.describe(settings[0]) == "backbeat 1, low 0, skip_cost 6"

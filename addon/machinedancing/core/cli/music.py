@@ -2,14 +2,15 @@
 """Audio commands.
 
     beats AUDIO_OR_BEATS [-o beats.txt] [--bpm X [--downbeat T]] [--halve | --double]
-                         [--shift-bars N [--from T]]
-    evaluate-beats DIR [--no-peer] [-q]
+                         [--shift-beats ±0.5] [--shift-bars N] [--from T]
+    evaluate-beats DIR [--no-peer] [--no-stress] [--no-loo] [-q]
 
 ``beats`` detects (or lays with --bpm/--downbeat) a song's beats and bars, or
 reads a beats file (a ``.txt`` argument), applies the corrections asked for
-(``beat_edits``: tempo halved or doubled first, then bar starts shifted), and
-writes a beats file.  ``evaluate-beats`` scores the tracker against references
-(``beat_evaluation``).  Bad input (unreadable or silent audio, a song shorter
+(``beat_edits``: tempo halved or doubled first, then the beats moved by half a
+beat, then bar starts shifted), and writes a beats file; detected beats of low
+confidence are listed as time ranges (and marked in the file).
+``evaluate-beats`` scores the tracker against references (``beat_evaluation``).  Bad input (unreadable or silent audio, a song shorter
 than two bars, a bad tempo) is one line on stderr and exit code 2, through :mod:`.dispatch`.
 """
 from __future__ import annotations
@@ -43,10 +44,13 @@ def add_commands(subparsers) -> None:
                        help="half the tempo: keep beats 1 and 3 of every bar, two bars become one")
     tempo.add_argument("--double", action="store_true",
                        help="double the tempo: a beat between every two, every bar becomes two")
+    p.add_argument("--shift-beats", type=float, metavar="±0.5", default=0.0,
+                   help="move every beat half a beat later (0.5) or earlier (-0.5), keeping the bars "
+                        "(the tracker sat on the off-beat)")
     p.add_argument("--shift-bars", type=int, metavar="N", default=0,
                    help="move every bar start N beats later (N > 0) or earlier (N < 0)")
     p.add_argument("--from", dest="shift_from", type=float, metavar="T",
-                   help="with --shift-bars: only the bar starts from T seconds on")
+                   help="with --shift-beats / --shift-bars: only the beats or bar starts from T seconds on")
     p.set_defaults(run=run_beats)
 
     e = subparsers.add_parser(
@@ -54,9 +58,14 @@ def add_commands(subparsers) -> None:
         description="For every song in DIR with a NAME.beats.txt reference beside it: the detected and the "
                     "reference tempo, beat F-measure (±70 ms) at the reference's level and at half tempo, "
                     "downbeat F-measure, and the longest run of detected beats off the reference; the same "
-                    "for librosa's beat_track as the peer (when librosa is installed). Prints a markdown table.")
+                    "for librosa's beat_track as the peer (when librosa is installed); each song again with "
+                    "the tracker's fitted weights refitted without it (leave-one-out); how the beats of low "
+                    "confidence meet the real errors; and the synthesised stress songs. Prints markdown tables.")
     e.add_argument("folder", metavar="DIR", help="a folder of songs with NAME.beats.txt references")
     e.add_argument("--no-peer", action="store_true", help="leave out librosa's beat_track")
+    e.add_argument("--no-stress", action="store_true", help="leave out the synthesised stress songs (also from "
+                                                          "the leave-one-out fits)")
+    e.add_argument("--no-loo", action="store_true", help="leave out the leave-one-out refit (the slow part)")
     e.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     e.set_defaults(run=run_evaluate_beats)
 
@@ -66,7 +75,8 @@ def _is_beats_file(path: str) -> bool:
 
 
 def _read_grid(args):
-    """(grid, how it was found, song duration or None) from the audio or beats file of ``args``."""
+    """(grid, how it was found, song duration or None, the BeatTracking or None) from the audio or beats
+    file of ``args``."""
     from ..music import audio, beats
     from ..errors import AudioError, BeatGridError
 
@@ -75,14 +85,14 @@ def _read_grid(args):
     if _is_beats_file(args.audio):
         if args.bpm is not None:
             raise BeatGridError(f"{args.audio}: --bpm and --downbeat apply to a song, not to a beats file")
-        return beats.read_beats_file(args.audio), f"read from {args.audio}", None
+        return beats.read_beats_file(args.audio), f"read from {args.audio}", None, None
     if args.bpm is not None:
         beats.check_bpm(args.bpm)                     # the range generate takes too
     y, sr = audio.load_audio(args.audio)
     duration = len(y) / sr
     if args.bpm is not None and args.downbeat is not None:
         grid = beats.BeatGrid.from_bpm(args.bpm, args.downbeat, duration, source=args.audio)
-        return grid, f"constant grid at {args.bpm:g} BPM, bar start at {args.downbeat:g} s", duration
+        return grid, f"constant grid at {args.bpm:g} BPM, bar start at {args.downbeat:g} s", duration, None
     try:
         tracking = beats.track_beats(y, sr, bpm=args.bpm)
     except AudioError as exc:                     # the tracker does not know the file's name
@@ -90,7 +100,7 @@ def _read_grid(args):
     how = "detected" if args.bpm is None else f"tracked at {args.bpm:g} BPM"
     if tracking.halved:
         how += ", half the tempo heard (a fast song)"
-    return tracking.grid, how, duration
+    return tracking.grid, how, duration, tracking
 
 
 def _corrected(grid, args):
@@ -105,11 +115,17 @@ def _corrected(grid, args):
     elif args.double:
         grid = beat_edits.double_tempo(grid)
         done.append("tempo doubled")
-    if args.shift_from is not None and not args.shift_bars:
-        raise BeatGridError("--from needs --shift-bars: e.g. --shift-bars 1 --from 42.5")
+    if args.shift_from is not None and not (args.shift_bars or args.shift_beats):
+        raise BeatGridError("--from needs --shift-beats or --shift-bars: e.g. --shift-beats 0.5 --from 42.5")
+    where = "" if args.shift_from is None else f" from {args.shift_from:g} s"
+    if args.shift_beats:
+        if args.shift_beats not in (0.5, -0.5):
+            raise BeatGridError(f"--shift-beats {args.shift_beats:g}: the beats move by half a beat, 0.5 (later) "
+                                "or -0.5 (earlier); to move the bar starts by whole beats use --shift-bars N")
+        grid = beat_edits.shift_half_beat(grid, 1 if args.shift_beats > 0 else -1, from_time=args.shift_from)
+        done.append(f"beats half a beat {'later' if args.shift_beats > 0 else 'earlier'}{where}")
     if args.shift_bars:
         grid = beat_edits.shift_bars(grid, args.shift_bars, from_time=args.shift_from)
-        where = "" if args.shift_from is None else f" from {args.shift_from:g} s"
         done.append(f"bar starts {abs(args.shift_bars)} beat(s) {'later' if args.shift_bars > 0 else 'earlier'}{where}")
     return grid, done
 
@@ -117,21 +133,29 @@ def _corrected(grid, args):
 def run_beats(args) -> int:
     from ..music import audio, beats
 
-    grid, how, duration = _read_grid(args)
+    grid, how, duration, tracking = _read_grid(args)
+    detected = grid
     grid, done = _corrected(grid, args)
     if done:
         how += "; " + ", ".join(done)
     if duration is not None:
         audio.check_covers_two_bars(duration, grid, path=args.audio)
     header = f"beats of {args.audio} ({how}); written by machinedancing beats"
+    unsure, doubt = None, ""
+    if tracking is not None and grid is detected and tracking.unsure.any():
+        unsure = tracking.unsure                       # (corrected beats have been listened to)
+        spans = tracking.unsure_spans()
+        doubt = (f"; low confidence (listen there, marked '{beats.UNSURE_COMMENT[2:]}' in the file) at "
+                 f"{beats.format_spans(spans)}")
+        header += f"\nlow confidence (weak phase evidence or a decoded shift): {beats.format_spans(spans, 1000)}"
     length = f"{duration:.1f} s, " if duration is not None else ""
     summary = (f"{args.audio}: {length}{grid.tempo_bpm():.2f} BPM, {grid.num_beats} beats, "
-               f"{grid.num_bars} bars, first bar at {grid.bar_starts()[0]:.3f} s ({how})")
+               f"{grid.num_bars} bars, first bar at {grid.bar_starts()[0]:.3f} s ({how}){doubt}")
     if args.output:
-        beats.write_beats_file(args.output, grid, header=header)
+        beats.write_beats_file(args.output, grid, header=header, unsure=unsure)
         print(f"{summary}; written to {args.output}")
     else:
-        sys.stdout.write(beats.format_beats_text(grid, header=header))
+        sys.stdout.write(beats.format_beats_text(grid, header=header, unsure=unsure))
         print(summary, file=sys.stderr)
     return 0
 
@@ -141,8 +165,9 @@ def run_evaluate_beats(args) -> int:
     from .model import ProgressBar
 
     with ProgressBar("tracking", enabled=not args.quiet) as bar:
-        results = beat_evaluation.evaluate_folder(args.folder, peer=not args.no_peer, progress=bar)
-    if not args.no_peer and all(r.peer is None for r in results):
+        evaluation = beat_evaluation.evaluate_folder(args.folder, peer=not args.no_peer, stress=not args.no_stress,
+                                                     leave_one_out=not args.no_loo, progress=bar)
+    if not args.no_peer and all(r.peer is None for r in evaluation.songs):
         print("librosa is not installed: the peer columns are left out", file=sys.stderr)
-    sys.stdout.write(beat_evaluation.format_table(results))
+    sys.stdout.write(beat_evaluation.format_report(evaluation))
     return 0

@@ -1,7 +1,8 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""A user's corrections of a beat grid: halve or double the tempo, move the bar starts by a beat.
+"""A user's corrections of a beat grid: halve or double the tempo, move the bar starts by a beat, move
+the beats by half a beat.
 
-Used by ``beats --halve / --double / --shift-bars N`` (on a detected grid or an
+Used by ``beats --halve / --double / --shift-bars N / --shift-beats ±0.5`` (on a detected grid or an
 edited beats file) and by the panel's correction buttons (on the timeline
 markers).  Each returns a new :class:`~.beats.BeatGrid`; times of kept beats
 never change.
@@ -14,6 +15,13 @@ never change.
 * :func:`shift_bars`: bar starts move ``beats`` beats later (positive) or
   earlier (negative), those from ``from_time`` on (all of them by default); the
   bar where the shift begins gets longer or shorter.
+* :func:`shift_half_beat`: the beats from ``from_time`` on (all by default) move
+  half a beat later (+1) or earlier (-1), each by half of the interval to the
+  beat after it (the last beat: to the one before), keeping their positions in
+  the bars (a bar start stays a bar start).  The interval where the shift
+  begins gets half a beat longer or shorter; later then earlier gives the
+  same grid back at a steady tempo.  A beat overrun by the moved ones is
+  dropped, a gap of two beats gets a beat half-way.
 """
 from __future__ import annotations
 
@@ -85,3 +93,37 @@ def shift_bars(grid: BeatGrid, beats: int, *, from_time: float | None = None) ->
         return BeatGrid.from_beats(grid.times, np.array(new), source=grid.source)
     except BeatGridError as exc:
         raise BeatGridError(f"cannot shift the bar starts: {exc}") from None
+
+
+def shift_half_beat(grid: BeatGrid, direction: int, *, from_time: float | None = None) -> BeatGrid:
+    """The beats at or after ``from_time`` s (all by default) half a beat later (``direction`` +1) or
+    earlier (-1); see the module doc.
+
+    Raises:
+        BeatGridError: ``direction`` not ±1, no beat at or after ``from_time``, or fewer than two bars.
+    """
+    if direction not in (1, -1):
+        raise BeatGridError("shift the beats by half a beat: +0.5 (later) or -0.5 (earlier)")
+    times, bars = grid.times, grid.is_bar_start()
+    n = grid.num_beats
+    first = 0 if from_time is None else int(np.searchsorted(times, from_time - _TOL))
+    if first >= n:
+        raise BeatGridError(f"no beat at or after {from_time:g} s to move by half a beat")
+    step = np.diff(times)
+    following = np.r_[step, step[-1]]                  # (B,) the interval to the next beat (the last: before)
+    moved = times[first:] + 0.5 * direction * following[first:]
+    moved_bars = bars[first:].copy()
+    kept_t, kept_bars = list(times[:first]), list(bars[:first])
+    if first > 0:
+        local = float(np.median(step[max(0, first - 4):first]))     # the beat before the shift began
+        while kept_t and moved[0] - kept_t[-1] < 0.25 * local:      # overrun by the moved beats: dropped,
+            kept_t.pop()                                            # its bar start taken over
+            moved_bars[0] |= kept_bars.pop()
+        if kept_t and moved[0] - kept_t[-1] > 1.75 * local:         # a gap of two beats: one half-way
+            kept_t.append(0.5 * (kept_t[-1] + moved[0]))
+            kept_bars.append(False)
+    try:
+        return BeatGrid.from_beats(np.r_[kept_t, moved], np.r_[kept_bars, moved_bars].astype(bool),
+                                   source=grid.source)
+    except BeatGridError as exc:
+        raise BeatGridError(f"cannot move the beats by half a beat: {exc}") from None

@@ -23,10 +23,18 @@ lists, as ``mir_eval`` does (a song's first seconds often have no beat to hear).
   between the real beats: the off-beat, or a 2/3 level).  Detected beats beyond
   the reference's first and last beat (± the tolerance) are not scored: a
   reference that stops early says nothing about the beats after it.
+* **Low confidence** (:func:`confidence_of`): of the scored beats, how many the
+  tracker called unsure, how many are errors (farther than the tolerance from
+  every reference beat), and how the two meet: the errors it flagged, and the
+  flagged beats that are errors.
+* **Leave-one-out** (``beat_refit.leave_one_out``): each song tracked with the
+  fitted weights refitted on the folder's other songs and the stress songs.
+* **Stress songs** (``synth.STRESS_SONGS``): synthesised rock songs whose beats
+  are known, scored like the folder's songs.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -148,14 +156,55 @@ def score_beats(beat_times, bar_times, tempo_bpm: float, reference_grid) -> Beat
 # ----------------------------------------------------------------------------- the command's runner
 
 @dataclass(frozen=True)
+class Confidence:
+    """How the unsure beats of one song meet its errors (counts over the scored beats)."""
+
+    beats: int
+    unsure: int
+    errors: int
+    errors_unsure: int
+
+    def __add__(self, other: "Confidence") -> "Confidence":
+        return Confidence(self.beats + other.beats, self.unsure + other.unsure, self.errors + other.errors,
+                          self.errors_unsure + other.errors_unsure)
+
+
+def confidence_of(beat_times, unsure, reference, tolerance: float = TOLERANCE_S,
+                  skip: float = SKIP_SECONDS) -> Confidence:
+    """Counts of the detected beats ``beat_times (B,)`` within the reference's span from ``skip`` s on: all,
+    flagged in ``unsure (B,)``, farther than ``tolerance`` from every time of ``reference (R,)``, both."""
+    t = np.asarray(beat_times, dtype=float)
+    ref = np.sort(np.asarray(reference, dtype=float))
+    scored = (t >= skip) & (t >= ref[0] - tolerance) & (t <= ref[-1] + tolerance)
+    k = np.clip(np.searchsorted(ref, t), 1, len(ref) - 1)
+    error = np.minimum(np.abs(t - ref[k - 1]), np.abs(t - ref[k])) > tolerance
+    flags = np.asarray(unsure, dtype=bool)
+    return Confidence(int(scored.sum()), int((flags & scored).sum()), int((error & scored).sum()),
+                      int((error & flags & scored).sum()))
+
+
+@dataclass(frozen=True)
 class SongResult:
-    """One song of ``evaluate-beats``: our scores, the peer's (None without librosa), seconds taken."""
+    """One song of ``evaluate-beats``: our scores, the peer's (None without librosa), seconds taken, how its
+    unsure beats meet its errors, and its scores with the weights refitted without it (``beat_refit.HeldOut``)."""
 
     name: str
     duration: float
     ours: BeatScores
     peer: BeatScores | None
     seconds: float
+    confidence: Confidence | None = None
+    loo: object | None = None
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """What ``evaluate-beats`` found: the folder's songs, the stress songs, the weights fitted on all of them
+    (None without a leave-one-out refit)."""
+
+    songs: list[SongResult]
+    stress: list[SongResult] = field(default_factory=list)
+    fitted: object | None = None
 
 
 def songs_with_references(folder) -> list[tuple["Path", "Path"]]:
@@ -196,34 +245,72 @@ def peer_beats(y: np.ndarray, sr: int) -> tuple[np.ndarray, float] | None:
     return librosa.frames_to_time(frames, sr=sr), float(np.atleast_1d(tempo)[0])
 
 
-def evaluate_folder(folder, *, peer: bool = True, progress=None) -> list[SongResult]:
-    """Scores of our tracker (and librosa's, if ``peer`` and installed) on every referenced song of ``folder``.
+def evaluate_song(name: str, y: np.ndarray, sr: int, reference, *, peer: bool = True):
+    """(SongResult, its SongFeatures) of our tracker (and librosa's, if ``peer``) on samples ``y (n,)``."""
+    import time
+
+    from . import beats
+
+    started = time.perf_counter()
+    tracking = beats.track_beats(y, sr)
+    seconds = time.perf_counter() - started
+    grid = tracking.grid
+    ours = score_beats(grid.times, grid.bar_starts(), tracking.tempo_bpm, reference)
+    theirs = peer_beats(y, sr) if peer else None
+    peer_scores = None if theirs is None else score_beats(theirs[0], None, theirs[1], reference)
+    confidence = confidence_of(grid.times, tracking.unsure, reference.times)
+    return (SongResult(name, len(y) / sr, ours, peer_scores, seconds, confidence), beats.song_features(y, sr))
+
+
+def evaluate_folder(folder, *, peer: bool = True, stress: bool = True, leave_one_out: bool = True,
+                    progress=None) -> Evaluation:
+    """Our tracker (and librosa's, if ``peer`` and installed) on every referenced song of ``folder`` and (with
+    ``stress``) on the stress songs; with ``leave_one_out`` (two songs or more), each song of the folder also
+    with the weights refitted without it.
 
     Args:
         progress: ``progress(fraction, message)`` or None.
     """
-    import time
+    from dataclasses import replace
 
-    from . import audio, beats
+    from . import audio, beat_refit, beats, synth
 
-    results = []
     pairs = songs_with_references(folder)
-    for i, (song, reference_path) in enumerate(pairs):
+    names = list(synth.STRESS_SONGS) if stress else []
+    refit = leave_one_out and len(pairs) >= 2
+    share = 0.3 if refit else 1.0
+    total = len(pairs) + len(names)
+
+    def report(i, message):
         if progress is not None:
-            progress(i / len(pairs), song.name)
+            progress(share * i / total, message)
+
+    results, cases = [], []
+    for i, (song, reference_path) in enumerate(pairs):
+        report(i, song.name)
         reference = beats.read_beats_file(reference_path)
         y, sr = audio.load_audio(song)
-        started = time.perf_counter()
-        tracking = beats.track_beats(y, sr)
-        seconds = time.perf_counter() - started
-        grid = tracking.grid
-        ours = score_beats(grid.times, grid.bar_starts(), tracking.tempo_bpm, reference)
-        theirs = peer_beats(y, sr) if peer else None
-        peer_scores = None if theirs is None else score_beats(theirs[0], None, theirs[1], reference)
-        results.append(SongResult(song.stem, len(y) / sr, ours, peer_scores, seconds))
+        result, features = evaluate_song(song.stem, y, sr, reference, peer=peer)
+        results.append(result)
+        cases.append(beat_refit.Case(song.stem, features, reference))
+    stressed, stress_cases = [], []
+    for j, name in enumerate(names):
+        report(len(pairs) + j, f"stress song {name}")
+        y, sr, truth = synth.stress_song(name)
+        result, features = evaluate_song(name, y, sr, truth, peer=peer)
+        stressed.append(result)
+        stress_cases.append(beat_refit.Case(name, features, truth))
+    fitted = None
+    if refit:
+        def refit_progress(fraction, message):
+            if progress is not None:
+                progress(share + (1.0 - share) * fraction, message)
+
+        held, fitted = beat_refit.leave_one_out(cases, stress_cases, refit_progress)
+        results = [replace(r, loo=h) for r, h in zip(results, held)]
     if progress is not None:
         progress(1.0, "done")
-    return results
+    return Evaluation(results, stressed, fitted)
 
 
 def _level(level: float) -> str:
@@ -233,7 +320,10 @@ def _level(level: float) -> str:
 def format_table(results: list[SongResult]) -> str:
     """A markdown table of the results, a mean row, and the definitions in one line."""
     with_peer = any(r.peer is not None for r in results)
+    with_loo = any(r.loo is not None for r in results)
     head = ["song", "reference BPM", "ours: BPM (level)", "beat F", "beat F ½", "best", "downbeat F", "off run"]
+    if with_loo:
+        head += ["leave-one-out: best", "downbeat F"]
     if with_peer:
         head += ["librosa: BPM (level)", "beat F", "beat F ½", "best", "off run"]
     rows = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
@@ -245,8 +335,15 @@ def format_table(results: list[SongResult]) -> str:
             out.append("—" if s.downbeat_f is None else f"{s.downbeat_f:.2f}")
         return out + [str(s.longest_off_run)]
 
+    def loo_cells(r) -> list[str]:
+        if r.loo is None:
+            return ["—", "—"]
+        return [f"**{r.loo.scores.beat_f_best:.2f}**", f"{r.loo.scores.downbeat_f or 0.0:.2f}"]
+
     for r in results:
         row = [r.name, f"{r.ours.reference_bpm:.1f}"] + cells(r.ours, True)
+        if with_loo:
+            row += loo_cells(r)
         if with_peer:
             row += cells(r.peer, False) if r.peer is not None else ["—"] * 5
         rows.append("| " + " | ".join(row) + " |")
@@ -257,6 +354,9 @@ def format_table(results: list[SongResult]) -> str:
         row = ["mean", "", "", mean([s.beat_f for s in ours]), mean([s.beat_f_half for s in ours]),
                f"**{mean([s.beat_f_best for s in ours])}**", mean([s.downbeat_f for s in ours]),
                f"{max(s.longest_off_run for s in ours)} (max)"]
+        if with_loo:
+            held = [r.loo.scores for r in results if r.loo is not None]
+            row += [f"**{mean([s.beat_f_best for s in held])}**", mean([s.downbeat_f or 0.0 for s in held])]
         peers = [r.peer for r in results if r.peer is not None]
         if with_peer:
             row += ["", mean([s.beat_f for s in peers]), mean([s.beat_f_half for s in peers]),
@@ -267,5 +367,46 @@ def format_table(results: list[SongResult]) -> str:
                 f"every other one (the better phase); best: the better of the two; beats before {SKIP_SECONDS:g} s are not scored. Downbeat F: "
                 "bar starts at the detected level (at half tempo, against every other reference bar). Off run: the "
                 "most consecutive detected beats more than "
-                f"{TOLERANCE_S * 1000:.0f} ms from every reference beat.")
+                f"{TOLERANCE_S * 1000:.0f} ms from every reference beat."
+                + (" Leave-one-out: the song tracked with the fitted weights refitted without it (the fits "
+                   "below)." if with_loo else ""))
     return "\n".join(rows) + "\n"
+
+
+def format_confidence(results: list[SongResult]) -> str:
+    """A markdown table of how each song's unsure beats meet its errors, and the songs pooled."""
+    rows = ["| song | beats scored | unsure | errors | errors unsure | unsure that are errors |", "|---|---|---|---|---|---|"]
+
+    def line(name: str, c: Confidence) -> str:
+        caught = f"{c.errors_unsure} ({c.errors_unsure / c.errors:.0%})" if c.errors else "—"
+        right = f"{c.errors_unsure / c.unsure:.0%}" if c.unsure else "—"
+        return f"| {name} | {c.beats} | {c.unsure} ({c.unsure / max(c.beats, 1):.0%}) | {c.errors} | {caught} | {right} |"
+
+    scored = [r for r in results if r.confidence is not None]
+    rows += [line(r.name, r.confidence) for r in scored]
+    if len(scored) > 1:
+        pooled = scored[0].confidence
+        for r in scored[1:]:
+            pooled = pooled + r.confidence
+        rows.append(line("all", pooled))
+    rows.append("")
+    rows.append(f"Unsure: beats the tracker reports as of low confidence (weak phase evidence or a decoded shift); "
+                f"errors: scored beats more than {TOLERANCE_S * 1000:.0f} ms from every reference beat.")
+    return "\n".join(rows) + "\n"
+
+
+def format_report(evaluation: Evaluation) -> str:
+    """Every table of ``evaluate-beats``: the folder's songs, their confidence, the stress songs, the fits."""
+    from .beat_refit import describe
+
+    out = [format_table(evaluation.songs)]
+    held = [r for r in evaluation.songs if r.loo is not None]
+    if held:
+        on = "the other songs" + (" and the stress songs" if evaluation.stress else "")
+        out.append(f"Leave-one-out fits on {on} (" + "; ".join(f"without {r.name}: {describe(r.loo.settings)}" for r in held)
+                   + f"); fitted on every song: {describe(evaluation.fitted)}.\n")
+    out.append("Low confidence:\n\n" + format_confidence(evaluation.songs + evaluation.stress))
+    if evaluation.stress:
+        out.append("Synthesised stress songs (eighth-note chugs; kick on 1 and 3, snare on 2 and 4; "
+                   "`synth.STRESS_SONGS`):\n\n" + format_table(evaluation.stress))
+    return "\n".join(out)

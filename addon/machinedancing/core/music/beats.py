@@ -285,23 +285,30 @@ def read_beats_file(path) -> BeatGrid:
     return grid
 
 
-def format_beats_text(grid: BeatGrid, *, header: str | None = None) -> str:
-    """Text of a beats file for ``grid`` (times to 0.1 ms; 'bar' on bar starts)."""
+#: The comment after a beat of low confidence in a beats file.
+UNSURE_COMMENT = "# unsure: listen here"
+
+
+def format_beats_text(grid: BeatGrid, *, header: str | None = None, unsure=None) -> str:
+    """Text of a beats file for ``grid`` (times to 0.1 ms; 'bar' on bar starts; :data:`UNSURE_COMMENT`
+    after the beats flagged in ``unsure (B,)``, if given)."""
     out = []
     if header:
         out.extend(f"# {line}" for line in header.splitlines())
     out.append(f"# {grid.num_beats} beats, {grid.num_bars} bars, about {grid.tempo_bpm():.2f} BPM; "
                "one time in seconds per line, 'bar' marks a bar start")
-    for t, is_bar in zip(grid.times, grid.is_bar_start()):
-        out.append(f"{t:.4f} bar" if is_bar else f"{t:.4f}")
+    flags = np.zeros(grid.num_beats, bool) if unsure is None else np.asarray(unsure, dtype=bool)
+    for t, is_bar, doubt in zip(grid.times, grid.is_bar_start(), flags):
+        line = f"{t:.4f} bar" if is_bar else f"{t:.4f}"
+        out.append(f"{line}  {UNSURE_COMMENT}" if doubt else line)
     return "\n".join(out) + "\n"
 
 
-def write_beats_file(path, grid: BeatGrid, *, header: str | None = None) -> None:
-    """Write ``grid`` as a beats file atomically."""
+def write_beats_file(path, grid: BeatGrid, *, header: str | None = None, unsure=None) -> None:
+    """Write ``grid`` as a beats file atomically (``unsure``: see :func:`format_beats_text`)."""
     from ..fileio import write_bytes_atomic
 
-    write_bytes_atomic(path, format_beats_text(grid, header=header).encode("utf-8"))
+    write_bytes_atomic(path, format_beats_text(grid, header=header, unsure=unsure).encode("utf-8"))
 
 
 # ----------------------------------------------------------------------------- tracking
@@ -319,6 +326,8 @@ class BeatTracking:
         bar_phase: which beat (mod 4, from the first) starts the bars.
         onset_envelope: (F,) onset strength at the analysis frames.
         frame_rate: analysis frames per second.
+        unsure: (B,) bool, the beats of low confidence (weak phase evidence or a decoded shift:
+            ``beat_tracking.Tracked.unsure``); :func:`unsure_spans` gives them as time ranges.
     """
 
     grid: BeatGrid
@@ -329,6 +338,36 @@ class BeatTracking:
     bar_phase: int
     onset_envelope: np.ndarray
     frame_rate: float
+    unsure: np.ndarray
+
+    def unsure_spans(self) -> list[tuple[float, float]]:
+        """(first, last) beat times in seconds of each run of unsure beats (:func:`unsure_spans`)."""
+        return unsure_spans(self.beat_times, self.unsure)
+
+
+def unsure_spans(times, unsure) -> list[tuple[float, float]]:
+    """(first, last) times of each run of consecutive True in ``unsure (B,)`` over ``times (B,)``."""
+    flags = np.asarray(unsure, dtype=bool)
+    edges = np.flatnonzero(np.diff(np.r_[0, flags.astype(int), 0]))
+    times = np.asarray(times, dtype=float)
+    return [(float(times[a]), float(times[b - 1])) for a, b in zip(edges[0::2], edges[1::2])]
+
+
+def format_spans(spans: list[tuple[float, float]], limit: int = 8) -> str:
+    """Time ranges as ``12.3–18.9 s, 45.0 s, ...`` (at most ``limit``, then how many more)."""
+    shown = [f"{a:.1f} s" if b - a < 0.05 else f"{a:.1f}–{b:.1f} s" for a, b in spans[:limit]]
+    more = len(spans) - limit
+    return ", ".join(shown) + (f" and {more} more" if more > 0 else "")
+
+
+def song_features(y: np.ndarray, sr: int = 22050, *, mel_power: np.ndarray | None = None):
+    """The tracker's ``beat_evidence.SongFeatures`` of samples ``y (n,)`` (``mel_power (F, 128)`` if computed)."""
+    from . import audio
+    from .beat_evidence import SongFeatures
+
+    if mel_power is None:
+        mel_power = audio.mel_power_spectrogram(y, sr)
+    return SongFeatures.from_mel_db(audio.power_to_db(mel_power), sr / audio.HOP_LENGTH)
 
 
 def track_beats(y: np.ndarray, sr: int = 22050, *, mel_power: np.ndarray | None = None,
@@ -344,15 +383,12 @@ def track_beats(y: np.ndarray, sr: int = 22050, *, mel_power: np.ndarray | None 
         AudioError: no onsets, no steady beat, or fewer than two bars of beats.
     """
     from . import audio
-    from .beat_evidence import SongFeatures
     from .beat_tracking import track
     from ..errors import AudioError
 
-    if mel_power is None:
-        mel_power = audio.mel_power_spectrogram(y, sr)
     frame_rate = sr / audio.HOP_LENGTH
     duration = len(y) / sr
-    features = SongFeatures.from_mel_db(audio.power_to_db(mel_power), frame_rate)
+    features = song_features(y, sr, mel_power=mel_power)
     hint = "give the beats with --bpm X --downbeat T or a beats file"
     if len(features) < 8 or features.onset.std() < 1e-9:
         raise AudioError(f"no beat can be found in {duration:.1f} s of audio (no onsets); {hint}")
@@ -370,7 +406,7 @@ def track_beats(y: np.ndarray, sr: int = 22050, *, mel_power: np.ndarray | None 
                              for phase in range(BEATS_PER_BAR)])
     return BeatTracking(grid=grid, tempo_bpm=found.tempo_bpm, beat_times=found.times, halved=found.halved,
                         phase_scores=phase_scores, bar_phase=int(np.flatnonzero(flags)[0] % BEATS_PER_BAR),
-                        onset_envelope=features.onset, frame_rate=frame_rate)
+                        onset_envelope=features.onset, frame_rate=frame_rate, unsure=found.unsure)
 
 
 def detect_beats(y: np.ndarray, sr: int = 22050, *, mel_power: np.ndarray | None = None) -> BeatGrid:

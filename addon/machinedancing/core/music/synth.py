@@ -298,12 +298,15 @@ class RockParts:
 
 
 def synthesize_rock_song(*, bpm: float, bars: int, parts: RockParts = RockParts(), sr: int = 22050, seed: int = 0,
-                         lead_in: float = 0.5, tail: float = 1.0, drive: float = 4.0) -> tuple[np.ndarray, int, BeatGrid]:
+                         lead_in: float = 0.5, tail: float = 1.0, drive: float = 4.0,
+                         without_drums: tuple[int, int] | None = None) -> tuple[np.ndarray, int, BeatGrid]:
     """Render a 4/4 rock song of eighth-note chugs (see the module doc) with known beats and bars.
 
     Args:
         bpm: the constant tempo.  bars: number of bars.  parts: the gains of its parts.
         drive: the guitar's distortion (tanh gain).
+        without_drums: bars [first, end) with no kick, snare or hi-hat: the chugs alone, alike on and
+            off the beat (a stretch whose phase nothing in it decides).
 
     Returns:
         y (n,) float32 peaking at 0.9, sr, and the true BeatGrid (bar 0 starts at ``lead_in``).
@@ -324,6 +327,7 @@ def synthesize_rock_song(*, bpm: float, bars: int, parts: RockParts = RockParts(
         root = roots[bar]
         following = roots[bar + 1] if bar + 1 < bars else root
         pushed = parts.push > 0 and bar + 1 < bars and (bar + 1) % parts.push_every == 0
+        silent = without_drums is not None and without_drums[0] <= bar < without_drums[1]
         for k in range(2 * BEATS_PER_BAR):
             at = start + k * eighth
             tied = was_pushed and k == 0                          # held over from the push
@@ -338,10 +342,10 @@ def synthesize_rock_song(*, bpm: float, bars: int, parts: RockParts = RockParts(
                 gain = 1.0 + (parts.stab if k == 3 else 0.0)
                 _add(out, at, gain * parts.guitar * _chug(root, chug_n, sr, drive))
                 _add(out, at, gain * parts.bass * _bass(root, chug_n, sr))
-            if parts.hats > 0 and k % 2 == 1:
+            if parts.hats > 0 and k % 2 == 1 and not silent:
                 _add(out, at, parts.hats * _hat(sr, rng))
         was_pushed = pushed
-        for b in range(BEATS_PER_BAR):
+        for b in range(BEATS_PER_BAR if not silent else 0):
             at = start + b * beat
             if b % 2 == 0 and parts.kick > 0:
                 _add(out, at, parts.kick * kick)
