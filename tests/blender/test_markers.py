@@ -203,10 +203,70 @@ def test_corrections_undo_restores_the_markers(scene):
         assert _marks(bpy.context.scene) == before
 
 
+def test_half_a_beat_later_from_the_playhead_and_undo(scene):
+    _four_bars(scene)                                   # a beat every 15 frames from frame 16
+    before = _marks(bpy.context.scene)
+    bpy.context.scene.frame_current = 130
+    bpy.ops.ed.undo_push(message="before")
+    assert bpy.ops.machinedancing.shift_half_beat(direction=1) == {"FINISHED"}
+    bpy.ops.ed.undo_push(message="half a beat later")
+    after = _marks(bpy.context.scene)
+    assert len(after) == len(before)
+    for (f0, n0), (f1, n1) in zip(before, after):
+        assert n1 == n0                                 # the bars move with the beats
+        assert f1 - f0 == 0 if f0 < 130 else f1 - f0 in (7, 8)     # 7.5 frames, rounded, from the playhead on
+    grid = markers.markers_to_grid(bpy.context.scene, time_zero_frame=1, fps=30.0)
+    assert grid.num_bars == 4
+    assert bpy.ops.machinedancing.shift_half_beat(direction=-1) == {"FINISHED"}      # and back, within the
+    bpy.ops.ed.undo_push(message="half a beat earlier")                              # frame of rounding
+    back = _marks(bpy.context.scene)
+    assert [n for _, n in back] == [n for _, n in before]
+    assert max(abs(f1 - f0) for (f0, _), (f1, _) in zip(before, back)) <= 1
+    bpy.ops.ed.undo()                                   # Ctrl+Z: exactly the state after the first shift
+    assert _marks(bpy.context.scene) == after
+    bpy.ops.ed.undo()
+    assert _marks(bpy.context.scene) == before
+
+
+def test_unsure_beats_are_marked_and_read_back(scene):
+    grid = _grid(bars=4)
+    unsure = np.zeros(grid.num_beats, bool)
+    unsure[4:7] = True                                  # Bar 2, 2.2, 2.3
+    markers.grid_to_markers(scene, grid, time_zero_frame=1, fps=30.0, unsure=unsure)
+    names = [m.name for m in markers.beat_markers(scene)]
+    assert names[3:8] == ["1.4", "Bar 2?", "2.2?", "2.3?", "2.4"]
+    back = markers.markers_to_grid(scene, time_zero_frame=1, fps=30.0)   # 'Bar 2?' still starts a bar
+    np.testing.assert_allclose(back.positions, grid.positions)
+    assert [m.name for m in markers.unsure_markers(scene)] == ["Bar 2?", "2.2?", "2.3?"]
+    scene.machinedancing.music_source, scene.machinedancing.audio_start_frame = "FILE", 1
+    assert bpy.ops.machinedancing.shift_bars(beats=1) == {"FINISHED"}     # a correction keeps the '?'
+    assert [m.name for m in markers.unsure_markers(scene)] == ["1.4?", "Bar 2?", "2.2?"]
+    markers.grid_to_markers(scene, grid, time_zero_frame=1, fps=30.0)    # Detect beats again replaces them all
+    assert markers.unsure_markers(scene) == [] and len(scene.timeline_markers) == grid.num_beats
+
+
+def test_detect_beats_marks_the_stretch_it_is_unsure_of(scene, tmp_path):
+    import soundfile
+
+    from machinedancing.core.music import synth
+
+    y, sr, truth = synth.synthesize_rock_song(bpm=140.0, bars=40, parts=synth.RockParts(hats=0.5), seed=2,
+                                              without_drums=(16, 28))
+    soundfile.write(tmp_path / "rock.wav", y, sr)
+    st = scene.machinedancing
+    st.music_source, st.audio_file, st.audio_start_frame = "FILE", str(tmp_path / "rock.wav"), 1
+    assert bpy.ops.machinedancing.detect_beats() == {"FINISHED"}
+    unsure = np.array([m.frame for m in markers.unsure_markers(scene)], dtype=float)
+    lo, hi = 1 + 30.0 * truth.bar_starts()[16], 1 + 30.0 * truth.bar_starts()[28]
+    assert len(unsure) > 20 and lo <= unsure.min() and unsure.max() <= hi   # only where the drums stop
+    grid = markers.markers_to_grid(scene, time_zero_frame=1, fps=30.0)
+    assert np.abs(grid.times[:, None] - truth.times[None, :]).min(axis=1).max() <= 1.5 / 30.0
+
+
 def test_corrections_without_markers_say_what_to_do_and_change_nothing(scene, snapshot):
     before = snapshot()
     for op in (bpy.ops.machinedancing.halve_tempo, bpy.ops.machinedancing.double_tempo,
-               bpy.ops.machinedancing.shift_bars):
+               bpy.ops.machinedancing.shift_bars, bpy.ops.machinedancing.shift_half_beat):
         with pytest.raises(RuntimeError, match="Detect beats"):
             op()
         assert snapshot() == before

@@ -48,7 +48,7 @@ def widget_lines(log: list) -> int:
 
 @pytest.fixture
 def dance_scene(scene, tmp_path):
-    """The standard armature, a 4-bar song playing from frame 1 and its beats as markers."""
+    """The standard armature, a 4-bar song playing from frame 1 and its beats as markers (three unsure)."""
     settings = scene.machinedancing
     song = tmp_path / "song.wav"
     grid = write_song(song, bpm=120.0, bars=4)
@@ -61,7 +61,9 @@ def dance_scene(scene, tmp_path):
         settings.audio_file = str(song)
         settings.audio_start_frame = 1
         strip = False
-    assert markers.grid_to_markers(scene, grid, time_zero_frame=1) == len(grid.times)
+    unsure = np.zeros(len(grid.times), bool)
+    unsure[9:12] = True                                  # three beats the tracker was unsure of: 'Bar 3?', ...
+    assert markers.grid_to_markers(scene, grid, time_zero_frame=1, unsure=unsure) == len(grid.times)
     assert bpy.ops.machinedancing.create_armature() == {"FINISHED"}
     settings.variation = 0.3
     return scene, strip

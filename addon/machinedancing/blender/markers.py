@@ -3,7 +3,8 @@
 
 "Detect beats" writes one timeline marker per beat: bar starts are named
 ``Bar 1``, ``Bar 2``, ... and the other beats ``1.2``, ``1.3``, ``1.4`` (bar.beat),
-so downbeats stand out on the timeline.  Before generating, the user may move,
+so downbeats stand out on the timeline; a beat the tracker is unsure of gets a
+``?`` (``Bar 12?``, ``12.3?``: listen there).  Before generating, the user may move,
 delete or add markers: every marker is a beat, and a marker whose name starts
 with "bar" (any case) starts a bar.  With no such marker at all, every fourth
 marker from the first starts a bar (4/4).  Markers are on whole frames, so
@@ -14,9 +15,10 @@ Song time ↔ frame: ``t = (frame - time_zero_frame) / fps`` where
 starts at" for a file).
 
 Corrections (:func:`edit_markers`: halve or double the tempo, move the bar starts
-by a beat, ``core.music.beat_edits``) work on the markers in place: a marker on a beat
-that stays is kept and renamed, markers of dropped beats are removed, new beats
-get new markers, and every name follows the new bars.
+by a beat, move the beats by half a beat, ``core.music.beat_edits``) work on the
+markers in place: a marker on a beat that stays is kept and renamed (keeping its
+``?``), markers of dropped beats are removed, new beats get new markers (the
+beats moved were listened to: no ``?``), and every name follows the new bars.
 """
 from __future__ import annotations
 
@@ -26,7 +28,9 @@ import numpy as np
 
 from ..core.errors import BeatGridError
 
-_OURS = re.compile(r"^(bar -?\d+|-?\d+\.\d+)$", re.IGNORECASE)
+_OURS = re.compile(r"^(bar -?\d+|-?\d+\.\d+)\??$", re.IGNORECASE)
+#: Ends the name of a beat marker the tracker is unsure of.
+UNSURE_MARK = "?"
 _DOWNBEAT = re.compile(r"^\s*bar", re.IGNORECASE)
 
 
@@ -36,7 +40,7 @@ def scene_fps(scene) -> float:
 
 
 def is_beat_marker_name(name: str) -> bool:
-    """Whether a marker name is one Detect beats writes (``Bar 3`` or ``3.2``)."""
+    """Whether a marker name is one Detect beats writes (``Bar 3`` or ``3.2``, either with a ``?``)."""
     return bool(_OURS.match(name))
 
 
@@ -91,16 +95,18 @@ def marker_frame_range(scene) -> tuple[int, int] | None:
     return markers[0].frame, markers[-1].frame
 
 
-def marker_names(grid, time_zero_frame: float, fps: float) -> list[tuple[int, str]]:
-    """(frame, name) of each beat of ``grid``, one per frame: ``Bar N`` on bar starts, else ``N.k``.
+def marker_names(grid, time_zero_frame: float, fps: float, unsure=None) -> list[tuple[int, str]]:
+    """(frame, name) of each beat of ``grid``, one per frame: ``Bar N`` on bar starts, else ``N.k``, with
+    :data:`UNSURE_MARK` after the beats flagged in ``unsure (B,)`` (if given).
 
     Bars are numbered from 1 at the first bar start at or after song time 0.
     """
     positions = np.asarray(grid.positions, dtype=float)
     times = np.asarray(grid.times, dtype=float)
     first_bar = int(np.ceil(float(grid.time_to_position(0.0)) - 1e-6))
+    flags = np.zeros(len(times), bool) if unsure is None else np.asarray(unsure, dtype=bool)
     out, used = [], set()
-    for t, p in zip(times, positions):
+    for t, p, doubt in zip(times, positions, flags):
         frame = int(round(time_zero_frame + t * fps))
         if frame in used:
             continue
@@ -108,12 +114,19 @@ def marker_names(grid, time_zero_frame: float, fps: float) -> list[tuple[int, st
         bar = int(np.floor(p + 1e-6))
         beat = int(round((p - bar) * 4)) + 1
         number = bar - first_bar + 1
-        out.append((frame, f"Bar {number}" if abs(p - round(p)) < 1e-6 else f"{number}.{beat}"))
+        name = f"Bar {number}" if abs(p - round(p)) < 1e-6 else f"{number}.{beat}"
+        out.append((frame, name + UNSURE_MARK if doubt else name))
     return out
 
 
-def grid_to_markers(scene, grid, time_zero_frame: float, fps: float | None = None) -> int:
-    """Replace the beat markers written before by one marker per beat of ``grid``.
+def unsure_markers(scene) -> list:
+    """The beat markers the tracker was unsure of (named with :data:`UNSURE_MARK`), sorted by frame."""
+    return [m for m in beat_markers(scene) if is_beat_marker_name(m.name) and m.name.endswith(UNSURE_MARK)]
+
+
+def grid_to_markers(scene, grid, time_zero_frame: float, fps: float | None = None, unsure=None) -> int:
+    """Replace the beat markers written before by one marker per beat of ``grid`` (``unsure (B,)``: the
+    beats named with :data:`UNSURE_MARK`).
 
     Markers whose names are not ours (``Bar N`` / ``N.k``) are left alone.
 
@@ -124,7 +137,7 @@ def grid_to_markers(scene, grid, time_zero_frame: float, fps: float | None = Non
     for m in list(scene.timeline_markers):
         if is_beat_marker_name(m.name):
             scene.timeline_markers.remove(m)
-    names = marker_names(grid, time_zero_frame, fps)
+    names = marker_names(grid, time_zero_frame, fps, unsure)
     for frame, name in names:
         scene.timeline_markers.new(name, frame=frame)
     return len(names)
@@ -143,12 +156,13 @@ def edit_markers(scene, edit, time_zero_frame: float, fps: float | None = None):
     fps = fps or scene_fps(scene)
     grid = edit(markers_to_grid(scene, time_zero_frame, fps))
     wanted = dict(marker_names(grid, time_zero_frame, fps))
+    doubted = {m.frame for m in unsure_markers(scene)}
     for m in beat_markers(scene):                  # every marker is a beat: keep one per wanted frame
         name = wanted.pop(m.frame, None)
         if name is None:
             scene.timeline_markers.remove(m)
         else:
-            m.name = name
+            m.name = name + UNSURE_MARK if m.frame in doubted else name
     for frame, name in wanted.items():
         scene.timeline_markers.new(name, frame=frame)
     return grid

@@ -9,6 +9,7 @@
 ``machinedancing.halve_tempo``      beat markers: every other beat, two bars become one
 ``machinedancing.double_tempo``     beat markers: a beat between every two, every bar becomes two
 ``machinedancing.shift_bars``       beats (±1), from_current_frame: bar starts a beat later / earlier
+``machinedancing.shift_half_beat``  direction (±1), from_current_frame (on): the beats half a beat later / earlier
 ``machinedancing.generate_dance``   a new action on the armature from music + markers + model
 ``machinedancing.train_model``      directory (a folder of dances + songs) or manifest (.toml): train a model;
                                    filepath: the model file (in the file dialog, a selected .toml is the manifest)
@@ -161,13 +162,19 @@ class MACHINEDANCING_OT_detect_beats(bpy.types.Operator):
                 progress(0.05, f"loading {path.name}")
                 y, sr = audio.load_audio(path)
                 progress(0.4, "tracking beats")
-                grid = beats.detect_beats(y, sr)
+                tracking = beats.track_beats(y, sr)
                 progress(0.95, "writing markers")
         except Exception as exc:
             return _fail(self, exc)
-        n = markers.grid_to_markers(scene, grid, zero_frame)
-        self.report({"INFO"}, f"{n} beat markers, {grid.num_bars} bars at {grid.tempo_bpm():.1f} BPM; if the "
-                              "tempo or the bar starts are wrong, correct them with the buttons below Detect Beats")
+        grid = tracking.grid
+        n = markers.grid_to_markers(scene, grid, zero_frame, unsure=tracking.unsure)
+        doubt = ""
+        if tracking.unsure.any():
+            doubt = (f"; {int(tracking.unsure.sum())} beats of low confidence (markers ending in "
+                     f"'{markers.UNSURE_MARK}', at {beats.format_spans(tracking.unsure_spans(), 3)}): listen there")
+        self.report({"INFO"}, f"{n} beat markers, {grid.num_bars} bars at {grid.tempo_bpm():.1f} BPM{doubt}; if the "
+                              "tempo, the beats or the bar starts are wrong, correct them with the buttons below "
+                              "Detect Beats")
         return {"FINISHED"}
 
 
@@ -230,6 +237,25 @@ class MACHINEDANCING_OT_shift_bars(_BeatMarkerCorrection, bpy.types.Operator):
         scene = context.scene
         start = (scene.frame_current - zero_frame) / markers.scene_fps(scene) if self.from_current_frame else None
         return shift_bars(grid, self.beats, from_time=start)
+
+
+class MACHINEDANCING_OT_shift_half_beat(_BeatMarkerCorrection, bpy.types.Operator):
+    """Move the beat markers half a beat (the tracker sat on the off-beat); the bars move with them"""
+
+    bl_idname = "machinedancing.shift_half_beat"
+    bl_label = "Shift Beats by Half a Beat"
+
+    direction: IntProperty(name="Direction", default=1, min=-1, max=1,
+                           description="Half a beat later (1) or earlier (-1)")
+    from_current_frame: BoolProperty(name="From the current frame", default=True,
+                                     description="Only the beats from the current frame on")
+
+    def edit(self, grid, context, zero_frame):
+        from ..core.music.beat_edits import shift_half_beat
+
+        scene = context.scene
+        start = (scene.frame_current - zero_frame) / markers.scene_fps(scene) if self.from_current_frame else None
+        return shift_half_beat(grid, self.direction, from_time=start)
 
 
 class MACHINEDANCING_OT_generate_dance(bpy.types.Operator):
@@ -416,8 +442,8 @@ def menu_export(self, context):
 classes = (MACHINEDANCING_OT_create_armature, MACHINEDANCING_OT_import_vmd, MACHINEDANCING_OT_import_bvh,
            MACHINEDANCING_OT_export_vmd,
            MACHINEDANCING_OT_detect_beats, MACHINEDANCING_OT_halve_tempo, MACHINEDANCING_OT_double_tempo,
-           MACHINEDANCING_OT_shift_bars, MACHINEDANCING_OT_generate_dance, MACHINEDANCING_OT_train_model,
-           MACHINEDANCING_OT_auto_map_bones)
+           MACHINEDANCING_OT_shift_bars, MACHINEDANCING_OT_shift_half_beat, MACHINEDANCING_OT_generate_dance,
+           MACHINEDANCING_OT_train_model, MACHINEDANCING_OT_auto_map_bones)
 
 
 def register_menus() -> None:

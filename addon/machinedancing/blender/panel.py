@@ -80,6 +80,13 @@ class VIEW3D_PT_machinedancing(_Sidebar, bpy.types.Panel):
         row.enabled = n > 0
         row.operator("machinedancing.shift_bars", text="Bar earlier", icon="TRIA_LEFT").beats = -1
         row.operator("machinedancing.shift_bars", text="Bar later", icon="TRIA_RIGHT").beats = 1
+        row = box.row(align=True)
+        row.enabled = n > 0
+        row.operator("machinedancing.shift_half_beat", text="½ beat earlier", icon="TRIA_LEFT").direction = -1
+        row.operator("machinedancing.shift_half_beat", text="½ beat later", icon="TRIA_RIGHT").direction = 1
+        unsure = markers.unsure_markers(scene)
+        if unsure:
+            box.label(text=f"{len(unsure)} unsure beats ('?') from frame {unsure[0].frame}", icon="QUESTION")
 
         box = layout.box()
         box.label(text="Model", icon="OUTLINER_DATA_GP_LAYER" if bpy.app.version >= (4, 3) else "MODIFIER")
