@@ -186,6 +186,11 @@ class _BeatMarkerCorrection:
     def edit(self, grid, context, zero_frame):
         raise NotImplementedError
 
+    def playhead_time(self, context, zero_frame) -> float | None:
+        """The song time (s) at the current frame if the operator's ``from_current_frame`` is on, else None."""
+        scene = context.scene
+        return (scene.frame_current - zero_frame) / markers.scene_fps(scene) if self.from_current_frame else None
+
     def execute(self, context):
         try:
             zero = song_start_frame(context)
@@ -234,9 +239,7 @@ class MACHINEDANCING_OT_shift_bars(_BeatMarkerCorrection, bpy.types.Operator):
     def edit(self, grid, context, zero_frame):
         from ..core.music.beat_edits import shift_bars
 
-        scene = context.scene
-        start = (scene.frame_current - zero_frame) / markers.scene_fps(scene) if self.from_current_frame else None
-        return shift_bars(grid, self.beats, from_time=start)
+        return shift_bars(grid, self.beats, from_time=self.playhead_time(context, zero_frame))
 
 
 class MACHINEDANCING_OT_shift_half_beat(_BeatMarkerCorrection, bpy.types.Operator):
@@ -253,9 +256,7 @@ class MACHINEDANCING_OT_shift_half_beat(_BeatMarkerCorrection, bpy.types.Operato
     def edit(self, grid, context, zero_frame):
         from ..core.music.beat_edits import shift_half_beat
 
-        scene = context.scene
-        start = (scene.frame_current - zero_frame) / markers.scene_fps(scene) if self.from_current_frame else None
-        return shift_half_beat(grid, self.direction, from_time=start)
+        return shift_half_beat(grid, self.direction, from_time=self.playhead_time(context, zero_frame))
 
 
 class MACHINEDANCING_OT_generate_dance(bpy.types.Operator):

@@ -170,15 +170,19 @@ def test_beats_reports_the_stretch_of_low_confidence(tmp_path):
     assert d.max() < 0.03                                                  # every beat on the beat, there too
 
 
-def test_evaluate_beats_prints_the_table(song, tmp_path):
+def reference_folder(folder, song, names):
+    """``folder`` holding the wav ``song`` (path, truth) as NAME.wav with NAME.beats.txt, for each of ``names``."""
     path, truth = song
-    folder = tmp_path / "refs"
     folder.mkdir()
-    (folder / "synth.wav").write_bytes(path.read_bytes())
-    beats.write_beats_file(folder / "synth.beats.txt", truth)
-    (folder / "lonely.wav").write_bytes(path.read_bytes())          # no reference: not evaluated
-    (folder / "again.wav").write_bytes(path.read_bytes())           # a second song: a leave-one-out refit
-    beats.write_beats_file(folder / "again.beats.txt", truth)
+    for name in names:
+        (folder / f"{name}.wav").write_bytes(path.read_bytes())
+        beats.write_beats_file(folder / f"{name}.beats.txt", truth)
+    return folder
+
+
+def test_evaluate_beats_prints_the_table(song, tmp_path):
+    folder = reference_folder(tmp_path / "refs", song, ["synth", "again"])   # two songs: a leave-one-out refit
+    (folder / "lonely.wav").write_bytes(song[0].read_bytes())       # no reference: not evaluated
     proc = run(folder, "--no-peer", "--no-stress", "-q", cwd=tmp_path, command="evaluate-beats")
     assert proc.returncode == 0, proc.stderr
     lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("| song |")]
@@ -197,11 +201,7 @@ def test_evaluate_beats_prints_the_table(song, tmp_path):
 
 
 def test_evaluate_beats_scores_the_stress_songs(song, tmp_path):
-    path, truth = song
-    folder = tmp_path / "one"
-    folder.mkdir()
-    (folder / "synth.wav").write_bytes(path.read_bytes())
-    beats.write_beats_file(folder / "synth.beats.txt", truth)
+    folder = reference_folder(tmp_path / "one", song, ["synth"])
     proc = run(folder, "--no-peer", "-q", cwd=tmp_path, command="evaluate-beats")
     assert proc.returncode == 0, proc.stderr
     assert "leave-one-out" not in proc.stdout                          # one song: nothing to leave out
