@@ -7,8 +7,8 @@ low-confidence report finds the off-beat beats of the tracker without it (number
 For every song of ``synth.STRESS_SONGS`` and seed: beat F, downbeat F and the longest off run of the
 tracker with its phase weights set to 0 (the tracker before the phase score) and with the defaults; and,
 on the beats of the tracker without the phase score, how many are errors (more than 70 ms from every true
-beat) and how many of those the default confidence (``beat_phase.phase_margins`` below
-``PhaseWeights.confidence``) calls unsure.
+beat) and how many of those the default confidence (runs of ``beat_phase.phase_margins`` below
+``PhaseWeights.confidence``: ``beat_tracking.unsure_beats``) calls unsure.
 """
 from __future__ import annotations
 
@@ -45,7 +45,8 @@ def main() -> int:
             a, b = scores(old, truth), scores(new, truth)
             margins = beat_phase.phase_margins(beat_phase.phase_cues(features), old.times * features.frame_rate,
                                                PhaseWeights())
-            c = beat_evaluation.confidence_of(old.times, margins < PhaseWeights().confidence, truth.times)
+            unsure = beat_tracking.unsure_beats(margins, [], PhaseWeights().confidence)
+            c = beat_evaluation.confidence_of(old.times, unsure, truth.times)
             pooled = c if pooled is None else pooled + c
             print(f"| {name} | {seed} | {a.beat_f:.2f} / {a.downbeat_f:.2f} / {a.longest_off_run} | "
                   f"{b.beat_f:.2f} / {b.downbeat_f:.2f} / {b.longest_off_run} | {c.errors}, {c.errors_unsure} |")

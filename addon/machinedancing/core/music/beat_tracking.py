@@ -29,7 +29,9 @@ constant grid (period to 0.01 %, phase by folding the beat evidence) that fits
 the stretch best, and a second pass of the same decoding, over the tempo states
 near those the first used, pays up to w per beat for leaving the grid.  A real
 change of tempo ends a stretch; a real shift of phase shows as a skip in the
-first pass and is kept.
+first pass and is kept.  Which half of the beat a grid takes is checked against
+the grid half a beat away by :mod:`.beat_phase` (eighth-note chugs, off-beat
+hats and pushes can make the fold peak on the off-beat).
 
 **Holding the bar phase** (:mod:`.bar_repetition`): a second-pass path that
 changes the bar phase (a 2- or 3-beat bar, a half-beat skip) is decoded once
@@ -42,9 +44,13 @@ repeats a number of beats apart that is not a multiple of four).
 beats on onsets (the evidence is centred, so a level gains only from beats that
 fall on onsets; 2/3 or 4/3 of the beat put every other beat between two onsets
 and lose).  A result faster than :data:`HALF_TEMPO_ABOVE_BPM` is danced at half
-tempo (:func:`halve_tempo`): the beats on bar positions 0 and 2 are kept (beats
-1 and 3, the strong ones), and of every two bars the one whose bar evidence is
+tempo (:func:`halve_tempo`): of the even and the odd beats, the half that
+``beat_phase.better_parity`` scores higher is kept (the backbeat's), on a tie
+those on bar positions 0 and 2; of every two bars the one whose bar evidence is
 stronger over the song starts the new bars.
+
+**Confidence**: each beat's phase margin (``beat_phase.phase_margins``) and the
+beats near a decoded shift give :attr:`Tracked.unsure`.
 """
 from __future__ import annotations
 
@@ -379,8 +385,9 @@ class Tracked:
         halved: the beats are every other beat of a faster level (:data:`HALF_TEMPO_ABOVE_BPM`).
         beat_score: (F,) beat evidence; bar_score: (F,) bar-start evidence.
         phase_margin: (B,) each beat's phase margin (``beat_phase.phase_margins``).
-        unsure: (B,) the beats of low confidence: a phase margin below ``PhaseWeights.confidence``, or
-            within :data:`SHIFT_REACH` beats of a decoded shift (a half-beat skip, a bar of two or three beats).
+        unsure: (B,) the beats of low confidence: runs of :data:`MIN_UNSURE_RUN` or more with a phase margin
+            below ``PhaseWeights.confidence``, and those within :data:`SHIFT_REACH` beats of a decoded shift (a
+            half-beat skip, a bar of two or three beats).
     """
 
     times: np.ndarray
@@ -395,6 +402,8 @@ class Tracked:
 
 #: Beats on either side of a decoded shift that are reported unsure.
 SHIFT_REACH = 2
+#: Fewest consecutive beats of a low phase margin reported unsure (shorter dips are the window's noise).
+MIN_UNSURE_RUN = 4
 
 
 def decoded_shifts(path: BeatPath) -> np.ndarray:
@@ -405,9 +414,14 @@ def decoded_shifts(path: BeatPath) -> np.ndarray:
 
 
 def unsure_beats(margins: np.ndarray, shifts: np.ndarray, threshold: float) -> np.ndarray:
-    """(B,) bool: ``margins (B,)`` below ``threshold``, or within :data:`SHIFT_REACH` beats of a beat of
-    ``shifts`` (the shift lies between beats s and s + 1)."""
-    out = np.asarray(margins) < threshold
+    """(B,) bool: runs of at least :data:`MIN_UNSURE_RUN` beats of ``margins (B,)`` below ``threshold``, and
+    the beats within :data:`SHIFT_REACH` beats of a beat of ``shifts`` (the shift lies between s and s + 1)."""
+    low = np.asarray(margins) < threshold
+    edges = np.flatnonzero(np.diff(np.r_[0, low.astype(int), 0]))
+    out = np.zeros(len(low), dtype=bool)
+    for a, b in zip(edges[0::2], edges[1::2]):
+        if b - a >= MIN_UNSURE_RUN:
+            out[a:b] = True
     for s in np.asarray(shifts, dtype=int):
         out[max(0, s + 1 - SHIFT_REACH):s + 1 + SHIFT_REACH] = True
     return out
@@ -464,6 +478,6 @@ def track(features: SongFeatures, settings: TrackerSettings = TrackerSettings(),
         refined = refine_subframe(beat, path.frames)
         # the fast level's phase (kept beats and the dropped ones after them), and which half was kept
         margins = np.minimum(np.minimum(margins[kept], margins[after]), phase_margins(cues, refined, settings.phase))
-        unsure = unsure[kept] | unsure[after] | (margins < settings.phase.confidence)
+        unsure = unsure[kept] | unsure[after] | unsure_beats(margins, np.zeros(0, int), settings.phase.confidence)
     return Tracked(times=refined / rate, bar_positions=path.bar_positions, tempo_bpm=steady_tempo_bpm(refined / rate),
                    halved=halved, beat_score=beat, bar_score=bar, phase_margin=margins, unsure=unsure)
