@@ -84,6 +84,48 @@ def test_reduced_action_plays_the_dense_pose_within_tolerance_at_every_frame(sce
     assert np.mean(w) < 0.25 * pose.shape[0]
 
 
+def _wide_steps_pose(T=600):
+    """A dance whose centre steps wide (x, z) and bobs a little (y), the bob partly following x (as a
+    generated dance's centre does: 3.9, 0.8 and 1.9 units of spread on chaos_god)."""
+    pose = synthetic_pose(T, seed=11, amplitude=0.3)
+    t = np.arange(T) / 30.0
+    pose[:, 0] = 4.0 * np.sin(2 * np.pi * 0.23 * t) + 1.5 * np.sin(2 * np.pi * 0.9 * t)
+    pose[:, 1] = 0.3 * np.sin(2 * np.pi * 0.23 * t) + 0.5 * np.sin(2 * np.pi * 1.7 * t)
+    pose[:, 2] = 1.9 * np.sin(2 * np.pi * 0.37 * t + 1.0)
+    return pose
+
+
+def test_matching_channels_pairs_a_small_channel_with_its_own_axis():
+    """The centre's height moves less than x and partly with it: covariance alone paired the rig's
+    height channel with x (issue 21's センター keyed on every frame)."""
+    from machinedancing.blender.mmd_fcurves import matching_channels
+
+    mmd = _wide_steps_pose()[:, :3]
+    rig = np.stack([mmd[:, 0], -mmd[:, 1], mmd[:, 2]], axis=1) * 0.08   # the standard centre's channels
+    assert matching_channels(rig, mmd) == [0, 1, 2]
+    swapped = np.stack([mmd[:, 0], mmd[:, 2], mmd[:, 1]], axis=1)
+    assert matching_channels(swapped, mmd) == [0, 2, 1]
+    still = mmd.copy()
+    still[:, 1] = 0.0
+    assert matching_channels(still, mmd) == [0, 1, 2]
+
+
+def test_reduced_centre_keys_are_not_on_every_frame(scene):
+    """Generate Dance's reduced keys: no centre channel keyed on every frame (the height had 5,234 keys
+    for 5,236 frames while x and z had 1,061), and the action plays the pose within tolerance."""
+    obj = create_standard_armature(with_mannequin=False)
+    pose = _wide_steps_pose()
+    pose_keyframes.write_pose_keyframes(obj, pose, frame_start=1, density="REDUCED")
+    counts = _key_counts(obj)
+    centre = [counts[(keyframes.location_path("センター"), i)] for i in range(3)]
+    assert max(centre) < 0.5 * pose.shape[0], centre
+    assert max(centre) <= 1.5 * min(centre), centre
+    frames = np.arange(1, pose.shape[0] + 1)
+    _, got_loc = _action_channels(obj, frames)
+    _, want_loc = _dense_channels(obj, pose)
+    assert np.linalg.norm(got_loc - want_loc, axis=-1).max() <= POSITION * 0.08 + 1e-6
+
+
 def test_moving_one_key_by_a_frame_changes_only_its_neighbourhood(scene):
     obj = create_standard_armature(with_mannequin=False)
     pose = synthetic_pose(150, seed=9)

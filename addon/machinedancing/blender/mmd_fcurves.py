@@ -386,14 +386,30 @@ def track_keys(track, T: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def matching_channels(a: np.ndarray, b: np.ndarray | None) -> list[int]:
-    """For each channel of ``a (T, 3)``, the channel of ``b (T, 3)`` that moves with it most."""
+    """For each channel of ``a (T, 3)``, the channel of ``b (T, 3)`` that moves with it: the
+    one-to-one assignment (a permutation, as a rig's location channels are MMD's axes turned and
+    scaled) of the largest summed |correlation|, ties going to a channel's own index (a channel that
+    does not move keeps its own).
+
+    Correlation, not covariance: a channel that moves little (the centre's height beside its wide
+    steps) would otherwise be matched to the wide channel it partly follows, and the key reduction's
+    curves of that channel would miss it at every frame.
+    """
+    from itertools import permutations
+
     if b is None:
         return [0, 1, 2]
     a = a - a.mean(axis=0)
     b = b - b.mean(axis=0)
     # (3, 3); einsum, not a.T @ b: BLAS wakes its threads, which then spin on the other core
-    cov = np.abs(np.einsum("ti,tj->ij", a, b))
-    return [int(np.argmax(cov[m])) if np.any(cov[m] > 0) else m for m in range(3)]
+    cov = np.einsum("ti,tj->ij", a, b)
+    sa = np.sqrt(np.einsum("ti,ti->i", a, a))
+    sb = np.sqrt(np.einsum("ti,ti->i", b, b))
+    scale = np.outer(sa, sb)
+    corr = np.abs(np.divide(cov, scale, out=np.zeros_like(cov), where=scale > 0))
+    best = max(permutations(range(3)), key=lambda p: (sum(corr[m, p[m]] for m in range(3)),
+                                                      sum(p[m] == m for m in range(3))))
+    return [int(c) for c in best]
 
 
 def track_fcurves(retarget, channels: dict, tracks: dict, centre_location: np.ndarray, *,
