@@ -64,7 +64,7 @@ def test_vmd_output_plays_the_dance(trained, song_files, tmp_path):
     d, arr, grid, duration = song_files
     dance = pipeline.generate_dance(d / "song.wav", model=model, beats=grid, variation=0.3, seed=2)
     out = tmp_path / "dance.vmd"
-    pipeline.write_dance_vmd(dance, out, every_frame=True)
+    pipeline.write_dance_vmd(dance, out, every_frame=True, ik_legs=False)         # generate --fk-legs
     motion = vmd_file.read_vmd(out)
     tracks = motion.bone_tracks()
     assert set(tracks) == set(POSE_BONES)
@@ -85,8 +85,8 @@ def test_vmd_output_plays_the_dance(trained, song_files, tmp_path):
 def test_vmd_of_a_dance_at_another_frame_rate_is_resampled_to_30_fps(trained, song_files):
     model = trained[0]
     d, arr, grid, duration = song_files
-    at24 = pipeline.generate_dance(d / "song.wav", model=model, beats=grid, fps=24.0)
-    at30 = pipeline.generate_dance(d / "song.wav", model=model, beats=grid, fps=30.0)
+    at24 = pipeline.generate_dance(d / "song.wav", model=model, beats=grid, fps=24.0, plant=False)
+    at30 = pipeline.generate_dance(d / "song.wav", model=model, beats=grid, fps=30.0, plant=False)
     motion = pipeline.dance_to_vmd(at24, every_frame=True)
     tracks = motion.bone_tracks()
     assert len(tracks["センター"]) == at30.pose.shape[0]
@@ -104,7 +104,7 @@ def test_reduced_vmd_plays_the_dance_within_tolerance_with_keys_on_beats(trained
     d, arr, grid, duration = song_files
     dance = pipeline.generate_dance(d / "song.wav", model=model, beats=grid, variation=0.3, seed=2)
     out = tmp_path / "dance.vmd"
-    pipeline.write_dance_vmd(dance, out)
+    pipeline.write_dance_vmd(dance, out, ik_legs=False)                           # generate --fk-legs
     motion = vmd_file.read_vmd(out)
     T = dance.pose.shape[0]
     tracks = motion.bone_tracks()
@@ -271,7 +271,7 @@ def test_wavefile_pair_trains_and_generates_end_to_end(shared_mmd, tmp_path):
     for cols in ROT:
         np.testing.assert_allclose(np.linalg.norm(dance.pose[:, cols], axis=1), 1.0, atol=1e-5)
     pipeline.write_dance_vmd(dance, tmp_path / "excerpt.vmd")
-    assert len(vmd_file.read_vmd(tmp_path / "excerpt.vmd").bone_tracks()) == 20
+    assert len(vmd_file.read_vmd(tmp_path / "excerpt.vmd").bone_tracks()) == 24      # the legs through IK
     # as smooth as the real dance: largest frame-to-frame rotation no larger than in the training VMD
     real = bake.bake_motion(vmd_file.read_vmd(shared_mmd / wave["vmd"]), frames=np.arange(300, 1500)).pose
     step = lambda p: np.max([quat.angle_between(p[1:, c], p[:-1, c]) for c in ROT], axis=0)

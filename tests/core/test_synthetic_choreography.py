@@ -117,7 +117,7 @@ def test_generation_for_a_new_arrangement_picks_the_matching_motifs(trained, dat
     d, _, new = data
     mapping = choreography.vocab_to_motif(np.concatenate([labels[n] for n in true]),
                                           np.concatenate([true[n] for n in true]))
-    dance = pipeline.generate_dance(d / "new.wav", model=model)       # beats detected
+    dance = pipeline.generate_dance(d / "new.wav", model=model, plant=False)       # beats detected; the model's poses
     inside = (dance.bars >= 0) & (dance.bars < new.size)
     assert inside.sum() == new.size
     chosen = np.array([mapping[int(v)] for v in dance.vocab[inside]])

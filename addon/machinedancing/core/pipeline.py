@@ -4,8 +4,10 @@
 - :func:`train` — a manifest or a folder of dances → ``(Model, summary)``;
 - :func:`generate_dance` — a song → :class:`~.model.generation.GeneratedDance` (poses at
   i / fps from the song's time 0);
+- :func:`plant_dance` — a dance with its feet planted (:mod:`.motion.foot_planting`);
 - :func:`dance_to_vmd` / :func:`write_dance_vmd` — a generated dance as a VMD
-  that plays in MMD (FK keys for the 20 pose bones, IK off, frame 0 = song time 0);
+  that plays in MMD (legs keyed through 足ＩＫ / つま先ＩＫ with IK on, or FK keys with IK off;
+  frame 0 = song time 0);
 - :func:`write_dance_npz` — the poses and their beat grid as a ``.npz``;
 - :func:`capture_dance` — a BVH motion capture on the standard skeleton, as a
   dance :func:`write_dance_vmd` writes (``convert``).
@@ -31,7 +33,7 @@ from .model.training_data import prepare_dance
 from .motion.vmd_layout import VMD_FPS
 
 __all__ = ["BUNDLED_MODEL", "GeneratedDance", "resolve_model", "song_beat_grid",
-           "generate_dance", "dance_to_vmd", "write_dance_vmd", "write_dance_npz", "capture_dance", "train"]
+           "generate_dance", "plant_dance", "dance_to_vmd", "write_dance_vmd", "write_dance_npz", "capture_dance", "train"]
 
 #: The model shipped with the add-on.
 BUNDLED_MODEL = Path(__file__).resolve().parent.parent / "models" / "default.npz"
@@ -114,7 +116,7 @@ def song_beat_grid(y: np.ndarray, sr: int, *, beats=None, bpm: float | None = No
 
 def generate_dance(audio_path, *, beats=None, bpm: float | None = None, downbeat: float | None = None,
                    model=None, fps: float = 30.0, seed: int = 0, variation: float = 0.0,
-                   beat_accent: float | None = None, progress: Progress | None = None,
+                   beat_accent: float | None = None, plant: bool = True, progress: Progress | None = None,
                    timings: dict | None = None) -> GeneratedDance:
     """Generate a dance for a song.
 
@@ -128,21 +130,39 @@ def generate_dance(audio_path, *, beats=None, bpm: float | None = None, downbeat
         variation: ≥ 0; 0 is the posterior mean, the same dance every run.
         beat_accent: α in [0, 1] of the beat accent warp (:mod:`.model.beat_accent`; 0 = off);
             None = the model's (``beat_accent.DEFAULT_BEAT_ACCENT``).
+        plant: plant the feet (:func:`plant_dance`: the lowest sole on the floor, standing feet
+            held by the legs' IK, the upper body as generated); False: the model's poses as they are.
         progress: ``progress(fraction, message)``.
         timings: if a dict, the seconds of each stage are added to it (profiling).
 
     Returns:
         :class:`GeneratedDance` (``pose (T, 79)`` float32, ``times (T,)``, ``grid``,
-        ``bars (N,)``, ``vocab (N,)``).
+        ``bars (N,)``, ``vocab (N,)``, ``feet`` when planted).
 
     Raises:
         AudioError: unreadable, silent or too short audio; BeatGridError: bad beats;
         ModelFileError: a bad model file.
     """
     with single_threaded_blas():
-        return _generate_dance(audio_path, beats=beats, bpm=bpm, downbeat=downbeat, model=model, fps=fps,
-                               seed=seed, variation=variation, beat_accent=beat_accent, progress=progress,
-                               timings=timings)
+        dance = _generate_dance(audio_path, beats=beats, bpm=bpm, downbeat=downbeat, model=model, fps=fps,
+                                seed=seed, variation=variation, beat_accent=beat_accent, progress=progress,
+                                timings=timings)
+        if plant:
+            lap = Laps(timings)
+            dance = plant_dance(dance)
+            lap("planting the feet")
+        return dance
+
+
+def plant_dance(dance: GeneratedDance) -> GeneratedDance:
+    """The dance with its feet planted (:func:`.motion.foot_planting.plant_feet`): ``pose`` the
+    planted poses (float32), ``feet`` the contacts and where the IK bones go; the rest as it was."""
+    from dataclasses import replace
+
+    from .motion.foot_planting import plant_feet
+
+    feet = plant_feet(dance.pose, dance.fps)
+    return replace(dance, pose=feet.pose.astype(np.float32), feet=feet)
 
 
 def _generate_dance(audio_path, *, beats, bpm, downbeat, model, fps, seed, variation, beat_accent, progress,
@@ -186,13 +206,13 @@ def _generate_dance(audio_path, *, beats, bpm, downbeat, model, fps, seed, varia
                               progress=_sub(progress, 0.5, 1.0), timings=timings)
 
 
-def _resample_to_vmd_frames(dance: GeneratedDance) -> np.ndarray:
-    """(F, 79) poses at VMD frames 0 .. floor(duration · 30): the dance itself at 30 fps,
-    otherwise linearly interpolated (quaternions by normalised lerp)."""
+def _resample_to_vmd_frames(dance: GeneratedDance, pose=None) -> np.ndarray:
+    """(F, 79) poses at VMD frames 0 .. floor(duration · 30): ``pose`` (default the dance's, at its
+    frame times) itself at 30 fps, otherwise linearly interpolated (quaternions by normalised lerp)."""
     from .motion import quat
     from .motion.skeleton import POSE_ROTATION_BONES, pose_rotation_slice
 
-    pose = np.asarray(dance.pose, dtype=float)
+    pose = np.asarray(dance.pose if pose is None else pose, dtype=float)
     if abs(dance.fps - VMD_FPS) < 1e-9:
         return pose
     n = int(np.floor(dance.duration * VMD_FPS + 1e-9)) + 1
@@ -207,10 +227,36 @@ def _resample_to_vmd_frames(dance: GeneratedDance) -> np.ndarray:
     return out
 
 
+def _ik_leg_poses(dance: GeneratedDance) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """At VMD frames: the poses whose FK an IK-legged VMD keys (the dance's, its leg bones' rotations
+    those the planting's IK started from, where MMD's solve starts), the dance's poses (where the IK
+    bones go) and the contacts (F, 4) (none for a dance not planted, or not at 30 fps)."""
+    from .motion.foot_planting import LEG_BONES
+    from .motion.skeleton import POSE_ROTATION_BONES, pose_rotation_slice
+
+    pose = _resample_to_vmd_frames(dance)
+    feet = dance.feet
+    if feet is None:
+        return pose, pose, np.zeros((pose.shape[0], 4), dtype=bool)
+    start = _resample_to_vmd_frames(dance, feet.ik_start)
+    keyed = pose.copy()
+    for name in LEG_BONES:
+        cols = pose_rotation_slice(POSE_ROTATION_BONES.index(name))
+        keyed[:, cols] = start[:, cols]
+    contacts = feet.contacts if abs(dance.fps - VMD_FPS) < 1e-9 else np.zeros((pose.shape[0], 4), dtype=bool)
+    return keyed, pose, contacts
+
+
 def dance_to_vmd(dance: GeneratedDance, *, model_name: str = "MachineDancing", every_frame: bool = False,
-                 tolerance=None):
-    """A ``vmd.VmdMotion`` of the dance at 30 fps (frame 0 = the song's time 0): FK keys for
-    センター (position) and the 19 pose bones (rotation), and a property frame at 0 switching
+                 tolerance=None, ik_legs: bool = True):
+    """A ``vmd.VmdMotion`` of the dance at 30 fps (frame 0 = the song's time 0).
+
+    ``ik_legs`` (the default): the legs keyed as MMD dances key them, through the IK bones
+    (:func:`.motion.dance_keys.reduce_ik_legs`: 足ＩＫ on the ankle, つま先ＩＫ on the toe, within
+    ``dance_keys.IK_POSITION_TOLERANCE``; a planted dance's standing foot one held segment) with the
+    legs' IK on, plus FK keys for センター (position) and the 19 pose bones (rotation); the leg bones'
+    rotations are those the planting's IK started from (``feet.ik_start``), so that MMD's solve,
+    starting there, finds the planted legs.  ``ik_legs`` False (``--fk-legs``): FK keys alone, and a property frame at 0 switching
     the leg and toe IK bones off.
 
     Keys are reduced (:func:`.motion.dance_keys.reduce_pose`: sparse bezier keys, preferring the
@@ -220,22 +266,33 @@ def dance_to_vmd(dance: GeneratedDance, *, model_name: str = "MachineDancing", e
     from .motion.skeleton import STANDARD
     from .motion.vmd import VmdMotion
 
-    pose = _resample_to_vmd_frames(dance)
+    if ik_legs:
+        pose, legs, contacts = _ik_leg_poses(dance)
+    else:
+        pose = _resample_to_vmd_frames(dance)
     if every_frame:
         tracks = dance_keys.every_frame_bone_tracks(pose)
+        if ik_legs:
+            tracks += dance_keys.every_frame_ik_tracks(legs)
     else:
+        from .motion.keyreduce import preferred_frames
+
         reduced = dance_keys.reduce_pose(pose, fps=VMD_FPS, grid=dance.grid, tolerance=tolerance)
         tracks = dance_keys.reduced_bone_tracks(reduced, pose)
-    ik_off = {chain.ik_bone: False for chain in STANDARD.ik_chains}
-    return VmdMotion.from_bone_tracks(tracks, model_name=model_name, ik_enabled=ik_off)
+        if ik_legs:
+            preferred = None if dance.grid is None else preferred_frames(dance.grid, legs.shape[0], VMD_FPS)
+            tracks += dance_keys.reduce_ik_legs(legs, contacts, fps=VMD_FPS, preferred=preferred)
+    ik_on = {chain.ik_bone: bool(ik_legs) for chain in STANDARD.ik_chains}
+    return VmdMotion.from_bone_tracks(tracks, model_name=model_name, ik_enabled=ik_on)
 
 
 def write_dance_vmd(dance: GeneratedDance, path, *, model_name: str = "MachineDancing", every_frame: bool = False,
-                    tolerance=None) -> None:
+                    tolerance=None, ik_legs: bool = True) -> None:
     """Write the dance as a VMD (see :func:`dance_to_vmd`), atomically."""
     from .motion.vmd_file import write_vmd
 
-    write_vmd(dance_to_vmd(dance, model_name=model_name, every_frame=every_frame, tolerance=tolerance), path)
+    write_vmd(dance_to_vmd(dance, model_name=model_name, every_frame=every_frame, tolerance=tolerance,
+                           ik_legs=ik_legs), path)
 
 
 def write_dance_npz(dance: GeneratedDance, path) -> None:

@@ -119,3 +119,24 @@ def test_convert_help_lists_the_options(capsys):
     out = capsys.readouterr().out
     assert all(w in out for w in ("IN.bvh", "--fps", "--map", "IK"))
     assert POSE_ROTATION_BONES
+
+
+def test_convert_plant_feet_keys_the_legs_through_ik_with_the_feet_on_the_floor(capture_file, tmp_path, capsys):
+    from machinedancing.core.motion import foot_contact
+
+    out = tmp_path / "planted.vmd"
+    assert cli.main(["convert", str(capture_file), "-o", str(out), "--plant-feet", "--every-frame"]) == 0
+    assert "feet planted" in capsys.readouterr().out
+    motion = vmd_file.read_vmd(out)
+    assert {"左足ＩＫ", "右足ＩＫ", "左つま先ＩＫ", "右つま先ＩＫ"} <= set(motion.bone_tracks())
+    frames = np.arange(int(np.floor(74 / 60 * 30 + 1e-9)) + 1)
+    for chain in STANDARD.ik_chains:
+        assert motion.ik_enabled(chain.ik_bone, frames.astype(float)).all()
+    baked = bake.bake_motion(motion)
+    heights = foot_contact.sole_heights(foot_contact.sole_points(baked.joints))
+    assert heights.min() >= -0.02 and heights.min(axis=1).max() <= 0.1      # the lowest sole on the floor
+    expected = load_capture(capture_file).poses_at(frames / 30.0)
+    upper = [POSE_ROTATION_BONES.index(n) for n in ("上半身", "上半身2", "首", "頭", "左腕", "右ひじ")]
+    errs = [quat.angle_between(baked.pose[:, pose_rotation_slice(k)].astype(float), expected[:, pose_rotation_slice(k)])
+            for k in upper]
+    assert np.degrees(np.max(errs)) < 0.01                                   # the upper body as captured

@@ -10,6 +10,7 @@ import pytest
 
 from machinedancing.core.motion import vmd_file
 from machinedancing.core.model.generation import FORMAT_VERSION
+from machinedancing.core.motion.skeleton import STANDARD
 
 import choreography
 
@@ -68,7 +69,16 @@ def test_generate_writes_a_vmd_and_npz(files, tmp_path):
     assert "[" in proc.stderr and "100%" in proc.stderr        # the progress bar
     assert "every frame" in proc.stdout
     motion = vmd_file.read_vmd(out)
-    assert len(motion.bone_tracks()) == 20
+    assert len(motion.bone_tracks()) == 24                       # the legs through 足ＩＫ / つま先ＩＫ, IK on
+    assert all(motion.ik_enabled(c.ik_bone, np.array([0.0])).all() for c in STANDARD.ik_chains)
+    assert "IK on" in proc.stdout
+    fk = tmp_path / "fk.vmd"
+    proc = run("generate", d / "song.wav", "-m", d / "model.npz", "-o", fk, "--beats", d / "song.beats.txt",
+               "--every-frame", "--fk-legs", "-q")
+    assert proc.returncode == 0 and "FK legs, IK off" in proc.stdout, proc.stderr
+    fk_motion = vmd_file.read_vmd(fk)
+    assert len(fk_motion.bone_tracks()) == 20
+    assert not any(fk_motion.ik_enabled(c.ik_bone, np.array([0.0])).any() for c in STANDARD.ik_chains)
     umask = os.umask(0)
     os.umask(umask)
     assert out.stat().st_mode & 0o777 == 0o666 & ~umask          # not left private by the temp file
@@ -93,7 +103,7 @@ def test_generate_reduces_keys_by_default_within_the_tolerances(files, tmp_path)
                          ("dense", ["--every-frame"])):
         out, npz = tmp_path / f"{label}.vmd", tmp_path / f"{label}.npz"
         proc = run("generate", d / "song.wav", "-m", d / "model.npz", "-o", out, "--npz", npz,
-                   "--beats", d / "song.beats.txt", "--variation", "0.5", "-q", *extra)
+                   "--beats", d / "song.beats.txt", "--variation", "0.5", "-q", "--fk-legs", *extra)
         assert proc.returncode == 0, proc.stderr
         assert "per bone per second" in proc.stdout
         with np.load(npz, allow_pickle=False) as z:
@@ -216,7 +226,7 @@ def test_the_bundled_model_is_used_without_m(files, tmp_path):
     out = tmp_path / "bundled.vmd"
     proc = run("generate", d / "song.wav", "-o", out, "-q")
     assert proc.returncode == 0, proc.stderr
-    assert len(vmd_file.read_vmd(out).bone_tracks()) == 20
+    assert len(vmd_file.read_vmd(out).bone_tracks()) == 24
 
 
 class _Terminal:

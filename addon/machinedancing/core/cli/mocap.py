@@ -1,7 +1,7 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """Motion capture commands: ``convert`` (BVH -> VMD) and the BVH side of ``bake``.
 
-    python -m machinedancing convert IN.bvh -o OUT.vmd [--fps 30] [--map MAP.toml]
+    python -m machinedancing convert IN.bvh -o OUT.vmd [--fps 30] [--map MAP.toml] [--plant-feet]
                                      [--every-frame | --rotation-tolerance DEG --position-tolerance UNITS]
 
 Bad input is one line on stderr and exit code 2 (the dispatcher in :mod:`.dispatch`);
@@ -30,6 +30,10 @@ def add_commands(subparsers) -> None:
     convert.add_argument("--fps", type=float, default=30.0,
                          help="samples per second taken from the capture (default 30: one per VMD frame)")
     convert.add_argument("--map", default=None, metavar="MAP.toml", help=JOINT_MAP_HELP)
+    convert.add_argument("--plant-feet", action="store_true",
+                         help="plant the feet (captures skate too): a standing foot stays where it landed, "
+                              "the lowest sole on the floor, the legs keyed through 足ＩＫ / つま先ＩＫ with "
+                              "IK on; the upper body as captured")
     from .model import add_key_arguments
     add_key_arguments(convert, "By default the VMD has sparse bezier keys that play back within the "
                                "tolerances below at every frame.")
@@ -72,11 +76,17 @@ def run_convert(args) -> int:
     tolerance = key_tolerance(args.rotation_tolerance, args.position_tolerance)
     check_output_path(args.output, option="-o", example="dance.vmd")
     dance = capture_dance(args.input, fps=args.fps, joint_map=args.map)
-    write_dance_vmd(dance, args.output, every_frame=args.every_frame, tolerance=tolerance)
+    if args.plant_feet:
+        from ..pipeline import plant_dance
+        dance = plant_dance(dance)
+    write_dance_vmd(dance, args.output, every_frame=args.every_frame, tolerance=tolerance,
+                    ik_legs=args.plant_feet)
     keys = ("every frame" if args.every_frame else
             f"reduced within {tolerance.rotation_deg:g}° and {tolerance.position:g} units")
+    legs = (f", feet planted ({dance.feet.contacts.mean():.0%} of the sole points' frames standing), legs "
+            "through 足ＩＫ / つま先ＩＫ, IK on" if args.plant_feet else ", IK off")
     print(f"wrote {args.output}: {dance.pose.shape[0]} poses at {args.fps:g} fps "
-          f"({dance.duration:.1f} s), FK keys for 20 bones ({keys}), IK off")
+          f"({dance.duration:.1f} s), keys for 20 bones ({keys}){legs}")
     return 0
 
 

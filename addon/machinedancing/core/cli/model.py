@@ -3,7 +3,8 @@
 
     python -m machinedancing train MANIFEST_OR_DIR -o model.npz [--vocab K] [--music K] [--seed N]
     python -m machinedancing generate AUDIO -o OUT.vmd [-m MODEL] [--beats FILE | --bpm X --downbeat T]
-                                        [--seed N] [--variation F] [--beat-accent A] [--npz OUT.npz]
+                                        [--seed N] [--variation F] [--beat-accent A] [--fk-legs]
+                                        [--npz OUT.npz]
     python -m machinedancing info [MODEL] [--json]
 
 Bad input is one line on stderr and exit code 2 (the dispatcher in :mod:`.dispatch`);
@@ -38,8 +39,10 @@ def add_commands(subparsers) -> None:
     gen = subparsers.add_parser(
         "generate", help="generate a dance for a song, as a VMD",
         description="Generate a beat-synchronised dance for a song and write it as a VMD motion "
-                    "(30 fps, frame 0 = the song's start; FK keys for センター and 19 bones, leg IK "
-                    "switched off), playable in MikuMikuDance on a standard model.")
+                    "(30 fps, frame 0 = the song's start), playable in MikuMikuDance on a standard model: "
+                    "the feet planted (a standing foot stays where it landed, the lowest sole on the "
+                    "floor) and the legs keyed as MMD dances key them, through 足ＩＫ and つま先ＩＫ with "
+                    "IK on, besides rotation keys for センター and 19 bones.")
     gen.add_argument("audio", metavar="AUDIO", help="the song (wav, flac, ogg or mp3)")
     gen.add_argument("-o", "--output", required=True, metavar="OUT.vmd", help="the VMD to write")
     gen.add_argument("-m", "--model", default=None, metavar="MODEL",
@@ -58,9 +61,12 @@ def add_commands(subparsers) -> None:
                      help="0-1: how much the motion slows into each beat and hurries between beats "
                           f"(a warp of time within each beat; 0 = off, 1 = a stop on every beat; "
                           f"default {DEFAULT_BEAT_ACCENT:g})")
+    gen.add_argument("--fk-legs", action="store_true",
+                     help="key the legs by their rotations (FK) with leg IK switched off, as before "
+                          "(the feet still planted)")
     add_key_arguments(gen, "By default the VMD has sparse bezier keys (like a hand-made dance; keys "
                            "prefer beats and half-beats) that play back within the tolerances below at "
-                           "every frame.")
+                           "every frame (the IK bones within 0.1 units, a standing foot one held key).")
     gen.add_argument("--npz", default=None, metavar="OUT.npz",
                      help="also write the poses (T x 79), times, bars, vocabularies and beats as .npz")
     gen.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
@@ -153,17 +159,21 @@ def run_generate(args) -> int:
                                beat_accent=args.beat_accent,
                                progress=lambda f, m="": bar(0.9 * f, m))
         bar(0.9, "every frame's keys" if args.every_frame else "reducing keys")
-        write_dance_vmd(dance, args.output, every_frame=args.every_frame, tolerance=tolerance)
+        write_dance_vmd(dance, args.output, every_frame=args.every_frame, tolerance=tolerance,
+                        ik_legs=not args.fk_legs)
         if args.npz:
             write_dance_npz(dance, args.npz)
         bar(1.0, "done")
     from ..motion.vmd_file import read_vmd
 
-    keys = read_vmd(args.output).bones.shape[0]
+    written = read_vmd(args.output)
+    keys = written.bones.shape[0]
+    bones = len(written.bone_tracks())
+    legs = "FK legs, IK off" if args.fk_legs else "legs through 足ＩＫ / つま先ＩＫ, IK on"
     print(f"{args.output}: {dance.pose.shape[0]} frames ({dance.duration:.1f} s at 30 fps), "
           f"{dance.bars.size} bars at {dance.grid.tempo_bpm():.1f} BPM, "
-          f"{len(set(dance.vocab.tolist()))} distinct vocabularies; {keys} bone keys "
-          f"({keys / 20 / max(dance.duration, 1e-9):.1f} per bone per second"
+          f"{len(set(dance.vocab.tolist()))} distinct vocabularies; {legs}; {keys} bone keys "
+          f"({keys / bones / max(dance.duration, 1e-9):.1f} per bone per second"
           + (", every frame)" if args.every_frame else
              f", within {tolerance.rotation_deg:g}° and {tolerance.position:g} units)"))
     return 0

@@ -58,7 +58,8 @@ class ModelMethod:
     Viterbi with no vocabulary recurring within a few bars, the speed prior at the
     target's tempo), and its windows are sampled at the beat-accented positions
     (:func:`..model.beat_accent.accented_positions` with the model's ``beat_accent``).
-    Without music (a music-free model or target) the music
+    Its feet are planted (``plant``, as :func:`..pipeline.generate_dance` plants them) by
+    :func:`.protocol.render_method` at the frame times.  Without music (a music-free model or target) the music
     emission is the same for every vocabulary and the tempo and the HMM decide.
     ``sequence="prior sample"`` draws the sequence from the HMM prior (initial and
     transition probabilities) with the run's seed instead.  Each
@@ -66,6 +67,8 @@ class ModelMethod:
     generator seeded by ``seed`` drawn window by window, cross-faded by
     :mod:`..model.blend`, exactly as in generation.
     """
+
+    plant = True
 
     def __init__(self, key: str, label: str, trained: TrainedModel, target: EvalDance, *, seed: int,
                  variation: float, sequence: str = "auto"):

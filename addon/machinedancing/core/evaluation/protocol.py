@@ -14,7 +14,8 @@ Protocol (``python -m machinedancing evaluate MANIFEST -o OUTDIR``):
   depend on the seed.  Tables give mean ± standard deviation over seeds.
 * **Measures** (:mod:`.metrics`, on the FK joints of the 22 body bones at
   ``fps``): beat alignment (FACT, Bailando) against the grid's beats; foot
-  skating; jerk at window joins and inside windows; novelty of each window
+  skating, planted share, floor penetration and EDGE's PFC (:mod:`.foot_measures`; the model's
+  dance planted as ``generate`` plants it, the baselines and the real dance as they are); jerk at window joins and inside windows; novelty of each window
   against the training windows and diversity between windows, on the part of
   each window only it plays (t ∈ [0, 0.5): beats 1–2), sampled on the shared
   window grid; diversity between the dances of different seeds; FID_k and
@@ -33,7 +34,7 @@ from typing import Sequence
 
 import numpy as np
 
-from . import baselines, metrics
+from . import baselines, foot_measures, metrics
 from ..model import blend
 from ..model.beat_accent import DEFAULT_BEAT_ACCENT
 from ..motion.skeleton import STANDARD
@@ -118,7 +119,14 @@ class Rendered:
 
 
 def render_method(method, frame_times, sample_times, sample_index) -> Rendered:
+    """A method's dance at the frame times and on the window grid; a method that plants its feet
+    (``method.plant``: the model, as ``generate`` does) is planted at the frame times
+    (:func:`..motion.foot_planting.plant_feet`; the window samples, for novelty, are not)."""
     pose = method.render(frame_times)
+    if getattr(method, "plant", False) and len(frame_times) > 1:
+        from ..motion.foot_planting import plant_feet
+
+        pose = plant_feet(pose, 1.0 / float(frame_times[1] - frame_times[0])).pose
     samples = method.render(sample_times)
     return Rendered(joints=metrics.pose_body_joints(pose),
                     window_joints=metrics.pose_body_joints(samples[sample_index]),
@@ -131,6 +139,7 @@ def measure(r: Rendered, ctx: dict) -> dict:
     times = ctx["frame_times"]
     ba = metrics.beat_alignment(r.joints, fps, ctx["music_beats"], start_time=float(times[0]))
     fs = metrics.foot_skating(r.joints, fps, _SOLES, _SOLE_REST)
+    feet = foot_measures.joint_foot_measures(r.joints, fps, _BODY_NAMES)
     jj = metrics.join_jerk(r.joints, fps, ctx["frame_positions"])
     core = r.window_joints[:, ctx["core"]]
     nov = metrics.novelty(core, ctx["train_core"], root_index=_ROOT)
@@ -140,6 +149,8 @@ def measure(r: Rendered, ctx: dict) -> dict:
         "ba_fact": ba.fact, "ba_bailando": ba.bailando,
         "motion_beats_per_music_beat": ba.motion_beats_bailando.size / max(ba.num_music_beats, 1),
         "skating": fs.per_second, "contact_fraction": fs.contact_fraction,
+        "planted_share": feet.planted_share, "planted_skating": feet.skating, "lower_toe_p5": feet.lower_toe_p5,
+        "pfc": feet.pfc,
         "jerk_joins": jj.at_joins, "jerk_inside": jj.inside, "jerk_ratio": jj.ratio,
         "novelty": float(nov.mean()), "novelty_min": float(nov.min()),
         "copies": float(np.mean(nov < COPY_THRESHOLD)),
@@ -157,6 +168,9 @@ METRIC_COLUMNS = (
     ("ba_bailando", "BA Bailando ↑", "{:.3f}"),
     ("motion_beats_per_music_beat", "motion beats / music beat", "{:.2f}"),
     ("skating", "skating (u/s) ↓", "{:.3f}"),
+    ("planted_share", "planted share", "{:.2f}"),
+    ("lower_toe_p5", "lower toe p5 (u)", "{:.2f}"),
+    ("pfc", "PFC ↓", "{:.2f}"),
     ("jerk_joins", "jerk at joins (u/s³) ↓", "{:.0f}"),
     ("jerk_inside", "jerk inside (u/s³)", "{:.0f}"),
     ("jerk_ratio", "joins / inside", "{:.2f}"),
@@ -325,6 +339,8 @@ def evaluate(dances: Sequence[EvalDance], *, seeds: int = DEFAULT_SEEDS, fps: fl
         "beat_sigma_s": metrics.BEAT_SIGMA_S, "fact_order_s": metrics.FACT_ORDER_S,
         "bailando_smooth_s": metrics.BAILANDO_SMOOTH_S, "contact_height": metrics.CONTACT_HEIGHT,
         "contact_speed": metrics.CONTACT_SPEED, "copy_threshold": COPY_THRESHOLD,
+        "planted_height": foot_measures.PLANTED_HEIGHT, "planted_speed": foot_measures.PLANTED_SPEED,
+        "pfc_clip_seconds": foot_measures.PFC_CLIP_SECONDS,
         "novelty_core": list(NOVELTY_CORE), "beat_accent": DEFAULT_BEAT_ACCENT,
         "time_split_fraction": TIME_SPLIT_FRACTION,
         "kinetic_joints": list(metrics.KINETIC_JOINTS), "geometric_features": list(metrics.GEOMETRIC_FEATURES),
@@ -459,7 +475,41 @@ def check_targets(result: EvaluationResult, songs: dict | None = None) -> list[d
                                else "no fold has retrieval (needs music in training and target)")})
     if songs:
         out += _song_targets(songs)
+        out += _feet_targets(result, songs)
     return out
+
+
+#: The lower toe's 5th-percentile height (MMD units) whole songs keep above.
+MIN_LOWER_TOE_P5 = -0.25
+
+
+def _feet_targets(result: EvaluationResult, songs: dict) -> list[dict]:
+    """Whole songs' feet against the real dances over the folds: skating and PFC no more than theirs,
+    the planted share within their range, the toes no deeper than :data:`MIN_LOWER_TOE_P5`."""
+    rows = [r for r in songs["rows"] if "skating" in r]
+    if not rows:
+        return []
+    real = {m: [method_stats(f, "real", m)[0] for f in result.folds] for m in ("skating", "planted_share", "pfc")}
+    skating, pfc = float(np.nanmean(real["skating"])), float(np.nanmean(real["pfc"]))
+    lo, hi = float(np.nanmin(real["planted_share"])), float(np.nanmax(real["planted_share"]))
+    names = [r["song"] for r in rows]
+
+    def listing(key):
+        return ", ".join(f"{r['song']} {r[key]:.2f}" for r in rows)
+    return [
+        {"target": "whole songs skate no more than the real dances (report's skating)",
+         "holds": all(r["skating"] <= skating for r in rows), "model": None, "other": skating, "folds": names,
+         "detail": f"real dances {skating:.2f} u/s over the folds; " + listing("skating")},
+        {"target": "whole songs' planted share within the real dances' range",
+         "holds": all(lo <= r["planted_share"] <= hi for r in rows), "model": None, "other": None, "folds": names,
+         "detail": f"real dances {lo:.2f}–{hi:.2f} over the folds; " + listing("planted_share")},
+        {"target": f"whole songs' lower toe at its 5th percentile at least {MIN_LOWER_TOE_P5} u",
+         "holds": all(r["lower_toe_p5"] >= MIN_LOWER_TOE_P5 for r in rows), "model": None, "other": None,
+         "folds": names, "detail": listing("lower_toe_p5")},
+        {"target": "whole songs' PFC no more than the real dances'",
+         "holds": all(r["pfc"] <= pfc for r in rows), "model": None, "other": pfc, "folds": names,
+         "detail": f"real dances {pfc:.2f} over the folds; " + listing("pfc")},
+    ]
 
 
 def _song_targets(songs: dict) -> list[dict]:

@@ -194,7 +194,16 @@ def write_report(result: EvaluationResult, outdir, *, command: str = "", songs: 
               "without a song the beats are its manifest grid or the grid estimated from that same motion "
               "(motion_beats), which flatters the real dance there; the generated dances use the same grid.",
               f"- Foot skating: ankles and toes in contact (within {s['contact_height']} u of their rest height and "
-              f"slower than {s['contact_speed']} u/s), horizontal distance slid per second, mean over the four points.",
+              f"slower than {s['contact_speed']} u/s), horizontal distance slid per second, mean over the four points. "
+              "The model's dance is planted as `generate` plants it (foot_planting.py); the baselines and the real "
+              "dance are measured as they are.",
+              f"- Planted share: the share of (sole point, frame step) pairs within {s.get('planted_height', 0.3)} u of "
+              f"the point's own floor level (its 5th-percentile height) and slower than {s.get('planted_speed', 5.0)} "
+              "u/s. Lower toe p5: the 5th percentile of the lower toe's height (u; below 0 the toes dip through the "
+              "floor). PFC: EDGE's physical foot contact score (Tseng et al. 2023, eval/eval_pfc.py) on "
+              f"{s.get('pfc_clip_seconds', 5.0):g}-second clips: the centre's acceleration (its upward part clamped at 0) "
+              "as a share of the clip's largest, times each foot's slower point's horizontal step per frame (metres) "
+              "for both feet, mean × 10,000 (1.33 for AIST++'s real dances in SMPL; our sole points are not SMPL's).",
               "- Joins: mean |third difference| × fps³ over joints; 'inside' = jerk samples whose four frames lie "
               "strictly within beats 1–2 of a bar (one window alone), 'joins' = the rest (the cross-fades and their "
               "edges). A linear cross-fade whose two windows disagree at its ends changes the velocity there by "

@@ -11,7 +11,9 @@ beats is measured as a viewer would judge it:
   (a dance on the beat scores well above the shifted beats);
 - **variety and copies**: how many vocabularies it uses, and the share of its windows
   whose solo part (beats 1–2, ``blend.SOLO_SPAN``) lies within
-  ``metrics.COPY_DISTANCE`` of a training window's.
+  ``metrics.COPY_DISTANCE`` of a training window's;
+- **feet** (:mod:`.foot_measures`, the dance planted as ``generate`` writes it): the report's
+  skating, the planted share, the lower toe's 5th-percentile height and EDGE's PFC.
 
 :func:`song_cases` finds songs with ``NAME.beats.txt`` beside them; :func:`synthesised_cases`
 writes synthesised songs with their true beats.  Shapes: T frames, J joints, N bars.
@@ -24,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from ..model import blend
-from . import metrics
+from . import foot_measures, metrics
 from ..model.energy import upper_body_speed
 from ..motion.skeleton import STANDARD
 
@@ -120,7 +122,10 @@ def check_song(model, case: SongCase, reference_speed: float, training_joints: n
     beat_times = dance.grid.times
     at = metrics.beat_alignment(body, dance.fps, beat_times)
     off = metrics.beat_alignment(body, dance.fps, half_beat_shifted(beat_times))
+    feet = foot_measures.joint_foot_measures(STANDARD.joints_from_pose(pose), dance.fps)
     return {"song": case.name, "tempo_bpm": float(dance.grid.tempo_bpm()), "bars": int(dance.bars.size),
+            "skating": feet.report_skating, "planted_share": feet.planted_share, "lower_toe_p5": feet.lower_toe_p5,
+            "pfc": feet.pfc,
             "beat_accent": float(model.beat_accent),
             "speed": speed, "speed_ratio": speed / reference_speed,
             "fact": at.fact, "bailando": at.bailando, "fact_shifted": off.fact, "bailando_shifted": off.bailando,
@@ -143,15 +148,18 @@ def markdown_section(rows: list[dict], speeds: dict, *, credit: str = "") -> lis
              f"({', '.join(f'{k} {v:.2f}' for k, v in speeds.items())}). Beat: FACT and Bailando alignment at "
              "the song's beats and at the beats moved half a beat (ratio: (FACT + Bailando) at the beats over "
              "the shifted). Copies: windows whose beats 1–2 lie within "
-             f"{metrics.COPY_DISTANCE} u of a training window's." + (f" {credit}" if credit else ""), "",
+             f"{metrics.COPY_DISTANCE} u of a training window's. Feet (the dance planted, as `generate` writes "
+             "it): the report's skating (u/s), the planted share, the lower toe's 5th-percentile height (u) and "
+             "EDGE's PFC (see the protocol)." + (f" {credit}" if credit else ""), "",
              "| song | BPM | bars | speed (u/s) | × training mean | FACT | Bailando | FACT, ½ beat off | "
-             "Bailando, ½ beat off | beat ratio | vocabularies used | copies |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "Bailando, ½ beat off | beat ratio | vocabularies used | copies | skating | planted | lower toe p5 | PFC |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['song']} | {r['tempo_bpm']:.1f} | {r['bars']} | {r['speed']:.2f} | "
                      f"{r['speed_ratio']:.2f} | {r['fact']:.3f} | {r['bailando']:.3f} | {r['fact_shifted']:.3f} | "
                      f"{r['bailando_shifted']:.3f} | {r['beat_ratio']:.2f} | {r['distinct_vocabularies']} | "
-                     f"{r['copies']:.0%} |")
+                     f"{r['copies']:.0%} | {r.get('skating', float('nan')):.2f} | {r.get('planted_share', float('nan')):.2f} | "
+                     f"{r.get('lower_toe_p5', float('nan')):.2f} | {r.get('pfc', float('nan')):.2f} |")
     return lines + [""]
 
 

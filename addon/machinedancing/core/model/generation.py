@@ -118,6 +118,8 @@ class GeneratedDance:
         bars: (N,) int the bars whose windows were generated.
         vocab: (N,) int the vocabulary chosen for each bar.
         duration: the song's length in seconds.
+        feet: the planted feet (``motion.foot_planting.PlantedFeet``: contacts, where the IK bones
+            go) when ``pose`` was planted (``pipeline.generate_dance``), else None.
     """
 
     pose: np.ndarray
@@ -127,6 +129,7 @@ class GeneratedDance:
     bars: np.ndarray
     vocab: np.ndarray
     duration: float
+    feet: object = None
 
 
 def single_threaded_blas():

@@ -5,10 +5,17 @@
 tracks (センター's position, the 19 rotations) with the dance's beats and
 half-beats as preferred key frames; :func:`reduced_bone_tracks` turns the result
 into :class:`.vmd.BoneTrack` objects (key values the reduction's: rotations
-moved off a bending path within the tolerance, the centre's the dense positions;
+moved off a bending path within the tolerance, locations the dense positions;
 curves the fitted bytes), :func:`every_frame_bone_tracks` keys every
 frame with linear curves.  :func:`playback_pose` is what MMD plays from such
-tracks, sampled back into poses (the test of every reduction).
+tracks with the legs' IK off, sampled back into poses (the test of every FK reduction).
+
+IK legs: :func:`reduce_ik_legs` (or :func:`every_frame_ik_tracks`) keys the four IK bones
+(:func:`ik_bone_locations`: 足ＩＫ where the pose's ankle is, つま先ＩＫ, its child, where the toe
+is; no IK bone turns), as a hand-made dance keys its legs, a standing foot's IK bone one held
+segment keyed where the foot lands and where it lifts (:func:`reduce_held`).  Played with the
+legs' IK on, MMD solves the legs onto them from the keyed leg rotations, so a pose whose legs were
+solved onto these points from those rotations (:mod:`.foot_planting`) plays back as it is.
 
 Arrays: T frames; pose (T, 79) as :mod:`.skeleton` defines it.
 """
@@ -17,9 +24,26 @@ from __future__ import annotations
 import numpy as np
 
 from .keyreduce import ReducedKeys, Tolerance, TrackSamples, preferred_frames, reduce_tracks
-from .skeleton import POSE_BONES, POSE_DIM, POSE_POSITION_BONE, POSE_ROTATION_BONES, pose_rotation_slice
+from .keysegments import LINEAR_CURVE_BYTES
+from .skeleton import POSE_BONES, POSE_DIM, POSE_POSITION_BONE, POSE_ROTATION_BONES, STANDARD, pose_rotation_slice
 
-__all__ = ["pose_tracks", "reduce_pose", "reduced_bone_tracks", "every_frame_bone_tracks", "playback_pose"]
+__all__ = ["LEG_IK_BONES", "IK_POSITION_TOLERANCE", "ik_bone_locations", "reduce_held", "reduce_ik_legs",
+           "pose_tracks", "reduce_pose", "reduced_bone_tracks", "every_frame_bone_tracks", "every_frame_ik_tracks",
+           "playback_pose"]
+
+#: Largest distance (MMD units, 0.1 ≈ 8 mm) between the reduced and the dense path of a leg IK bone
+#: (a foot in the air; a standing one holds exactly).  On chaos_god 0.02 (the centre's) keys 足ＩＫ
+#: 7.9 times a second, 0.05 6.3 times and 0.1 5.4 times; the hand-made dances key it 3.1-8.0 times
+#: (mean 5.4).
+IK_POSITION_TOLERANCE = 0.1
+#: A held run's values may stray this far (MMD units) from its first and still be keyed as held
+#: (the leg IK solver meets its goal within 1e-5).
+HOLD_SPREAD = 1e-3
+#: How far (MMD units) :func:`reduce_held` lifts the series after each held run.
+_HOLD_LIFT = 1000.0
+#: The IK bones an IK-legged dance keys: (IK bone, the joint it stands on, its parent IK bone or None).
+LEG_IK_BONES = (("左足ＩＫ", "左足首", None), ("右足ＩＫ", "右足首", None),
+                ("左つま先ＩＫ", "左つま先", "左足ＩＫ"), ("右つま先ＩＫ", "右つま先", "右足ＩＫ"))
 
 
 def _check_pose(pose) -> np.ndarray:
@@ -27,6 +51,99 @@ def _check_pose(pose) -> np.ndarray:
     if pose.ndim != 2 or pose.shape[1] != POSE_DIM or pose.shape[0] < 1:
         raise ValueError(f"pose must be (T, {POSE_DIM}) with T >= 1, got {pose.shape}")
     return pose
+
+
+def ik_bone_locations(pose) -> dict:
+    """{IK bone: (T, 3) its VMD location} putting each of :data:`LEG_IK_BONES` on the joint it stands
+    on in the FK of ``pose (T, 79)`` (the IK bones unturned: つま先ＩＫ's location is the toe's
+    offset from the ankle less the rest offset)."""
+    pose = _check_pose(pose)
+    joints = STANDARD.joints_from_pose(pose)
+    heads = STANDARD.rest_heads
+    world = {}
+    out = {}
+    for name, joint, parent in LEG_IK_BONES:
+        world[name] = joints[:, STANDARD.index(joint)]
+        local = world[name] - heads[STANDARD.index(name)]
+        if parent is not None:
+            local = local - (world[parent] - heads[STANDARD.index(parent)])
+        out[name] = local
+    return out
+
+
+def _runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """First and last frames (inclusive) of the True runs of ``mask (T,)``."""
+    edges = np.diff(np.r_[0, mask.astype(np.int8), 0])
+    return np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1
+
+
+def reduce_held(track: TrackSamples, held, *, fps: float, preferred=None, tolerance: Tolerance | None = None
+                ) -> ReducedKeys:
+    """:func:`.keyreduce.reduce_tracks` of one location track ``(T, 3)`` that holds still on runs of
+    ``held (T,)`` (a standing foot's IK bone): each run of three frames or more of it that does not
+    move (steps under a tenth of :data:`HOLD_SPREAD`, all within it of the run's first value) is one segment, keyed on its first and last frame at
+    that value, and no other segment reaches into it (runs that move are reduced as any motion).
+
+    The runs' inner frames are taken out and everything after each run is lifted by
+    :data:`_HOLD_LIFT` units, so that a run is one step of the series which no longer segment can
+    cross within the tolerance (the reduction keys both its ends: a one-step segment always plays
+    exactly); the keys are then put back on the dance's own frames.  A segment off the runs plays
+    the same frames on either time axis, and lifting both ends of a segment lifts its whole curve, so
+    the tolerance holds on the dance; a run plays its value throughout (linear between equal keys).
+    """
+    loc = np.array(track.locations, dtype=float)
+    T = loc.shape[0]
+    held = np.asarray(held, dtype=bool)
+    # the held steps that do not move (a foot standing on its toe while the heel lifts moves its ankle)
+    still = held[:-1] & held[1:] & np.all(np.abs(np.diff(loc, axis=0)) <= HOLD_SPREAD / 10.0, axis=1)
+    starts, last_steps = _runs(still)
+    runs = [(a, b + 1) for a, b in zip(starts.tolist(), last_steps.tolist())
+            if b + 1 - a >= 2 and np.max(np.abs(loc[a:b + 2] - loc[a])) <= HOLD_SPREAD]
+    if not runs:
+        return reduce_tracks([TrackSamples(track.name, locations=loc)], fps=fps, preferred=preferred,
+                             tolerance=tolerance)
+    kept = np.ones(T, dtype=bool)
+    lift = np.zeros(T)
+    for a, b in runs:
+        loc[a:b + 1] = loc[a]
+        kept[a + 1:b] = False
+        lift[b:] += _HOLD_LIFT
+    index = np.flatnonzero(kept)                                   # compressed sample -> frame
+    pref = None if preferred is None else np.asarray(preferred, dtype=bool)[index]
+    reduced = reduce_tracks([TrackSamples(track.name, locations=loc[index] + lift[index, None])], fps=fps,
+                            preferred=pref, tolerance=tolerance)
+    frames = index[reduced.frames[0]]
+    curves = reduced.curves[0].copy()
+    run_ends = np.array([b for _, b in runs])
+    at_end = np.isin(frames, run_ends)
+    curves[at_end] = LINEAR_CURVE_BYTES                            # the held run: linear, constant
+    reduced.frames, reduced.curves, reduced.n_frames = [frames], [curves], T
+    reduced.held_values = loc                                      # the values keyed (runs made exact)
+    return reduced
+
+
+def reduce_ik_legs(pose, contacts, *, fps: float = 30.0, preferred=None, tolerance: Tolerance | None = None
+                   ) -> list:
+    """:class:`.vmd.BoneTrack` of the 4 leg IK bones of ``pose (T, 79)`` (:func:`ik_bone_locations`),
+    reduced within ``tolerance`` (default :data:`IK_POSITION_TOLERANCE`) by :func:`reduce_held`, a
+    foot's IK bones held where ``contacts (T, 4)`` (:data:`.foot_contact.SOLE_POINTS` order: left
+    ankle, left toe, right ankle, right toe) say a point of that foot stands and the bone does not move."""
+    from .vmd import BoneTrack
+
+    tolerance = tolerance or Tolerance(position=IK_POSITION_TOLERANCE)
+    contacts = np.asarray(contacts, dtype=bool)
+    out = []
+    for name, loc in ik_bone_locations(pose).items():
+        side = 0 if name.startswith("左") else 1
+        held = contacts[:, 2 * side] | contacts[:, 2 * side + 1]
+        reduced = reduce_held(TrackSamples(name, locations=loc), held, fps=fps, preferred=preferred,
+                              tolerance=tolerance)
+        frames = reduced.frames[0]
+        values = getattr(reduced, "held_values", loc)
+        track = BoneTrack.linear(name, frames, locations=values[frames])
+        track.interpolation = np.asarray(reduced.curves[0], dtype=np.uint8).copy()
+        out.append(track)
+    return out
 
 
 def pose_tracks(pose) -> list[TrackSamples]:
@@ -49,8 +166,8 @@ def reduce_pose(pose, *, fps: float = 30.0, grid=None, time_offset: float = 0.0,
 
 def reduced_bone_tracks(reduced: ReducedKeys, pose, *, frame_offset: int = 0) -> list:
     """:class:`.vmd.BoneTrack` per reduced track: keys at ``frame_offset + key index``, the key
-    values the reduction chose (rotations; locations from ``pose (T, 79)`` at the key frames), the
-    fitted curves."""
+    values the reduction chose (rotations; the centre's locations from ``pose (T, 79)`` at the key
+    frames), the fitted curves."""
     from .vmd import BoneTrack
 
     pose = _check_pose(pose)
@@ -79,6 +196,14 @@ def every_frame_bone_tracks(pose, *, frame_offset: int = 0) -> list:
     for k, name in enumerate(POSE_ROTATION_BONES):
         tracks.append(BoneTrack.linear(name, frames, rotations=pose[:, pose_rotation_slice(k)]))
     return tracks
+
+
+def every_frame_ik_tracks(pose, *, frame_offset: int = 0) -> list:
+    """:class:`.vmd.BoneTrack` of the 4 leg IK bones of ``pose (T, 79)`` keyed on every frame."""
+    from .vmd import BoneTrack
+
+    frames = np.arange(np.asarray(pose).shape[0], dtype=np.int64) + frame_offset
+    return [BoneTrack.linear(name, frames, locations=loc) for name, loc in ik_bone_locations(pose).items()]
 
 
 def playback_pose(tracks, frames) -> np.ndarray:

@@ -1,0 +1,99 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Planting the feet: a standing foot held where it landed, no jumps, the lowest sole on the floor,
+the upper body untouched; contacts from the motion's own height and speed."""
+import numpy as np
+import pytest
+
+from machinedancing.core.motion import foot_contact, foot_planting
+from machinedancing.core.motion.skeleton import POSE_ROTATION_BONES, STANDARD, pose_rotation_slice
+from step_builders import step_sequence
+
+LEFT_ANKLE, LEFT_TOE, RIGHT_ANKLE, RIGHT_TOE = range(4)
+def test_a_standing_foot_stays_where_it_landed_and_steps_without_a_jump():
+    raw, swing = step_sequence()
+    planted = foot_planting.plant_feet(raw)
+    joints = STANDARD.joints_from_pose(planted.pose)
+    ankle = joints[:, STANDARD.index("左足首")]
+    on = planted.contacts[:, LEFT_ANKLE]
+    # both stances found (the raw foot slides at 0.45 u/s), not the swing's airborne middle
+    assert on[5:38].all() and on[60:95].all() and not on[44:51].any()
+    edges = np.flatnonzero(np.diff(on.astype(int)))
+    for a, b in zip(np.r_[0, edges[1::2] + 1], np.r_[edges[::2] + 1, on.size]):   # each contact run
+        run = ankle[a:b]
+        assert np.linalg.norm(run - run[0], axis=-1).max() <= 0.01, (a, b)
+    # the second stance is where the step put the foot, 3 u forward
+    assert abs(ankle[70, 2] - ankle[20, 2] + 3.0) < 0.3
+    # no jump: the planted ankle never moves more in a frame than the raw step does at its fastest
+    raw_ankle = STANDARD.joints_from_pose(raw)[:, STANDARD.index("左足首")]
+    raw_step = np.linalg.norm(np.diff(raw_ankle, axis=0), axis=-1).max()
+    assert np.linalg.norm(np.diff(ankle, axis=0), axis=-1).max() <= 1.5 * raw_step
+    # and its speed changes smoothly: no frame-to-frame change of velocity above the raw swing's
+    raw_acc = np.linalg.norm(np.diff(raw_ankle, 2, axis=0), axis=-1).max()
+    assert np.linalg.norm(np.diff(ankle, 2, axis=0), axis=-1).max() <= 2.0 * raw_acc
+    # the right foot never moved and stays
+    right = joints[:, STANDARD.index("右足首")]
+    assert np.linalg.norm(right - right[0], axis=-1).max() <= 0.01
+
+
+def test_planting_leaves_the_upper_body_and_the_centres_path_alone():
+    raw, _ = step_sequence()
+    rng = np.random.default_rng(3)
+    for name in ("上半身", "首", "左腕", "右ひじ", "下半身"):
+        cols = pose_rotation_slice(POSE_ROTATION_BONES.index(name))
+        q = raw[:, cols] + 0.2 * np.sin(np.arange(raw.shape[0])[:, None] / 7.0 + rng.uniform(0, 6, 4))
+        raw[:, cols] = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    planted = foot_planting.plant_feet(raw).pose
+    legs = {POSE_ROTATION_BONES.index(n) for n in foot_planting.LEG_BONES}
+    for k in range(len(POSE_ROTATION_BONES)):
+        if k not in legs:
+            np.testing.assert_array_equal(planted[:, pose_rotation_slice(k)], raw[:, pose_rotation_slice(k)])
+    np.testing.assert_array_equal(planted[:, [0, 2]], raw[:, [0, 2]])
+
+
+@pytest.mark.parametrize("drift", [-2.0, 1.0])
+def test_no_sole_below_the_floor_when_the_raw_motion_sinks_or_floats(drift):
+    """The centre sinks 2 u over the dance (the raw feet go through the floor) or floats 1 u (they
+    leave it): planted, the lowest sole is on the floor (within 0.02 u) at every frame."""
+    raw, _ = step_sequence()
+    raw[:, 1] += np.linspace(0.0, drift, raw.shape[0])
+    raw_low = foot_contact.sole_heights(foot_contact.sole_points(STANDARD.joints_from_pose(raw))).min(axis=1)
+    assert raw_low.min() < -1.5 if drift < 0 else raw_low.max() > 0.8
+    planted = foot_planting.plant_feet(raw)
+    heights = foot_contact.sole_heights(foot_contact.sole_points(STANDARD.joints_from_pose(planted.pose)))
+    assert heights.min() >= -0.02
+    assert heights.min(axis=1).max() <= foot_contact.FLOOR_SOFTNESS * np.log(4) + 0.02
+
+
+def test_floor_offsets_follow_the_lowest_sole_smoothly():
+    T = 50
+    soles = np.zeros((T, 4, 3))
+    soles[..., 1] = foot_contact.SOLE_FLOOR_LEVELS + 1.0
+    soles[:, LEFT_TOE, 1] = np.linspace(-0.5, 0.5, T)            # the lowest point, then not
+    off = foot_contact.floor_offsets(soles)
+    low = foot_contact.sole_heights(soles).min(axis=1)
+    assert np.all(off >= -low - 1e-12) and np.all(off <= -low + foot_contact.FLOOR_SOFTNESS * np.log(4))
+
+
+def test_contacts_are_low_and_slow_runs():
+    T = 60
+    soles = np.zeros((T, 4, 3))
+    soles[..., 1] = foot_contact.SOLE_FLOOR_LEVELS
+    soles[20:40, LEFT_ANKLE, 1] += 2.0                           # lifted
+    soles[:, RIGHT_TOE, 0] = np.arange(T) * 1.0                  # 30 u/s: sliding fast, not standing
+    soles[30, RIGHT_ANKLE, 1] += 0.4                             # a one-frame blip is closed over
+    c = foot_contact.detect_contacts(soles, 30.0)
+    assert c[:18, LEFT_ANKLE].all() and not c[21:39, LEFT_ANKLE].any() and c[42:, LEFT_ANKLE].all()
+    assert not c[:, RIGHT_TOE].any()
+    assert c[:, LEFT_TOE].all()
+    assert c[:, RIGHT_ANKLE].all()                               # the blip's gap is closed
+
+
+def test_given_contacts_are_used_and_checked():
+    raw, _ = step_sequence()
+    none = np.zeros((raw.shape[0], 4), dtype=bool)
+    planted = foot_planting.plant_feet(raw, contacts=none)
+    ankle = STANDARD.joints_from_pose(planted.pose)[:, STANDARD.index("左足首")]
+    raw_ankle = STANDARD.joints_from_pose(raw)[:, STANDARD.index("左足首")]
+    assert np.abs(ankle[:, [0, 2]] - raw_ankle[:, [0, 2]]).max() < 0.02     # nothing held: its own path
+    with pytest.raises(ValueError):
+        foot_planting.plant_feet(raw, contacts=none[:, :2])
