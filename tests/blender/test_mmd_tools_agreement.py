@@ -52,3 +52,25 @@ def test_import_agrees_with_mmd_tools_on_its_model(scene, shared_mmd, peer):
     # on each quaternion component, which strays from MMD's slerp by millimetres at the hands; ours
     # follows the core's bake (MMD's playback) within 1 mm (test_vmd_io)
     assert np.median(d[:, 4:]) < 1e-3 and np.mean(d[:, 4:] < 1e-3) > 0.8 and d[:, 4:].max() < 1e-2
+
+
+def test_an_ik_legged_generated_vmd_plays_in_mmd_tools_as_our_bake(scene, shared_mmd, peer, tmp_path):
+    """The VMD `generate` writes (legs through 足ＩＫ / つま先ＩＫ, IK on) played by mmd_tools on its model:
+    the ankles where the project's bake of the same file puts them, within 0.1 u at every frame
+    (median 0.02 u)."""
+    from machinedancing.core import pipeline
+    from machinedancing.core.motion import bake, vmd_file
+    from machinedancing.core.motion.skeleton import STANDARD
+
+    dance = pipeline.generate_dance(shared_mmd / "wavefile_short.mp3",
+                                    beats=ROOT / "training" / "wavefile_short.beats.txt")
+    path = tmp_path / "generated.vmd"
+    pipeline.write_dance_vmd(dance, path)
+    frames = list(range(1, dance.pose.shape[0], 7))
+    theirs = mmd_tools_peer.import_model(peer)
+    mmd_tools_peer.import_vmd(path)
+    got = _heads(theirs, ["足首.L", "足首.R"], frames) / 0.08                       # MMD units, Blender axes
+    baked = bake.bake_motion(vmd_file.read_vmd(path), frames=np.array(frames, dtype=float) - 1.0)
+    want = baked.joints[:, [STANDARD.index("左足首"), STANDARD.index("右足首")]][..., [0, 2, 1]]
+    d = np.linalg.norm(got - want, axis=-1)
+    assert d.max() <= 0.1 and np.median(d) <= 0.02, (d.max(), np.median(d))

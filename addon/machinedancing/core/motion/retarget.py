@@ -52,7 +52,6 @@ def _standard_tails() -> np.ndarray:
         "右肩": "右腕", "右腕": "右ひじ", "右ひじ": "右手首",
         "左足": "左ひざ", "左ひざ": "左足首", "左足首": "左つま先",
         "右足": "右ひざ", "右ひざ": "右足首", "右足首": "右つま先",
-        "左足ＩＫ": "左つま先ＩＫ", "右足ＩＫ": "右つま先ＩＫ",
     }
     for bone, child in main_child.items():
         tails[bone] = h[child]
@@ -64,6 +63,10 @@ def _standard_tails() -> np.ndarray:
         tails[side + "手首"] = wrist + 0.45 * (wrist - elbow)
         tails[side + "つま先"] = h[side + "つま先"] + np.array([0.0, 0.0, -0.8])
         tails[side + "つま先ＩＫ"] = h[side + "つま先ＩＫ"] + np.array([0.0, -1.0, 0.0])
+        # the leg IK bones point straight ahead, as a PMX model's do: their local axes are the
+        # model's, so that per-axis VMD curves of their locations stay per-axis in Blender (mmd_tools
+        # turns each VMD channel's curve into the F-curve of the bone axis nearest it)
+        tails[side + "足ＩＫ"] = h[side + "足ＩＫ"] + np.array([0.0, 0.0, -2.0])
     return np.array([tails[n] for n in STANDARD.names])
 
 
