@@ -41,6 +41,22 @@ def test_import_onto_a_new_standard_armature_plays_the_converted_capture(scene, 
     assert _worst_joint_error(obj, expected, range(0, n, 3)) < 1e-3       # metres; capture frame 0 = frame 1
 
 
+def test_import_with_plant_feet_plays_the_planted_capture(scene, capture_file):
+    """Plant feet: the armature plays the capture's poses with the feet planted (the core's planting
+    baked to FK), the lowest sole on the floor."""
+    from machinedancing.core.motion import foot_contact, foot_planting
+
+    assert bpy.ops.machinedancing.import_bvh(filepath=str(capture_file), plant_feet=True) == {"FINISHED"}
+    obj = bpy.context.active_object
+    n = int(np.floor(59 / 60 * 30 + 1e-9)) + 1
+    planted = foot_planting.plant_feet(load_capture(capture_file).poses_at(np.arange(n) / 30.0), 30.0).pose
+    joints = STANDARD.joints_from_pose(planted)
+    heights = foot_contact.sole_heights(foot_contact.sole_points(joints))
+    assert heights.min() >= -0.02 and heights.min(axis=1).max() <= 0.1
+    expected = mmd_to_blender_positions(joints[:, [STANDARD.index(b) for b in BODY]])
+    assert _worst_joint_error(obj, expected, range(0, n, 3)) < 1e-3
+
+
 def test_import_onto_a_tpose_rig_keeps_its_previous_action(scene, capture_file):
     rig = mixamo_tpose()
     old = bpy.data.actions.new("hand animation")

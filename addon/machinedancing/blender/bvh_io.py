@@ -42,7 +42,7 @@ def scene_fps(scene) -> float:
 
 
 def import_bvh(path, armature_obj=None, *, context=None, bone_map=None, joint_map=None,
-               action_name: str | None = None, progress=None) -> BvhImportResult:
+               action_name: str | None = None, progress=None, plant_feet: bool = False) -> BvhImportResult:
     """Import a BVH capture as a new action on ``armature_obj`` (a new standard armature when None).
 
     Args:
@@ -53,6 +53,8 @@ def import_bvh(path, armature_obj=None, *, context=None, bone_map=None, joint_ma
         joint_map: a joint map file (TOML) for capture joint names the matching does not know.
         action_name: the new action's name (the file's stem when None).
         progress: optional ``progress(fraction, message)``.
+        plant_feet: plant the feet as Generate Dance does (captures skate too:
+            :func:`..core.motion.foot_planting.plant_feet`, the legs' solution keyed as FK).
 
     Raises:
         UserInputError: an unreadable file, capture joints or armature bones that do not map,
@@ -70,6 +72,11 @@ def import_bvh(path, armature_obj=None, *, context=None, bone_map=None, joint_ma
     fps = scene_fps(context.scene)
     progress(0.3, "retargeting onto the standard skeleton")
     pose = capture.poses_at(sample_times(capture, fps))
+    if plant_feet:
+        from ..core.motion.foot_planting import plant_feet as plant
+
+        progress(0.45, "planting the feet")
+        pose = plant(pose, fps).pose
     T = pose.shape[0]
     progress(0.6, "writing keys")
     created = armature_obj is None

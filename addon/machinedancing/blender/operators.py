@@ -97,12 +97,16 @@ class MACHINEDANCING_OT_import_bvh(bpy.types.Operator, ImportHelper):
     joint_map: StringProperty(name="Joint map", subtype="FILE_PATH", default="",
                               description="Optional TOML joint map (standard role = joint name) for joint "
                                           "names the automatic matching does not know")
+    plant_feet: BoolProperty(name="Plant feet", default=False,
+                             description="Hold each standing foot where it landed and keep the lowest sole on "
+                                         "the floor (captures skate too); the upper body as captured")
 
     def execute(self, context):
         from .bvh_io import import_bvh
 
         result = run_import(self, context, import_bvh,
-                            joint_map=bpy.path.abspath(self.joint_map) if self.joint_map else None)
+                            joint_map=bpy.path.abspath(self.joint_map) if self.joint_map else None,
+                            plant_feet=self.plant_feet)
         if result is None:
             return {"CANCELLED"}
         a, b = result.frame_range
