@@ -331,6 +331,12 @@ def test_beat_accent_changes_timing_between_beats_not_the_poses_on_them(scene, t
                        for fc in fcs})
     beat = np.isin(frames, [m.frame for m in scene.timeline_markers])
     assert beat.sum() >= 8
-    diff = np.max([np.abs(curves[0][k] - curves[1][k]) for k in curves[0]], axis=0)   # (frames,)
+    # the feet are planted afterwards (the legs and the centre's height follow the whole dance's
+    # contacts): the bones above the legs carry the model's poses
+    from machinedancing.core.motion.foot_planting import LEG_BONES
+
+    kept = [k for k in curves[0] if k[0].endswith("rotation_quaternion") and
+            not any(f'"{b}"' in k[0] for b in LEG_BONES)]
+    diff = np.max([np.abs(curves[0][k] - curves[1][k]) for k in kept], axis=0)   # (frames,)
     assert diff[beat].max() < 1e-4                   # beats map to beats: the same poses there
     assert diff[~beat].max() > 1e-3                  # the timing between them changed
