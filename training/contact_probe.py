@@ -17,7 +17,10 @@ from their training windows, or the generated motion's own height and speed.
 Each is planted (``foot_planting.plant_feet``) on the songs of ../shared/data/music and
 WAVEFILE and measured: the report's skating, the issue's planted share, how far the feet are
 moved off their own path (the goals' correction, p99 and largest), how far the centre had to go
-down for the legs to reach, and how often the two ways agree (intersection over union).
+down for the legs to reach, and how often the two ways agree (intersection over union); then the
+contact speed fitted leaving one song out, and what ``generate`` writes with the shipped settings
+(the README's "Feet on the floor" table: the feet measures, the upper body against the unplanted
+dance, the IK bones' keys per second).
 """
 import argparse
 import sys
@@ -102,7 +105,7 @@ def measure(dance, planted, soles, floor) -> dict:
     m = foot_measures.joint_foot_measures(joints, dance.fps)
     corr = np.linalg.norm(planted.ankle_goals - soles[:, [0, 2]], axis=-1)
     drop = floor - planted.floor_offset                     # how far the legs' reach took the centre down
-    return {"skating": m.report_skating, "planted": m.planted_share, "pfc": m.pfc,
+    return {"skating": m.report_skating, "planted": m.planted_share, "pfc": m.pfc, "toe_p5": m.lower_toe_p5,
             "corr_p99": float(np.percentile(corr, 99)), "corr_max": float(corr.max()),
             "drop_p99": float(np.percentile(drop, 99)), "drop_max": float(drop.max()),
             "contact": float(planted.contacts.mean())}
@@ -124,6 +127,31 @@ def leave_one_song_out(rows) -> None:
         r = by[(out, ok[0])]
         print(f"  without {out}: {ok[0]:g} u/s; on {out}: skating {r['skating']:.2f}, planted {r['planted']:.2f}, "
               f"PFC {r['pfc']:.2f}")
+
+
+def shipped(model) -> None:
+    """What ``generate`` writes with the shipped settings, per song: the feet measures, the upper
+    body against the unplanted dance, the IK bones' keys per second."""
+    from machinedancing.core.motion import quat
+    from machinedancing.core.motion.skeleton import POSE_ROTATION_BONES, pose_rotation_slice
+
+    upper = [k for k, n in enumerate(POSE_ROTATION_BONES) if n not in foot_planting.LEG_BONES]
+    print()
+    print("As generate writes it (contacts at", f"{foot_contact.CONTACT_SPEED:g} u/s):")
+    print("| song | report skating (u/s) | planted share | skating while planted (u/s) | lower toe p5 (u) | PFC "
+          "| upper body vs unplanted (°, largest) | 足ＩＫ keys/s | つま先ＩＫ keys/s |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for name, audio, beats in songs():
+        raw = pipeline.generate_dance(audio, beats=beats, model=model, plant=False)
+        dance = pipeline.plant_dance(raw)
+        m = foot_measures.joint_foot_measures(STANDARD.joints_from_pose(dance.pose), dance.fps)
+        angle = max(float(np.degrees(quat.angle_between(dance.pose[:, pose_rotation_slice(k)].astype(float),
+                                                        raw.pose[:, pose_rotation_slice(k)].astype(float))).max())
+                    for k in upper)
+        tracks = {t.name: t for t in pipeline.dance_to_vmd(dance).bone_tracks().values()}
+        rate = [np.mean([len(tracks[s + n]) for s in "左右"]) / dance.duration for n in ("足ＩＫ", "つま先ＩＫ")]
+        print(f"| {name} | {m.report_skating:.2f} | {m.planted_share:.2f} | {m.skating:.2f} | {m.lower_toe_p5:.2f} | "
+              f"{m.pfc:.2f} | {angle:.4f} | {rate[0]:.2f} | {rate[1]:.2f} |")
 
 
 def main() -> None:
@@ -180,6 +208,7 @@ def main() -> None:
               f"drop p99 {np.mean([r['drop_p99'] for r in sel]):.2f}, PFC {np.mean([r['pfc'] for r in sel]):.2f}, "
               f"IoU with (a) {np.mean([r['iou_vocabulary'] for r in sel]):.2f}")
     leave_one_song_out(rows)
+    shipped(model)
     print(f"({time.perf_counter() - t0:.0f} s)")
 
 
