@@ -131,6 +131,8 @@ class GeneratedDance:
         emission: (N, K) the log music emission the path was decoded with (every music term;
             None where not recorded).
         plan: the :class:`.song_plan.SongPlan` the dance followed (None where not recorded).
+        feet: the planted feet (``motion.foot_planting.PlantedFeet``: contacts, where the IK bones
+            go) when ``pose`` was planted (``pipeline.generate_dance``), else None.
     """
 
     pose: np.ndarray
@@ -142,6 +144,7 @@ class GeneratedDance:
     duration: float
     emission: np.ndarray | None = None
     plan: SongPlan | None = None
+    feet: object = None
 
 
 def single_threaded_blas():
