@@ -69,7 +69,7 @@ def main(argv):
             beats = md_common.beats_file_for(song, args.beats_dir)
             scene, armature = md_common.build_dance_scene(addon, song, beats_file=beats, seed=args.seed,
                                                           variation=args.variation, model=args.model,
-                                                          **md_common.key_settings(args))
+                                                          **md_common.generation_settings(args))
             with md_common.staged_outputs(args.output_dir) as stage:
                 if settings is not None:  # first, so the .blend keeps the preview camera and settings
                     md_common.render_scene_preview(addon, scene, armature, stage, song.stem, settings)

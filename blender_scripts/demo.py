@@ -92,7 +92,7 @@ def main(argv):
         t_song = time.perf_counter()
         scene, armature = md_common.build_dance_scene(addon, song, beats_file=beats, seed=args.seed,
                                                       variation=args.variation, model=args.model,
-                                                      **md_common.key_settings(args))
+                                                      **md_common.generation_settings(args))
         t_dance = time.perf_counter()
         result = md_common.render_scene_preview(addon, scene, armature, stage, STEM, settings)
         t_render = time.perf_counter()

@@ -47,7 +47,7 @@ def main(argv):
     addon = md_common.load_addon()
     scene, armature = md_common.build_dance_scene(addon, song, beats_file=beats, seed=args.seed,
                                                   variation=args.variation, model=args.model,
-                                                  **md_common.key_settings(args))
+                                                  **md_common.generation_settings(args))
     stem = args.name or song.stem
     with md_common.staged_outputs(args.output_dir) as stage:
         md_common.write_blend_and_vmd(stage, stem, armature, every_frame=args.every_frame)

@@ -95,6 +95,12 @@ def add_generation_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--variation", type=float, default=0.0,
                    help="0 = each vocabulary's mean motion (default); up to 1 adds seeded variety")
     g.add_argument("--model", type=Path, default=None, help="a trained model (.npz); default: the bundled one")
+    g.add_argument("--no-repeats", action="store_true",
+                   help="do not dance repeated music with its first moves, nor contrasting sections differently")
+    g.add_argument("--repeats", choices=("same", "mirror", "vary"), default="same",
+                   help="a repeat is danced the same (default), mirrored every other time, or varied")
+    g.add_argument("--no-energy", action="store_true",
+                   help="the moves' energy does not follow the music's intensity")
     g.add_argument("--every-frame", action="store_true",
                    help="key every frame on every bone (default: sparse bezier keys, like a hand-made "
                         "dance, within the tolerances below)")
@@ -372,22 +378,27 @@ def new_scene(fps: int = 30):
     return scene
 
 
-def key_settings(args) -> dict:
-    """The ``build_dance_scene`` keyword arguments of :func:`add_generation_arguments`' key options."""
+def generation_settings(args) -> dict:
+    """The ``build_dance_scene`` keyword arguments of :func:`add_generation_arguments`. key and direction
+    options."""
     return {"every_frame": bool(args.every_frame), "rotation_tolerance": float(args.rotation_tolerance),
-            "position_tolerance": float(args.position_tolerance)}
+            "position_tolerance": float(args.position_tolerance),
+            "follow_repeats": not args.no_repeats, "repeat_mode": args.repeats.upper(),
+            "follow_energy": not args.no_energy}
 
 
 def build_dance_scene(addon: Addon, song: Path, *, beats_file: Path | None = None, seed: int = 0,
                       variation: float = 0.0, model: Path | None = None, every_frame: bool = False,
-                      rotation_tolerance: float = 1.0, position_tolerance: float = 0.02):
+                      rotation_tolerance: float = 1.0, position_tolerance: float = 0.02,
+                      follow_repeats: bool = True, repeat_mode: str = "SAME", follow_energy: bool = True):
     """A new scene with the standard armature dancing to ``song``, through the add-on's operators.
 
     The song plays from frame 1 (a sound strip when this Blender can load
     sound, else the panel's audio file); beats come from ``beats_file``
     (written as markers) or are detected by ``machinedancing.detect_beats``;
     ``machinedancing.generate_dance`` writes the keys (reduced unless ``every_frame``, within
-    the tolerances: degrees, MMD units).  Returns ``(scene,
+    the tolerances: degrees, MMD units), following the music as the panel's "The music directs"
+    settings say (``follow_repeats``, ``repeat_mode`` SAME / MIRROR / VARY, ``follow_energy``).  Returns ``(scene,
     armature)`` with the scene's frame range set to the dance.
     """
     import bpy
@@ -431,6 +442,9 @@ def build_dance_scene(addon: Addon, song: Path, *, beats_file: Path | None = Non
     settings.key_density = "EVERY_FRAME" if every_frame else "REDUCED"
     settings.key_rotation_tolerance = rotation_tolerance
     settings.key_position_tolerance = position_tolerance
+    settings.follow_repeats = follow_repeats
+    settings.repeat_mode = repeat_mode
+    settings.follow_energy = follow_energy
     if model is not None:
         settings.model_source = "FILE"
         settings.model_file = str(Path(model).resolve())

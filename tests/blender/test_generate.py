@@ -340,3 +340,38 @@ def test_beat_accent_changes_timing_between_beats_not_the_poses_on_them(scene, t
     diff = np.max([np.abs(curves[0][k] - curves[1][k]) for k in kept], axis=0)   # (frames,)
     assert diff[beat].max() < 1e-4                   # beats map to beats: the same poses there
     assert diff[~beat].max() > 1e-3                  # the timing between them changed
+
+
+def _rotations(obj, frames):
+    out = []
+    for f in frames:
+        bpy.context.scene.frame_set(f)
+        out.append([list(obj.pose.bones[b].rotation_quaternion) for b in ("左腕", "右腕", "上半身")])
+    return np.array(out)
+
+
+def test_the_music_directs_settings_reach_the_dance_and_the_sections_show(scene, tmp_path):
+    """The bundled model: Generate Dance fills the panel's sections ('A 1–8 · ...', bars as the markers name
+    them); mirroring the repeats changes the dance at a repeat; both switches off give another dance."""
+    st = scene.machinedancing
+    grid = write_song(tmp_path / "my song.wav", bpm=120.0, bars=24, seed=5)
+    st.music_source, st.audio_file, st.audio_start_frame = "FILE", str(tmp_path / "my song.wav"), 1
+    markers.grid_to_markers(scene, grid, time_zero_frame=1)
+    st.key_density = "EVERY_FRAME"
+    obj = create_standard_armature()
+    assert st.sections == ""
+    assert bpy.ops.machinedancing.generate_dance() == {"FINISHED"}
+    parts = st.sections.split(" · ")
+    assert parts and all(len(p.split()) == 2 and p.split()[0][0].isalpha() for p in parts)
+    first = [int(p.split()[1].split("–")[0]) for p in parts]
+    assert first[0] == 1 and first == sorted(first)
+    frames = list(range(1, int(markers.marker_frame_range(scene)[1]), 7))
+    same = _rotations(obj, frames)
+    st.follow_repeats, st.follow_energy = False, False
+    assert bpy.ops.machinedancing.generate_dance() == {"FINISHED"}
+    off = _rotations(obj, frames)
+    assert np.abs(same - off).max() > 1e-2
+    st.follow_repeats, st.follow_energy, st.repeat_mode = True, True, "MIRROR"
+    assert bpy.ops.machinedancing.generate_dance() == {"FINISHED"}
+    mirrored = _rotations(obj, frames)
+    assert np.abs(same - mirrored).max() > 1e-2

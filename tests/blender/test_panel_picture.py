@@ -121,9 +121,11 @@ def test_the_sidebar_picture_shows_every_panel_as_drawn(dance_scene, tmp_path):
     chosen = [w.text for w in picture.widgets if w.kind == "enum" and w.edge_color == panel_picture.SELECTED]
     music = settings.bl_rna.properties["music_source"].enum_items[settings.music_source].name
     model = settings.bl_rna.properties["model_source"].enum_items[settings.model_source].name
-    assert chosen == [music, model]
-    box = next(w for w in picture.widgets if w.kind == "checkbox")
-    assert (box.edge_color == panel_picture.SELECTED) == settings.use_marker_range
+    repeats = settings.bl_rna.properties["repeat_mode"].enum_items[settings.repeat_mode].name
+    assert chosen == [music, model, repeats]
+    for name in ("follow_repeats", "follow_energy", "use_marker_range"):
+        box = next(w for w in picture.widgets if w.kind == "checkbox" and w.source.get("property") == name)
+        assert (box.edge_color == panel_picture.SELECTED) == getattr(settings, name)
     # the caption owns up when Japanese names had to be shown in English
     texts = [kw.get("text", "") for r in records for _, k, kw in r.log if k == "label"]
     japanese = any(unicodedata.east_asian_width(c) in "WF" for t in texts for c in t)

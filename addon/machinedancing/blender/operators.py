@@ -290,6 +290,7 @@ class MACHINEDANCING_OT_generate_dance(bpy.types.Operator):
                     dance = pipeline.generate_dance(path, beats=grid, model=model, fps=fps, seed=settings.seed,
                                                     variation=settings.variation,
                                                     beat_accent=settings.beat_accent,
+                                                    direction=direction_of(settings),
                                                     progress=lambda f, m="": progress(0.9 * f, m))
                     pose = np.asarray(dance.pose, dtype=float)
                     i0 = max(0, int(round(first - zero_frame)))
@@ -308,6 +309,7 @@ class MACHINEDANCING_OT_generate_dance(bpy.types.Operator):
                         action_name=song, bone_map=bone_map)
         except Exception as exc:
             return _fail(self, exc)
+        settings.sections = sections_text(dance)
         keys = _rotation_keys(action, obj)
         seconds = max(i1 - i0, 1) / fps
         self.report({"INFO"}, f"{obj.name}: new action {action.name!r}, frames "
@@ -315,6 +317,24 @@ class MACHINEDANCING_OT_generate_dance(bpy.types.Operator):
                               f"{keys} bone keys ({keys / max(len(bone_map.bones), 1) / seconds:.1f} per bone "
                               "per second)")
         return {"FINISHED"}
+
+
+def direction_of(settings):
+    """The ``song_plan.Direction`` of the panel's "The music directs" settings."""
+    from ..core.model.song_plan import Direction
+
+    return Direction(follow_repeats=settings.follow_repeats, repeat_mode=settings.repeat_mode.lower(),
+                     follow_energy=settings.follow_energy)
+
+
+def sections_text(dance) -> str:
+    """``A 1–8 · B 9–16 · …``: the dance's song sections, bars numbered as the beat markers number them."""
+    import math
+
+    structure = dance.plan.structure if dance.plan is not None else None
+    if structure is None:
+        return ""
+    return structure.describe(math.ceil(float(dance.grid.time_to_position(0.0)) - 1e-6))
 
 
 def _rotation_keys(action, obj) -> int:

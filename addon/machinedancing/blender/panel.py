@@ -99,6 +99,20 @@ class VIEW3D_PT_machinedancing(_Sidebar, bpy.types.Panel):
         box.prop(settings, "beat_accent", slider=True)
 
         box = layout.box()
+        box.label(text="The music directs", icon="SEQ_STRIP_DUPLICATE" if bpy.app.version >= (4, 0) else "SOUND")
+        box.prop(settings, "follow_repeats")
+        row = box.row()
+        row.active = settings.follow_repeats
+        row.prop(settings, "repeat_mode", expand=True)
+        box.prop(settings, "follow_energy")
+        if settings.sections:
+            col = box.column(align=True)
+            col.label(text="Sections (bars):")
+            parts = settings.sections.split(" · ")
+            for start in range(0, len(parts), SECTIONS_PER_ROW):
+                col.label(text="   ".join(parts[start:start + SECTIONS_PER_ROW]))
+
+        box = layout.box()
         box.label(text="Frames and keys", icon="KEYINGSET")
         box.prop(settings, "use_marker_range")
         col = box.column(align=True)
@@ -112,6 +126,10 @@ class VIEW3D_PT_machinedancing(_Sidebar, bpy.types.Panel):
             col = box.column(align=True)
             col.prop(settings, "key_rotation_tolerance", text="Rotation (°)")
             col.prop(settings, "key_position_tolerance", text="Position")
+
+
+#: Sections shown per line of the panel (``A 1–8`` each).
+SECTIONS_PER_ROW = 4
 
 
 class VIEW3D_PT_machinedancing_bones(_Sidebar, bpy.types.Panel):

@@ -76,6 +76,21 @@ class MACHINEDANCING_PG_scene(bpy.types.PropertyGroup):
         name="Beat accent", default=DEFAULT_BEAT_ACCENT, min=0.0, max=1.0, subtype="FACTOR",
         description="How much the motion slows into each beat and hurries between beats (poses kept, "
                     "only their timing within the beat; 0 = off, 1 = a stop on every beat)")
+    follow_repeats: BoolProperty(
+        name="Repeat with the music", default=True,
+        description="Repeated music is danced with the moves of its first occurrence, and contrasting "
+                    "sections with different moves")
+    repeat_mode: EnumProperty(
+        name="Repeats", default="SAME",
+        items=(("SAME", "Same", "A repeat is danced with the same moves"),
+               ("MIRROR", "Mirrored", "Every other repeat is danced mirrored left to right"),
+               ("VARY", "Varied", "A repeat is danced with a variation of the same moves (a draw of its own)")))
+    follow_energy: BoolProperty(
+        name="Energy follows the music", default=True,
+        description="The moves' energy follows the music's intensity: quiet bars calmer, loud bars livelier")
+    sections: StringProperty(
+        name="Sections", default="",
+        description="The song's sections found by the last Generate Dance (bars as the beat markers number them)")
     use_marker_range: BoolProperty(
         name="Range from markers", default=True,
         description="Dance from the first beat marker to the last one")

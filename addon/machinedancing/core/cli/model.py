@@ -13,6 +13,7 @@ outputs are written through a temporary file and a rename.
 from __future__ import annotations
 
 import json
+import math
 import sys
 import time
 
@@ -61,6 +62,15 @@ def add_commands(subparsers) -> None:
                      help="0-1: how much the motion slows into each beat and hurries between beats "
                           f"(a warp of time within each beat; 0 = off, 1 = a stop on every beat; "
                           f"default {DEFAULT_BEAT_ACCENT:g})")
+    gen.add_argument("--no-repeats", action="store_true",
+                     help="do not dance repeated music with the moves of its first occurrence, nor "
+                          "contrasting sections with different moves (the song's structure is not followed)")
+    gen.add_argument("--repeats", choices=("same", "mirror", "vary"), default="same",
+                     help="how a repeat is danced: the same moves (default), mirrored left to right "
+                          "every other time, or varied (a posterior draw of the same moves)")
+    gen.add_argument("--no-energy", action="store_true",
+                     help="the moves' energy does not follow the music's intensity (quiet bars calmer, "
+                          "loud bars livelier)")
     gen.add_argument("--fk-legs", action="store_true",
                      help="key the legs by their rotations (FK) with leg IK switched off, as before "
                           "(the feet still planted)")
@@ -144,6 +154,14 @@ def run_train(args) -> int:
     return 0
 
 
+def direction_of(args):
+    """The ``song_plan.Direction`` of ``generate``'s --no-repeats, --repeats and --no-energy."""
+    from ..model.song_plan import Direction
+
+    return Direction(follow_repeats=not args.no_repeats, repeat_mode=args.repeats,
+                     follow_energy=not args.no_energy)
+
+
 def run_generate(args) -> int:
     from ..fileio import check_output_path
     from ..pipeline import generate_dance, write_dance_npz, write_dance_vmd
@@ -156,7 +174,7 @@ def run_generate(args) -> int:
     with ProgressBar("generate", enabled=not args.quiet) as bar:
         dance = generate_dance(args.audio, beats=args.beats, bpm=args.bpm, downbeat=args.downbeat,
                                model=args.model, fps=30.0, seed=args.seed, variation=args.variation,
-                               beat_accent=args.beat_accent,
+                               beat_accent=args.beat_accent, direction=direction_of(args),
                                progress=lambda f, m="": bar(0.9 * f, m))
         bar(0.9, "every frame's keys" if args.every_frame else "reducing keys")
         write_dance_vmd(dance, args.output, every_frame=args.every_frame, tolerance=tolerance,
@@ -176,6 +194,12 @@ def run_generate(args) -> int:
           f"({keys / bones / max(dance.duration, 1e-9):.1f} per bone per second"
           + (", every frame)" if args.every_frame else
              f", within {tolerance.rotation_deg:g}° and {tolerance.position:g} units)"))
+    structure = dance.plan.structure if dance.plan is not None else None
+    if structure is not None:
+        first_bar = math.ceil(float(dance.grid.time_to_position(0.0)) - 1e-6)
+        copied = dance.plan.copied(dance.vocab)
+        print(f"sections (bars): {structure.describe(first_bar)}; {int(copied.sum())} of {copied.size} bars "
+              f"dance repeated music with its first moves" + ("" if args.repeats == "same" else f" ({args.repeats})"))
     return 0
 
 

@@ -17,7 +17,7 @@ user's :class:`Direction`; Viterbi and the windows then follow it:
   similar music asks for similar moves, where it does not repeat closely enough to copy.
 * ``repeat_mode``: how a bar that did take its first occurrence's move is rendered
   (:meth:`SongPlan.renderings`): ``"same"`` the same move; ``"mirror"`` its mirror image, every
-  other occurrence (a copy of a mirrored bar is upright again); ``"vary"`` the same vocabulary with
+  other occurrence (the second, the fourth, ...); ``"vary"`` the same vocabulary with
   a posterior draw of its own (``Model.window_poses`` with at least :data:`VARY_VARIATION`).
 
 Later edits of the dance bar by bar (a user's sections, a move kept) change the plan, not the
@@ -96,9 +96,11 @@ class SongPlan:
         """(mirrored (N,), varied (N,)) bool: how each bar of ``path`` is rendered (module doc)."""
         copied = self.copied(path)
         mirrored = np.zeros(copied.size, dtype=bool)
-        if self.repeat_mode == "mirror":
-            for n in np.flatnonzero(copied):          # sources come first: a copy of a mirrored bar is upright
-                mirrored[n] = not mirrored[self.copy_of[n]]
+        if self.repeat_mode == "mirror":             # the 2nd, 4th, ... occurrence of a music, in time order
+            seen: dict = {}
+            for n in np.flatnonzero(copied):
+                k = seen[self.copy_of[n]] = seen.get(self.copy_of[n], 0) + 1
+                mirrored[n] = k % 2 == 1
         varied = copied if self.repeat_mode == "vary" else np.zeros(copied.size, dtype=bool)
         return mirrored, varied
 

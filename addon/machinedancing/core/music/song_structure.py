@@ -13,10 +13,11 @@ about 2 for two typical bars of a song, near 0 for a repeat):
   :data:`REPEAT_DISTANCE`; a bar joins the first occurrence most of its candidates repeat, so
   all repeats of a passage point at one first occurrence.  Bars that repeat nothing are *new*
   music.
-* **Sections** (:func:`find_sections`): boundaries at the peaks of a checkerboard novelty
-  (Foote) of half-width :data:`NOVELTY_HALF_BARS` on the bar distance, at least
-  :data:`MIN_SECTION_BARS` apart; each section is labelled by the earlier section it repeats
-  (the mean over its bars of the distance to the nearest bar of that section): under
+* **Sections** (:func:`section_boundaries`): boundaries where a repeated passage starts or ends,
+  and at the peaks of a checkerboard novelty (Foote) of half-width :data:`NOVELTY_HALF_BARS` on the
+  bar distance, at least :data:`MIN_SECTION_BARS` apart; each section is labelled by the earlier section it repeats
+  (:func:`aligned_distance`: the mean context distance of its bars to that section's, aligned bar for
+  bar at the best offset): under
   :data:`SAME_SECTION_DISTANCE` the same letter, under :data:`VARIANT_SECTION_DISTANCE` the same
   letter primed (A′), else the next new letter.
 * **Intensity** (:func:`intensity_level`, :func:`bar_intensity`): loudness, spectral flux and
@@ -99,10 +100,21 @@ class SongStructure:
             out[s.start:s.stop] = k
         return out
 
-    def describe(self, first_bar_number: int = 1) -> str:
-        """One line: the sections as ``A 1–8 · B 9–16 · A′ 17–24`` (bar numbers from ``first_bar_number``)."""
-        return " · ".join(f"{s.label} {s.start + first_bar_number}–{s.stop - 1 + first_bar_number}"
-                          for s in self.sections)
+    def section_ranges(self, first_bar: int | None = None) -> list[tuple[str, int, int]]:
+        """(label, first, last) of each section in bar numbers as the beat markers name them: the
+        grid's bar ``first_bar`` is bar 1 (default: the song's first bar, ``bars[0]``); bars before
+        it count as bar 1."""
+        first_bar = int(self.bars[0]) if first_bar is None else int(first_bar)
+        out = []
+        for s in self.sections:
+            lo = max(1, int(self.bars[s.start]) - first_bar + 1)
+            hi = max(1, int(self.bars[s.stop - 1]) - first_bar + 1)
+            out.append((s.label, lo, hi))
+        return out
+
+    def describe(self, first_bar: int | None = None) -> str:
+        """One line: the sections as ``A 1–8 · B 9–16 · A′ 17–24`` (:meth:`section_ranges`)."""
+        return " · ".join(f"{label} {lo}–{hi}" for label, lo, hi in self.section_ranges(first_bar))
 
 
 def context_distance(bar_distance: np.ndarray, block: int = BLOCK_BARS) -> np.ndarray:
@@ -201,29 +213,62 @@ def _mean_off_diagonal(x: np.ndarray) -> float:
     return float((x.sum() - np.trace(x)) / max(k * k - k, 1))
 
 
-def section_boundaries(bar_distance: np.ndarray, *, half: int = NOVELTY_HALF_BARS,
-                       min_bars: int = MIN_SECTION_BARS) -> list[int]:
-    """Bar indices that start a section (0 first): novelty peaks, strongest first, at least
-    ``min_bars`` from each other and from the ends, above the median novelty plus one MAD."""
+def repeat_run_edges(repeat_of: np.ndarray, *, min_bars: int = MIN_SECTION_BARS) -> list[int]:
+    """Bars where a passage that repeats earlier music starts or ends: the edges of the runs of at least
+    ``min_bars`` consecutive bars that repeat bars the same distance back (``repeat_of (N,)``)."""
+    r = np.asarray(repeat_of)
+    n = r.size
+    lag = np.where(r >= 0, np.arange(n) - r, -1)
+    edges, start = [], 0
+    for i in range(1, n + 1):
+        if i == n or lag[i] != lag[start]:
+            if lag[start] > 0 and i - start >= min_bars:
+                edges.extend([start, i])
+            start = i
+    return sorted({e for e in edges if 0 < e < n})
+
+
+def section_boundaries(bar_distance: np.ndarray, repeat_of: np.ndarray | None = None, *,
+                       half: int = NOVELTY_HALF_BARS, min_bars: int = MIN_SECTION_BARS) -> list[int]:
+    """Bar indices that start a section (0 first): where a repeated passage starts or ends
+    (:func:`repeat_run_edges`), then novelty peaks, strongest first, above the median novelty plus one
+    MAD; every two at least ``min_bars`` apart and from the ends."""
     n = bar_distance.shape[0]
     if n == 0:
         return []
     nov = novelty(bar_distance, half)
     inner = nov[min_bars:n - min_bars + 1] if n > 2 * min_bars else np.zeros(0)
     floor = float(np.median(inner) + np.median(np.abs(inner - np.median(inner)))) if inner.size else np.inf
+    peaks = [int(i) for i in np.argsort(-nov, kind="stable") if nov[i] > max(floor, 0.0)]
+    runs = repeat_run_edges(repeat_of, min_bars=min_bars) if repeat_of is not None else []
     chosen = [0]
-    for i in np.argsort(-nov, kind="stable"):
-        if nov[i] <= max(floor, 0.0):
-            break
+    for i in runs + peaks:
         if i < min_bars or i > n - min_bars:
             continue
-        if all(abs(int(i) - c) >= min_bars for c in chosen):
-            chosen.append(int(i))
+        if all(abs(i - c) >= min_bars for c in chosen):
+            chosen.append(i)
     return sorted(chosen)
 
 
-def label_sections(starts: list[int], n: int, bar_distance: np.ndarray) -> tuple:
-    """Sections for the given ``starts`` with letters by the earlier section each repeats (module doc)."""
+def aligned_distance(context: np.ndarray, section: tuple[int, int], earlier: tuple[int, int]) -> float:
+    """How far ``section`` (start, stop) is from repeating ``earlier``: the mean context distance of its
+    bars to the earlier section's bars aligned bar for bar, at the best alignment that overlaps at least
+    half of the shorter one (inf for none)."""
+    (a, b), (fa, fb) = section, earlier
+    need = max(1, (min(b - a, fb - fa) + 1) // 2)
+    best = np.inf
+    for shift in range(fa - b + 1, fb - a):                  # bar a + k against bar a + k + shift
+        lo, hi = max(a, fa - shift), min(b, fb - shift)
+        if hi - lo >= need:
+            k = np.arange(lo, hi)
+            best = min(best, float(np.mean(np.minimum(context[k, k + shift], 4.0))))
+    return best
+
+
+def label_sections(starts: list[int], n: int, context: np.ndarray) -> tuple:
+    """Sections for the given ``starts`` with letters by the earlier section each repeats (module doc):
+    ``context (n, n)`` :func:`context_distance`, so a section repeats another where its phrases do,
+    not where single bars of one instrument happen to sound alike."""
     stops = starts[1:] + [n]
     sections: list[Section] = []
     letters = iter(string.ascii_uppercase)
@@ -231,7 +276,7 @@ def label_sections(starts: list[int], n: int, bar_distance: np.ndarray) -> tuple
     for a, b in zip(starts, stops):
         best, best_letter = np.inf, None
         for letter, (fa, fb) in firsts.items():
-            dist = float(np.mean(np.min(bar_distance[a:b, fa:fb], axis=1)))
+            dist = aligned_distance(context, (a, b), (fa, fb))
             if dist < best:
                 best, best_letter = dist, letter
         if best_letter is not None and best < SAME_SECTION_DISTANCE:
@@ -241,7 +286,10 @@ def label_sections(starts: list[int], n: int, bar_distance: np.ndarray) -> tuple
         else:
             label = next(letters, "Z")
             firsts[label] = (a, b)
-        sections.append(Section(a, b, label))
+        if sections and sections[-1].label == label:          # the same music goes on: one section
+            sections[-1] = Section(sections[-1].start, b, label)
+        else:
+            sections.append(Section(a, b, label))
     return tuple(sections)
 
 
@@ -311,7 +359,7 @@ def analyse_song(music: BarMusic, *, repeat_share: float | None = None,
                          intensity=intensity[inside], intensity_gap=REPEAT_INTENSITY_GAP,
                          max_occurrences=MAX_OCCURRENCES, bar_distance=d, max_bar_distance=MAX_BAR_DISTANCE)
     repeat_of[inside[found >= 0]] = inside[found[found >= 0]]
-    inner = label_sections(section_boundaries(d), inside.size, d)
+    inner = label_sections(section_boundaries(d, found), inside.size, context[np.ix_(inside, inside)])
     # the bars outside the song (only ever at its ends) join the first and the last section
     starts = [0] + [int(inside[s.start]) for s in inner[1:]]
     stops = starts[1:] + [n]
