@@ -66,6 +66,7 @@ class EvalDance:
         info: facts for the report (grid source, tempo, offset ...).
         span: (start, end) seconds on ``grid``'s axis of the motion's frames (its keys), or None
             (unknown: the windows' span).
+        bar_music: the song's ``music.bar_features.BarMusic`` of ``bars``, or None (no song).
     """
 
     name: str
@@ -76,6 +77,7 @@ class EvalDance:
     music_windows: np.ndarray | None = None
     info: dict = field(default_factory=dict)
     span: tuple | None = None
+    bar_music: object = None
 
     @property
     def has_music(self) -> bool:
@@ -84,10 +86,15 @@ class EvalDance:
     def restrict(self, keep_bars, suffix: str) -> "EvalDance":
         """The same dance on a subset of its bars (a consecutive run)."""
         keep = np.isin(self.bars, np.asarray(keep_bars))
+        music = None
+        if self.bar_music is not None:
+            from ..music.bar_features import BarMusic
+
+            music = BarMusic(**{f: getattr(self.bar_music, f)[keep] for f in BarMusic.__dataclass_fields__})
         return EvalDance(name=f"{self.name} {suffix}", grid=self.grid, bars=self.bars[keep],
                          pose_at=self.pose_at, pose_windows=self.pose_windows[keep],
                          music_windows=None if self.music_windows is None else self.music_windows[keep],
-                         info=dict(self.info, part=suffix), span=self.span)
+                         info=dict(self.info, part=suffix), span=self.span, bar_music=music)
 
     def training_dance(self):
         from ..model.fitting import TrainingDance
@@ -141,7 +148,7 @@ def load_dances(manifest_or_dir, *, progress: Progress | None = None) -> list[Ev
         out.append(EvalDance(name=spec.name, grid=d.grid, bars=d.bars, pose_at=d.pose_at,
                              pose_windows=d.pose_windows, music_windows=d.music_windows, info=info,
                              span=((d.first_frame - d.offset_frames) / VMD_FPS,
-                                   (d.last_frame - d.offset_frames) / VMD_FPS)))
+                                   (d.last_frame - d.offset_frames) / VMD_FPS), bar_music=d.bar_music))
     progress(1.0, f"{len(out)} dances")
     return out
 

@@ -53,10 +53,10 @@ class ModelMethod:
     """The model's dance on a target's grid: a vocabulary per bar, then posterior means (+ variation) at any times.
 
     With music (the target has a song and the model learnt P(z | v)) the
-    vocabularies are chosen from the target's music windows and tempo exactly as
-    :meth:`..model.generation.Model.generate` does (:meth:`~..model.generation.Model.choose_vocabularies`:
-    Viterbi with no vocabulary recurring within a few bars, the speed prior at the
-    target's tempo), and its windows are sampled at the beat-accented positions
+    vocabularies are chosen from the target's music windows, bar music and tempo exactly as
+    :meth:`..model.generation.Model.generate` does (:meth:`~..model.generation.Model.decode`: the
+    song's plan from its structure, Viterbi with no vocabulary recurring within a few bars, the
+    speed prior at the target's tempo; repeats danced the same), and its windows are sampled at the beat-accented positions
     (:func:`..model.beat_accent.accented_positions` with the model's ``beat_accent``).
     Its feet are planted (``plant``, as :func:`..pipeline.generate_dance` plants them) by
     :func:`.protocol.render_method` at the frame times.  Without music (a music-free model or target) the music
@@ -96,8 +96,15 @@ class ModelMethod:
         elif sequence == "viterbi":
             from ..model.windows import bar_durations
 
-            self.labels = np.asarray(self.model.choose_vocabularies(
-                music, inside, bar_durations(target.grid, target.bars)))
+            decode = getattr(self.model, "decode", None)
+            bar_music = getattr(target, "bar_music", None) if self.uses_music else None
+            if decode is not None:
+                labels, self.plan, _ = decode(music, inside, bar_durations(target.grid, target.bars),
+                                              bar_music=bar_music)
+                self.labels = np.asarray(labels)
+            else:                                   # a stand-in model of the tests
+                self.labels = np.asarray(self.model.choose_vocabularies(
+                    music, inside, bar_durations(target.grid, target.bars)))
         else:
             raise ValueError(f"sequence must be 'auto', 'viterbi' or 'prior sample', got {sequence!r}")
 
@@ -109,6 +116,8 @@ class ModelMethod:
         poses = [self.model.window_poses(int(v), t, variation=self.variation, rng=rng)
                  for v, (_, t) in zip(self.labels, frames)]
         return blend.blend_windows(times.size, frames, poses)
+
+    plan = None                                  # the song's plan the labels followed (``song_plan``), if any
 
 
 def sample_prior_sequence(log_initial, log_transition, n: int, *, seed: int) -> np.ndarray:

@@ -370,6 +370,26 @@ class Model:
                                                                 weights)
         return emission
 
+    def decode(self, music_windows: np.ndarray, inside: np.ndarray | None, bar_seconds: np.ndarray | None, *,
+               bar_music=None, direction: Direction = Direction()) -> tuple[np.ndarray, SongPlan, np.ndarray]:
+        """A song's vocabulary per bar, as :meth:`generate` chooses it: the song's plan from its bar music
+        (``music.song_structure.analyse_song`` of ``bar_music``, the descriptors of the N bars; None: no
+        structure) and ``direction`` (``song_plan``), the emission of every music term
+        (:meth:`music_emissions`), then :meth:`choose_vocabularies`.
+
+        Returns:
+            (path (N,), plan, emission (N, K)).
+        """
+        structure = None
+        if bar_music is not None:
+            from ..music.song_structure import analyse_song
+
+            structure = analyse_song(bar_music)
+        plan = plan_song(structure, direction, np.shape(music_windows)[0])
+        emission = self.music_emissions(music_windows, inside, plan)
+        path = self.choose_vocabularies(music_windows, inside, bar_seconds, emission=emission, plan=plan)
+        return path, plan, emission
+
     def choose_vocabularies(self, music_windows: np.ndarray, inside: np.ndarray | None = None,
                             bar_seconds: np.ndarray | None = None, *,
                             emission: np.ndarray | None = None, plan: SongPlan | None = None) -> np.ndarray:
@@ -472,19 +492,11 @@ class Model:
         sample_times = window_times(grid, bars)
         inside = (sample_times >= 0.0) & (sample_times <= duration)
         lap("music windows")
-        bar_seconds = bar_durations(grid, bars)
-        structure = None
-        if bar_music is not None:
-            from ..music.song_structure import analyse_song
-
-            if not np.array_equal(np.asarray(bar_music.bars), bars):
-                raise ValueError("bar_music must describe the song's bars (generation.song_bars)")
-            structure = analyse_song(bar_music)
-            lap("song structure")
-        plan = plan_song(structure, direction, bars.size)
-        emission = self.music_emissions(music, inside, plan)
-        path = self.choose_vocabularies(music, inside, bar_seconds, emission=emission, plan=plan)
-        lap("emissions + viterbi")
+        if bar_music is not None and not np.array_equal(np.asarray(bar_music.bars), bars):
+            raise ValueError("bar_music must describe the song's bars (generation.song_bars)")
+        path, plan, emission = self.decode(music, inside, bar_durations(grid, bars), bar_music=bar_music,
+                                           direction=direction)
+        lap("structure, emissions + viterbi")
         progress(0.4, "dance windows")
         num_frames = int(math.floor(duration * fps + 1e-9)) + 1
         times = np.arange(num_frames) / fps

@@ -71,6 +71,7 @@ class DanceWindows:
         pose_windows: (N, S, 79) float64 poses on the window grid.
         music_windows: (N, S, 32) feature windows, or None (no song).
         info: facts for the training summary (grid source, tempo, offset, bars).
+        bar_music: the song's ``music.bar_features.BarMusic`` of ``bars``, or None (no song).
     """
 
     name: str
@@ -83,6 +84,7 @@ class DanceWindows:
     pose_windows: np.ndarray
     music_windows: np.ndarray | None
     info: dict
+    bar_music: object = None
 
     def pose_at(self, times) -> np.ndarray:
         """``times (K,)`` seconds on ``grid``'s axis -> ``(K, 79)`` float64 poses, baked exactly at
@@ -127,7 +129,7 @@ def dance_windows(spec, *, progress: Progress | None = None) -> DanceWindows:
         UserInputError: unreadable VMD / audio / beats file, a dance too short or
         spanning more than :data:`MAX_TRAINING_FRAMES`, or no whole window.
     """
-    from ..music import audio, beats
+    from ..music import audio, bar_features, beats
     from . import windows
 
     progress = progress or _no_progress
@@ -149,7 +151,7 @@ def dance_windows(spec, *, progress: Progress | None = None) -> DanceWindows:
     if spec.audio is not None:
         y, sr = audio.load_audio(spec.audio)
         duration = len(y) / sr
-        mel = audio.mel_power_spectrogram(y, sr)
+        mel, chroma = audio.mel_and_chroma(y, sr)
         feats = audio.compute_features(y, sr, mel_power=mel)
         if spec.beats_file is not None:
             song_grid = beats.read_beats_file(spec.beats_file)
@@ -182,13 +184,15 @@ def dance_windows(spec, *, progress: Progress | None = None) -> DanceWindows:
     frames = windows.window_vmd_frames(motion_grid, bars, fps=VMD_FPS)            # (N, S)
     # any number of windows (a one-hour dance at a fast tempo has more samples than one bake_motion)
     pose_windows = dance_poses(motion, frames.reshape(-1)).reshape(frames.shape + (-1,))
+    bar_music = None
     if spec.audio is not None:
         music = windows.feature_windows(feats, song_grid, bars)
+        bar_music = bar_features.bar_music(mel, chroma, song_grid, bars)
     info.update(bars=int(bars.size), first_bar=int(bars[0]), last_bar=int(bars[-1]))
     progress(1.0, f"{spec.name}: {bars.size} windows")
     return DanceWindows(name=spec.name, motion=motion, grid=grid, offset_frames=offset_frames,
                         first_frame=float(first), last_frame=float(last), bars=bars, pose_windows=pose_windows,
-                        music_windows=music, info=info)
+                        music_windows=music, info=info, bar_music=bar_music)
 
 
 def _grid_from_motion(motion, first: float, last: float, spec):
