@@ -28,7 +28,7 @@ import numpy as np
 from . import baselines, music_replacement as mr, structure_measures as sm
 
 __all__ = ["METHOD_LABELS", "MAX_TWINS", "MIN_REPEAT_AUC", "MAX_STRONGEST_PERCENTILE", "MIN_CONSTANT_CHANGE",
-           "structure_checks", "markdown_section", "structure_targets"]
+           "structure_checks", "markdown_section", "structure_targets", "real_dance_joints"]
 
 METHOD_LABELS = {"model": "model", "cut_and_paste": "random cut-and-paste", "retrieval": "music retrieval",
                  "real": "real dance"}
@@ -40,7 +40,7 @@ MAX_TWINS = 0.20
 MIN_CONSTANT_CHANGE = 0.5
 
 
-def _real_joints(dance, duration: float) -> sm.DanceJoints:
+def real_dance_joints(dance, duration: float) -> sm.DanceJoints:
     """A training dance (``folds.EvalDance``) at 30 fps over its motion inside its song [0, duration]."""
     from .protocol import frame_times_of
 
@@ -109,7 +109,7 @@ def structure_checks(cases, model=None, *, dances=(), generated: dict | None = N
             labels.setdefault(key, []).append(np.asarray(lab))
         for d in dances:
             if d.has_music and d.info.get("audio") == Path(case.audio).name:
-                sd = sm.song_dance(case.name, _real_joints(d, music.duration), d.grid, music.bar_music, music.duration)
+                sd = sm.song_dance(case.name, real_dance_joints(d, music.duration), d.grid, music.bar_music, music.duration)
                 rows.append(dict(sm.structure_row(sd), song=case.name, method="real", dance=d.name))
         songs.append((case, music, labels))
     names = [c.name for c, _, _ in songs]
