@@ -66,6 +66,8 @@ def dance_scene(scene, tmp_path):
     assert markers.grid_to_markers(scene, grid, time_zero_frame=1, unsure=unsure) == len(grid.times)
     assert bpy.ops.machinedancing.create_armature() == {"FINISHED"}
     settings.variation = 0.3
+    # the sections Generate Dance leaves in the panel (those of WAVEFILE's song: a longer song than this one)
+    settings.sections = "A 1–12 · B 13–16 · B′ 17–20 · C 21–27 · D 28–31 · A 32–46 · E 47–52"
     return scene, strip
 
 
@@ -128,6 +130,7 @@ def test_the_sidebar_picture_shows_every_panel_as_drawn(dance_scene, tmp_path):
         assert (box.edge_color == panel_picture.SELECTED) == getattr(settings, name)
     # the caption owns up when Japanese names had to be shown in English
     texts = [kw.get("text", "") for r in records for _, k, kw in r.log if k == "label"]
+    assert any("A 1–12" in t and "C 21–27" in t for t in texts)          # the sections, a few to a line
     japanese = any(unicodedata.east_asian_width(c) in "WF" for t in texts for c in t)
     assert picture.replaced_text == japanese
     assert ("English aliases" in " ".join(picture.caption)) == japanese
