@@ -8,9 +8,8 @@ from scipy.stats import spearmanr
 from machinedancing.core import pipeline
 from machinedancing.core.evaluation import structure_measures as sm
 from machinedancing.core.model.generation import song_bars
-from machinedancing.core.model.move_distance import BAR_SAMPLES, bar_distances
+from machinedancing.core.model.move_distance import BAR_SAMPLES, pose_body_joints, window_distances
 from machinedancing.core.model.song_plan import UNDIRECTED, Direction
-from machinedancing.core.motion.skeleton import STANDARD
 from machinedancing.core.music import audio, bar_features, song_structure, synth
 
 BPM = 120.0                       # a bar is exactly 2 s: 44100 samples, so passages can be copied sample for sample
@@ -39,14 +38,14 @@ def aaba():
 
 
 def bar_joints(dance, bars):
-    """(N, 32, J, 3) the dance's FK joints at 32 samples over each of ``bars``."""
+    """(N, 32, J, 3) the dance's FK body joints at 32 samples over each of ``bars``."""
     pos = np.asarray(bars, dtype=float)[:, None] + (np.arange(BAR_SAMPLES) + 0.5)[None, :] / BAR_SAMPLES
     frame = np.clip(dance.grid.position_to_time(pos) * dance.fps, 0, dance.pose.shape[0] - 1)
     i = np.floor(frame).astype(int)
     j = np.minimum(i + 1, dance.pose.shape[0] - 1)
     w = (frame - i)[..., None]
     pose = (1 - w) * dance.pose[i] + w * dance.pose[j]                # near enough between 30 fps frames
-    return STANDARD.joints_from_pose(pose.reshape(-1, 79)).reshape(pos.shape + (-1, 3))
+    return pose_body_joints(pose)
 
 
 def passage_distances(dance, first, second):
@@ -54,7 +53,7 @@ def passage_distances(dance, first, second):
     out: it fades into what follows)."""
     a = bar_joints(dance, np.arange(first * PASSAGE, (first + 1) * PASSAGE - 1))
     b = bar_joints(dance, np.arange(second * PASSAGE, (second + 1) * PASSAGE - 1))
-    return np.diag(bar_distances(a, b))
+    return np.diag(window_distances(a, b))
 
 
 def test_the_structure_finds_the_repeated_passages_at_their_bars(aaba):

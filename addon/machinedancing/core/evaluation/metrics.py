@@ -61,6 +61,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+# how different two moves look is the model stage's (training sets copies aside with it); re-exported here
+from ..model.move_distance import (COPY_DISTANCE, body_joint_indices, center_windows, pose_body_joints,  # noqa: F401
+                                   window_distances)
+
 __all__ = [
     "BEAT_SIGMA_S", "COPY_DISTANCE", "FACT_ORDER_S", "BAILANDO_SMOOTH_S", "CONTACT_HEIGHT", "CONTACT_SPEED",
     "KINETIC_JOINTS", "GEOMETRIC_FEATURES", "SOLE_JOINTS",
@@ -83,9 +87,6 @@ BAILANDO_SMOOTH_S = 5.0 / 60.0
 CONTACT_HEIGHT = 0.5
 #: ... and slow while its 3-D speed is at most this (MMD units / s, 12.5 ≈ 1 m/s).
 CONTACT_SPEED = 12.5
-#: A window nearer than this (MMD units, mean joint distance after centring; ≈ 4 mm) to
-#: another is a copy of it.
-COPY_DISTANCE = 0.05
 #: The sole points: (bone name, rest height above the floor in MMD units).
 SOLE_JOINTS = (("左足首", 1.34), ("右足首", 1.34), ("左つま先", 0.0), ("右つま先", 0.0))
 #: Joints of the kinetic features.
@@ -97,26 +98,6 @@ GEOMETRIC_FEATURES = (
     "left ankle height", "right ankle height", "centre height", "trunk lean (rad)",
     "left wrist reach from neck (horizontal)", "right wrist reach from neck (horizontal)",
 )
-
-
-def body_joint_indices(skeleton=None) -> np.ndarray:
-    """Indices of the bones FK moves (every bone but the IK targets) of ``skeleton`` (default STANDARD)."""
-    if skeleton is None:
-        from ..motion.skeleton import STANDARD as skeleton
-    ik = {c.ik_bone for c in skeleton.ik_chains}
-    ik |= {n for n in skeleton.names if "ＩＫ" in n or n.upper().endswith("IK")}
-    return np.array([j for j, n in enumerate(skeleton.names) if n not in ik], dtype=int)
-
-
-def pose_body_joints(pose, skeleton=None) -> np.ndarray:
-    """FK joints of the body bones (:func:`body_joint_indices`) of poses ``(..., 79)`` ->
-    ``(..., J_body, 3)`` (``skeleton`` default STANDARD)."""
-    if skeleton is None:
-        from ..motion.skeleton import STANDARD as skeleton
-    body = body_joint_indices(skeleton)
-    pose = np.asarray(pose, dtype=float)
-    flat = pose.reshape(-1, pose.shape[-1])
-    return skeleton.joints_from_pose(flat)[:, body].reshape(pose.shape[:-1] + (body.size, 3))
 
 
 def _check_joints(joints) -> np.ndarray:
@@ -342,33 +323,6 @@ def join_jerk(joints, fps: float, frame_positions) -> JoinJerk:
 # ---------------------------------------------------------------------------
 # Novelty and diversity
 # ---------------------------------------------------------------------------
-
-def center_windows(windows, root_index: int = 0) -> np.ndarray:
-    """Windows ``(N, S, J, 3)`` moved so each window's mean horizontal root position is at x = z = 0."""
-    w = np.asarray(windows, dtype=float)
-    if w.ndim != 4 or w.shape[3] != 3:
-        raise ValueError(f"windows must be (N, S, J, 3), got {w.shape}")
-    out = w.copy()
-    shift = w[:, :, root_index, :].mean(axis=1)  # (N, 3)
-    out[..., 0] -= shift[:, None, None, 0]
-    out[..., 2] -= shift[:, None, None, 2]
-    return out
-
-
-def window_distances(a, b, *, root_index: int = 0, centred: bool = False) -> np.ndarray:
-    """(N, M) mean per-sample, per-joint Euclidean distance between windows ``a (N,S,J,3)`` and ``b (M,S,J,3)``."""
-    if not centred:
-        a = center_windows(a, root_index)
-        b = center_windows(b, root_index)
-    a = np.asarray(a, dtype=float)
-    b = np.asarray(b, dtype=float)
-    if a.shape[1:] != b.shape[1:]:
-        raise ValueError(f"windows must share (S, J, 3): {a.shape} vs {b.shape}")
-    out = np.empty((a.shape[0], b.shape[0]))
-    for i in range(a.shape[0]):
-        out[i] = np.linalg.norm(b - a[i][None], axis=3).mean(axis=(1, 2))
-    return out
-
 
 def novelty(generated, training, *, root_index: int = 0) -> np.ndarray:
     """(N,) distance of each generated window ``(N,S,J,3)`` to its nearest training window ``(M,S,J,3)``."""

@@ -265,12 +265,12 @@ def copy_free_vocabularies(model: "Model", member_windows: np.ndarray, labels: n
     A vocabulary needs at least ``MIN_GENERATED_MEMBERS`` windows, and the mean window
     (the posterior mean, in poses) of a small one (at most ``COPY_CHECK_MAX_MEMBERS``)
     must not be a copy of one of its members: its joints
-    (centred as :func:`..evaluation.metrics.window_distances` does) at least
-    :data:`..evaluation.metrics.COPY_DISTANCE` from every member's, over the whole window and over
+    (centred as :func:`.move_distance.window_distances` does) at least
+    :data:`.move_distance.COPY_DISTANCE` from every member's, over the whole window and over
     the part no neighbour blends into (``blend.SOLO_SPAN``).  ``member_windows (N, S, 79)``
     are the raw training windows the vocabularies were fitted on, ``labels (N,)`` theirs.
     """
-    from ..evaluation.metrics import COPY_DISTANCE, pose_body_joints, window_distances
+    from .move_distance import COPY_DISTANCE, pose_body_joints, window_distances
 
     out = model.vocab.count >= MIN_GENERATED_MEMBERS
     solo = blend.solo_mask(model.grid_t)
