@@ -60,5 +60,4 @@ def intensity_emission(bar_intensity: np.ndarray, vocabulary_rank: np.ndarray,
     (``weights``: (K,) w_v or one number)."""
     q = np.asarray(bar_intensity, dtype=float)[:, None]
     r = np.asarray(vocabulary_rank, dtype=float)[None, :]
-    return -np.asarray(weights, dtype=float)[None, ...] * (q - r) ** 2 if np.ndim(weights) else \
-        -float(weights) * (q - r) ** 2
+    return -np.asarray(weights, dtype=float) * (q - r) ** 2

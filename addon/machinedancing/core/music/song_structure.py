@@ -8,11 +8,14 @@ about 2 for two typical bars of a song, near 0 for a repeat):
   surroundings: the smallest block distance (4-bar blocks, aligned bar for bar) over the blocks
   that hold n at the same place as m.  A bar repeats another when some phrase around it
   repeats; one bar alike by chance does not count.
-* **Repeats** (:func:`find_repeats`): bar n repeats the earlier bar m (n − m ≥
-  :data:`MIN_REPEAT_LAG` bars) when their context distance is below
-  :data:`REPEAT_DISTANCE`; a bar joins the first occurrence most of its candidates repeat, so
-  all repeats of a passage point at one first occurrence.  Bars that repeat nothing are *new*
-  music.
+* **Repeats** (:func:`find_repeats`): the song's most similar pairs of 4-bar blocks (the
+  :data:`REPEAT_SHARE` closest at lags of at least :data:`MIN_REPEAT_LAG` bars, under
+  :data:`REPEAT_DISTANCE`, every aligned bar under :data:`MAX_BAR_DISTANCE`), most similar first,
+  join their aligned bars into one *music* (union–find), unless the two musics are on average no
+  nearer than :data:`LINKAGE_DISTANCE`, their intensities differ by more than
+  :data:`REPEAT_INTENSITY_GAP`, two of their bars would be closer than :data:`MIN_LOOP_BARS` or
+  the music would recur more than :data:`MAX_OCCURRENCES` times.  A bar of a music after its first
+  repeats the first; bars that repeat nothing are *new* music.
 * **Sections** (:func:`section_boundaries`): boundaries where a repeated passage starts or ends,
   and at the peaks of a checkerboard novelty (Foote) of half-width :data:`NOVELTY_HALF_BARS` on the
   bar distance, at least :data:`MIN_SECTION_BARS` apart; each section is labelled by the earlier section it repeats
@@ -39,20 +42,30 @@ import numpy as np
 
 from .bar_features import BarMusic, block_distance, music_distance
 
+#: Bars of a block, the unit of a repeated phrase (and of issue 20's measure).
 BLOCK_BARS = 4
+#: Repeats are at least this many bars apart (blocks that do not overlap).
 MIN_REPEAT_LAG = 4
+#: The share of the song's block pairs that may be repeats (the measure's repeat pairs: 5 %) ...
 REPEAT_SHARE = 0.05
-MIN_LOOP_BARS = 2
-LINKAGE_DISTANCE = 1.8
-REPEAT_INTENSITY_GAP = 0.3
-MAX_OCCURRENCES = 8
-MAX_BAR_DISTANCE = 1.8
+#: ... and only under this music distance (about 2 for two typical bars): a song without repeats has none.
 REPEAT_DISTANCE = 1.4
+#: Every bar of a repeated block under this distance to its partner.
+MAX_BAR_DISTANCE = 1.6
+#: Two musics join only when their bars are on average nearer than this (no chaining through a song).
+LINKAGE_DISTANCE = 1.8
+#: ... and their mean intensities (quantiles) differ by at most this (a quiet and a loud take differ).
+REPEAT_INTENSITY_GAP = 0.3
+#: The shortest loop, in bars: an eight-count.
+MIN_LOOP_BARS = 2
+#: A music recurs at most this many times (no loop over a whole song).
+MAX_OCCURRENCES = 8
 NOVELTY_HALF_BARS = 4
 MIN_SECTION_BARS = 4
 SAME_SECTION_DISTANCE = 0.9
 VARIANT_SECTION_DISTANCE = 1.3
 INTENSITY_SMOOTH_BARS = 3
+#: The blur of the intensity's distribution, in its natural units.
 INTENSITY_BANDWIDTH = 0.25
 LOUDNESS_UNIT_DB = 6.0
 
@@ -91,14 +104,6 @@ class SongStructure:
 
     def __len__(self) -> int:
         return int(self.bars.size)
-
-    @property
-    def section_of(self) -> np.ndarray:
-        """(N,) int the index of each bar's section."""
-        out = np.zeros(len(self), dtype=np.int64)
-        for k, s in enumerate(self.sections):
-            out[s.start:s.stop] = k
-        return out
 
     def section_ranges(self, first_bar: int | None = None) -> list[tuple[str, int, int]]:
         """(label, first, last) of each section in bar numbers as the beat markers name them: the
@@ -140,15 +145,19 @@ def find_repeats(blocks: np.ndarray, context: np.ndarray, *, block: int = BLOCK_
 
     Repeated passages are the most similar pairs of blocks: at lags of at least ``min_lag`` bars,
     the ``share`` of block pairs of the song with the smallest distance, and only those under
-    ``cap``.  Taken most similar first, each pair makes its aligned bars one music (union–find),
-    unless that would put two bars closer than ``min_gap`` in one (a one-bar riff is danced as a
-    phrase, not one move over and over) or the two musics' bars are, on average, no nearer than
-    ``cap`` (average linkage: a music does not chain on through a song of one texture).  Every bar
-    of a music after its first repeats the first.
+    ``cap`` whose every aligned bar is under ``max_bar_distance`` (``bar_distance``).  Taken most
+    similar first, each pair makes its aligned bars one music (union–find), unless the music would
+    then recur more than ``max_occurrences`` times, hold two bars closer than ``min_gap`` (a
+    one-bar riff is danced as a phrase, not one move over and over), or join two musics whose bars
+    are on average no nearer than ``linkage`` (average linkage: a music does not chain on through a
+    song of one texture) or whose mean ``intensity`` differs by more than ``intensity_gap``.  Every
+    bar of a music after its first repeats the first.
 
     Args:
         blocks: (N − block + 1, N − block + 1) ``bar_features.block_distance`` of the song's bars.
         context: (N, N) :func:`context_distance` of the same bars.
+        intensity: (N,) :func:`bar_intensity` of the same bars, or None.
+        bar_distance: (N, N) ``bar_features.music_distance``, or None (no check of single bars).
     """
     b = np.asarray(blocks, dtype=float)
     c = np.asarray(context, dtype=float)
@@ -339,10 +348,9 @@ def _inside_bars(music: BarMusic) -> BarMusic:
     return BarMusic(**{f: getattr(music, f)[keep] for f in BarMusic.__dataclass_fields__})
 
 
-def analyse_song(music: BarMusic, *, repeat_share: float | None = None,
-                 repeat_distance: float | None = None, min_gap: int | None = None) -> SongStructure:
-    """The structure of a song from its per-bar descriptors (see the module doc); ``repeat_distance``
-    (default :data:`REPEAT_DISTANCE`) the context distance under which a bar repeats another."""
+def analyse_song(music: BarMusic) -> SongStructure:
+    """The structure of a song from its per-bar descriptors (see the module doc; the constants are read
+    when it is called, so a probe may set them)."""
     n = len(music)
     inside = np.flatnonzero(music.inside)
     context = np.full((n, n), np.inf)
@@ -353,9 +361,8 @@ def analyse_song(music: BarMusic, *, repeat_share: float | None = None,
     d = music_distance(_inside_bars(music))
     context[np.ix_(inside, inside)] = context_distance(d)
     intensity = bar_intensity(music)
-    found = find_repeats(block_distance(d, BLOCK_BARS), context[np.ix_(inside, inside)], share=REPEAT_SHARE if repeat_share is None else repeat_share,
-                         cap=REPEAT_DISTANCE if repeat_distance is None else repeat_distance,
-                         min_gap=MIN_LOOP_BARS if min_gap is None else min_gap, linkage=LINKAGE_DISTANCE,
+    found = find_repeats(block_distance(d, BLOCK_BARS), context[np.ix_(inside, inside)], share=REPEAT_SHARE,
+                         cap=REPEAT_DISTANCE, min_gap=MIN_LOOP_BARS, linkage=LINKAGE_DISTANCE,
                          intensity=intensity[inside], intensity_gap=REPEAT_INTENSITY_GAP,
                          max_occurrences=MAX_OCCURRENCES, bar_distance=d, max_bar_distance=MAX_BAR_DISTANCE)
     repeat_of[inside[found >= 0]] = inside[found[found >= 0]]
