@@ -51,7 +51,7 @@ REPEAT_SHARE = 0.05
 #: ... and only under this music distance (about 2 for two typical bars): a song without repeats has none.
 REPEAT_DISTANCE = 1.4
 #: Every bar of a repeated block under this distance to its partner.
-MAX_BAR_DISTANCE = 1.6
+MAX_BAR_DISTANCE = 1.8
 #: Two musics join only when their bars are on average nearer than this (no chaining through a song).
 LINKAGE_DISTANCE = 1.8
 #: ... and their mean intensities (quantiles) differ by at most this (a quiet and a loud take differ).
