@@ -4,7 +4,7 @@
 Never bundled: :func:`load` puts ``../shared/tools`` on ``sys.path``, imports ``mmd_tools``
 and registers it, or returns None with the reason (no ../shared, or a package it needs,
 ``opencc-python-reimplemented``, missing).  :func:`standard_model_pmx` writes the standard
-skeleton as a PMX model (our standard armature with MMD's leg and toe IK set as Blender IK
+skeleton as a PMX model (our standard armature, whose leg and toe IK are Blender IK
 constraints, converted and exported by mmd_tools), and :func:`import_model` imports such a
 file as mmd_tools does a user's model (armature with IK constraints, mesh, morphs).
 """
@@ -92,12 +92,7 @@ def standard_model_pmx(path: Path) -> Path:
     from machinedancing.blender.armature import create_standard_armature
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
-    obj = create_standard_armature(with_mannequin=True)
-    for side in "左右":
-        knee = obj.pose.bones[side + "ひざ"].constraints.new("IK")
-        knee.target, knee.subtarget, knee.chain_count, knee.iterations = obj, side + "足ＩＫ", 2, 40
-        ankle = obj.pose.bones[side + "足首"].constraints.new("IK")
-        ankle.target, ankle.subtarget, ankle.chain_count, ankle.iterations = obj, side + "つま先ＩＫ", 1, 3
+    obj = create_standard_armature(with_mannequin=True)      # (its leg IK constraints become the PMX's IK)
     make_active(obj)
     with quiet():
         bpy.ops.mmd_tools.convert_to_mmd_model()

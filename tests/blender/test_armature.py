@@ -26,7 +26,14 @@ def test_create_armature_operator_builds_the_standard_rig(scene):
     assert bones["頭"].head_local.z > 1.3
     assert bones["左つま先"].head_local.y < bones["左足首"].head_local.y
     ik = obj.data.collections[[c.name for c in obj.data.collections][0]]
-    assert sorted(b.name for b in ik.bones) == sorted(IK_BONES) and not ik.is_visible
+    assert sorted(b.name for b in ik.bones) == sorted(IK_BONES) and ik.is_visible
+    # MMD's leg IK as mmd_tools sets up a PMX model's: knee (chain 2) -> 足ＩＫ, ankle (chain 1) -> つま先ＩＫ
+    for side in "左右":
+        (knee,) = obj.pose.bones[side + "ひざ"].constraints
+        (ankle,) = obj.pose.bones[side + "足首"].constraints
+        assert (knee.type, knee.target, knee.subtarget, knee.chain_count) == ("IK", obj, side + "足ＩＫ", 2)
+        assert (ankle.type, ankle.target, ankle.subtarget, ankle.chain_count) == ("IK", obj, side + "つま先ＩＫ", 1)
+        assert knee.influence == ankle.influence == 1.0 and not (knee.mute or ankle.mute)
 
 
 def test_mannequin_is_bound_to_the_bones(scene):

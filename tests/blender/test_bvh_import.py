@@ -16,7 +16,7 @@ sys.path.insert(0, str(HERE.parent / "core"))          # bvh_builders
 sys.path.insert(0, str(HERE.parent.parent))            # benchmarks.bvh_reference
 
 from bvh_builders import small_bvh, write_capture  # noqa: E402
-from machinedancing.blender import operators  # noqa: E402
+from machinedancing.blender import keyframes, operators  # noqa: E402
 from machinedancing.blender.armature import create_standard_armature, mmd_to_blender_positions  # noqa: E402
 from machinedancing.core.motion.bvh_retarget import load_capture  # noqa: E402
 from machinedancing.core.motion.skeleton import STANDARD  # noqa: E402
@@ -42,8 +42,8 @@ def test_import_onto_a_new_standard_armature_plays_the_converted_capture(scene, 
 
 
 def test_import_with_plant_feet_plays_the_planted_capture(scene, capture_file):
-    """Plant feet: the armature plays the capture's poses with the feet planted (the core's planting
-    baked to FK), the lowest sole on the floor."""
+    """Plant feet: the armature plays the capture's poses with the feet planted (the core's planting,
+    keyed through the standard armature's leg IK), the lowest sole on the floor."""
     from machinedancing.core.motion import foot_contact, foot_planting
 
     assert bpy.ops.machinedancing.import_bvh(filepath=str(capture_file), plant_feet=True) == {"FINISHED"}
@@ -55,6 +55,9 @@ def test_import_with_plant_feet_plays_the_planted_capture(scene, capture_file):
     assert heights.min() >= -0.02 and heights.min(axis=1).max() <= 0.1
     expected = mmd_to_blender_positions(joints[:, [STANDARD.index(b) for b in BODY]])
     assert _worst_joint_error(obj, expected, range(0, n, 3)) < 1e-3
+    paths = {fc.data_path for fc in keyframes.action_fcurves(obj.animation_data.action, obj)}
+    assert {'pose.bones["左足ＩＫ"].location', 'pose.bones["右つま先ＩＫ"].location'} <= paths
+    assert obj.pose.bones["左ひざ"].constraints["IK"].influence == 1.0
 
 
 def test_import_onto_a_tpose_rig_keeps_its_previous_action(scene, capture_file):

@@ -41,9 +41,15 @@ def test_generate_keys_every_frame_over_the_marker_range(scene, tmp_path, tiny_m
     action = obj.animation_data.action
     assert action is not None and action.name == "my song"
     keys = _keys(obj)
-    assert len(keys) == 83                                     # 20 bones x 4 + the centre's location
+    # 20 bones x 4 + the centre's location; the legs through IK: 4 target bones' location (every
+    # frame) and rotation (one key), the 4 leg IK constraints keyed on
+    ik = {k: v for k, v in keys.items() if "ＩＫ" in k[0] or k[0].endswith(".influence")}
+    assert len(keys) == 83 + 4 * 7 + 4 and len(ik) == 4 * 7 + 4
     for k, frames in keys.items():
-        assert frames == list(range(first, last + 1)), k
+        if k[0].endswith((".influence", "ＩＫ\"].rotation_quaternion")):
+            assert frames == [first], k
+        else:
+            assert frames == list(range(first, last + 1)), k
     # it moves
     scene.frame_set(first + 10)
     a = np.array(obj.pose.bones["左腕"].rotation_quaternion)
@@ -139,16 +145,20 @@ def test_tpose_mixamo_rig_gets_the_same_dance_directions(scene, tmp_path, tiny_m
         assert bpy.ops.machinedancing.generate_dance() == {"FINISHED"}
     first, last = markers.marker_frame_range(scene)
     roles = [r for r in MIXAMO_ROLES if r != "下半身"]
-    worst = 0.0
+    legs = np.array(["足" in r or "ひざ" in r for r in roles])
+    worst = np.zeros(len(roles))
     for f in range(first, last + 1, 9):
         scene.frame_set(f)
         d_std = world_directions(std, roles)
         d_rig = world_directions(rig, ["mixamorig:" + MIXAMO_ROLES[r] for r in roles])
-        worst = max(worst, float(np.degrees(np.arccos(np.clip(np.sum(d_std * d_rig, -1), -1, 1))).max()))
+        worst = np.maximum(worst, np.degrees(np.arccos(np.clip(np.sum(d_std * d_rig, -1), -1, 1))))
         hips = quat.angle_between(world_delta_rotations(std, ["下半身"]),
                                   world_delta_rotations(rig, ["mixamorig:Hips"]))
-        worst = max(worst, float(np.degrees(hips).max()))
-    assert worst < 2.0, worst
+        worst[~legs] = np.maximum(worst[~legs], float(np.degrees(hips).max()))
+    # the standard armature's legs go through its IK (targets within 0.1 u of the planted feet in the
+    # air), Mixamo's are FK (within 1° of them)
+    assert worst[~legs].max() < 2.0 and worst[legs].max() < 4.0, dict(zip(roles, worst.round(2)))
+    assert not any("ＩＫ" in k[0] or k[0].endswith(".influence") for k in _keys(rig))
 
 
 def test_generate_from_a_packed_sound_strip_leaves_no_temporary_file(scene, tmp_path, tiny_model, system_temp):

@@ -42,6 +42,10 @@ def test_one_quaternion_key_per_bone_per_frame_and_exact_fk(scene):
             assert (keyframes.rotation_path(bone), i) in paths
         assert obj.pose.bones[bone].rotation_mode == "QUATERNION"
     assert {(keyframes.location_path("センター"), i) for i in range(3)} <= paths
+    # the standard armature's 4 leg IK constraints keyed off: the FK keys drive the legs
+    influence = [fc for fc in curves if fc.data_path.endswith(".influence")]
+    assert len(influence) == 4 and all([kp.co[1] for kp in fc.keyframe_points] == [0.0] for fc in influence)
+    curves = [fc for fc in curves if fc not in influence]
     assert len(curves) == 4 * 20 + 3
     for fc in curves:
         frames = np.array([kp.co[0] for kp in fc.keyframe_points])
@@ -104,7 +108,7 @@ def test_previous_action_is_kept_and_generating_twice_keeps_both(scene):
         if fcs is None:
             from bpy_extras import anim_utils
             fcs = anim_utils.action_get_channelbag_for_slot(act, act.slots[0]).fcurves
-        assert all(len(fc.keyframe_points) == n for fc in fcs)
+        assert all(len(fc.keyframe_points) == (1 if fc.data_path.endswith(".influence") else n) for fc in fcs)
 
 
 def test_slotted_actions_on_new_blender(scene):
@@ -115,7 +119,7 @@ def test_slotted_actions_on_new_blender(scene):
         assert obj.animation_data.action_slot in list(action.slots)
         assert not hasattr(action, "fcurves") or bpy.app.version < (5, 0, 0)
     else:
-        assert len(action.fcurves) == 83
+        assert len(action.fcurves) == 83 + 4          # (+ the leg IK constraints' influence, keyed off)
 
 
 def test_bad_pose_shape_is_rejected_before_anything_changes(scene, snapshot):

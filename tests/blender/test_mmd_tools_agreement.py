@@ -74,3 +74,43 @@ def test_an_ik_legged_generated_vmd_plays_in_mmd_tools_as_our_bake(scene, shared
     want = baked.joints[:, [STANDARD.index("左足首"), STANDARD.index("右足首")]][..., [0, 2, 1]]
     d = np.linalg.norm(got - want, axis=-1)
     assert d.max() <= 0.1 and np.median(d) <= 0.02, (d.max(), np.median(d))
+
+
+def test_generate_dance_on_an_mmd_tools_model_keys_its_leg_ik(scene, shared_mmd, peer):
+    """Generate Dance onto a model as mmd_tools imports it: its 足ＩＫ / つま先ＩＫ bones keyed and its
+    IK constraints on (mmd_tools' own IK toggle too, which its VMD export reads); the ankles where the
+    planted dance puts them (within the targets' 0.1 u key tolerance in the air)."""
+    from machinedancing.blender import keyframes, markers
+    from machinedancing.core import pipeline
+    from machinedancing.core.motion.skeleton import STANDARD
+
+    obj = mmd_tools_peer.import_model(peer)
+    song = shared_mmd / "wavefile_short.mp3"
+    grid = pipeline.generate_dance(song, beats=ROOT / "training" / "wavefile_short.beats.txt", plant=False).grid
+    sc = bpy.context.scene
+    sc.render.fps = 30
+    settings = sc.machinedancing
+    settings.music_source, settings.audio_file, settings.audio_start_frame = "FILE", str(song), 1
+    settings.target = obj
+    markers.grid_to_markers(sc, grid, time_zero_frame=1)
+    assert bpy.ops.machinedancing.generate_dance() == {"FINISHED"}
+    curves = {(fc.data_path, fc.array_index): fc
+              for fc in keyframes.action_fcurves(obj.animation_data.action, obj)}
+    first, last = markers.marker_frame_range(sc)
+    seconds = (last - first) / 30.0
+    for side in "LR":
+        for target in ("足ＩＫ", "つま先ＩＫ"):
+            keys = len(curves[(f'pose.bones["{target}.{side}"].location', 0)].keyframe_points)
+            assert 1.0 <= keys / seconds <= 8.0, keys / seconds        # the hand-made dances: 3.1-8.0 a second
+            toggle = curves[(f'pose.bones["{target}.{side}"].mmd_ik_toggle', 0)]
+            assert [kp.co[1] for kp in toggle.keyframe_points] == [1.0]
+        for bone in ("ひざ", "足首"):
+            fc = curves[(f'pose.bones["{bone}.{side}"].constraints["IK"].influence', 0)]
+            assert [kp.co[1] for kp in fc.keyframe_points] == [1.0]
+    dance = pipeline.generate_dance(song, beats=markers.markers_to_grid(sc, 1.0, 30.0))
+    frames = list(range(first, last + 1, 5))
+    got = _heads(obj, ["足首.L", "足首.R"], frames) / 0.08
+    joints = STANDARD.joints_from_pose(np.asarray(dance.pose, dtype=float))
+    want = joints[np.array(frames) - 1][:, [STANDARD.index("左足首"), STANDARD.index("右足首")]][..., [0, 2, 1]]
+    d = np.linalg.norm(got - want, axis=-1)
+    assert d.max() <= 0.11 and np.median(d) <= 0.02, (d.max(), np.median(d))

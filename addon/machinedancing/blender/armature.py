@@ -7,8 +7,12 @@ the figure faces -Y, its left side is +X) and rotations through the same
 reflection: a quaternion ``(x, y, z, w)`` becomes ``(-x, -z, -y, w)``.
 
 The armature has one bone per joint of ``STANDARD`` (26, IK bones included,
-kept in a hidden bone collection), each pointing at its main child, roll 0,
-nothing connected (so every bone may be translated).  The mannequin is one
+in their own bone collection), each pointing at its main child, roll 0,
+nothing connected (so every bone may be translated).  MMD's leg IK is set up as
+mmd_tools sets up a PMX model's: an IK constraint on each knee (ひざ, chain 2)
+reaching 足ＩＫ and on each ankle (足首, chain 1) reaching つま先ＩＫ
+(:data:`LEG_IK_CONSTRAINTS`).  An action keyed as FK keys their influence 0; a
+dance keyed through IK keys the IK bones and the influence 1 (:mod:`.leg_ik`).  The mannequin is one
 mesh of capsules, one per bone, each bound to its bone by a vertex group with
 weight 1 and an Armature modifier: enough for Workbench previews.
 """
@@ -26,12 +30,18 @@ from ..core.motion.skeleton import STANDARD
 MMD_TO_METRES = 0.08
 #: Name given to a new standard armature (Blender adds .001 etc. when taken).
 STANDARD_ARMATURE_NAME = "MMD Standard"
-#: Bone collection holding the IK bones (hidden: generated dances are FK).
-IK_COLLECTION_NAME = "IK (unused)"
+#: Bone collection holding the IK bones.
+IK_COLLECTION_NAME = "Leg IK"
 #: Name of the mannequin's material.
 MANNEQUIN_MATERIAL_NAME = "MachineDancing Mannequin"
 
 IK_BONES = ("左足ＩＫ", "右足ＩＫ", "左つま先ＩＫ", "右つま先ＩＫ")
+#: The leg IK constraints: (bone carrying it, target bone, chain length, iterations: MMD's loop
+#: counts).  No limits on the knee: Blender's solver, starting from legs MMD's IK solved, keeps them
+#: (a knee locked to one axis is not MMD's hinge, whose axis is the world's x, not the tilted bone's:
+#: locked, Blender's knees went 0.04 u off MMD's at the median on WAVEFILE).
+LEG_IK_CONSTRAINTS = tuple((chain.chain[0], chain.ik_bone, len(chain.chain), chain.iterations)
+                           for chain in STANDARD.ik_chains)
 
 
 # --------------------------------------------------------------------------- coordinates
@@ -127,9 +137,11 @@ def create_standard_armature(context=None, *, name: str = STANDARD_ARMATURE_NAME
     ik = data.collections.new(IK_COLLECTION_NAME)
     for bone_name in IK_BONES:
         ik.assign(data.bones[bone_name])
-    ik.is_visible = False
     for pb in obj.pose.bones:
         pb.rotation_mode = "QUATERNION"
+    for bone_name, target, chain, iterations in LEG_IK_CONSTRAINTS:
+        c = obj.pose.bones[bone_name].constraints.new("IK")
+        c.target, c.subtarget, c.chain_count, c.iterations = obj, target, chain, iterations
     if with_mannequin:
         create_mannequin(obj, collection=collection)
     for other in list(context.selected_objects):

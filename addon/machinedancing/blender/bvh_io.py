@@ -54,7 +54,8 @@ def import_bvh(path, armature_obj=None, *, context=None, bone_map=None, joint_ma
         action_name: the new action's name (the file's stem when None).
         progress: optional ``progress(fraction, message)``.
         plant_feet: plant the feet as Generate Dance does (captures skate too:
-            :func:`..core.motion.foot_planting.plant_feet`, the legs' solution keyed as FK).
+            :func:`..core.motion.foot_planting.plant_feet`; the legs keyed through the rig's MMD leg IK
+            as Generate Dance keys them, or their solution as FK on a rig without it).
 
     Raises:
         UserInputError: an unreadable file, capture joints or armature bones that do not map,
@@ -72,11 +73,13 @@ def import_bvh(path, armature_obj=None, *, context=None, bone_map=None, joint_ma
     fps = scene_fps(context.scene)
     progress(0.3, "retargeting onto the standard skeleton")
     pose = capture.poses_at(sample_times(capture, fps))
+    contacts = None
     if plant_feet:
         from ..core.motion.foot_planting import plant_feet as plant
 
         progress(0.45, "planting the feet")
-        pose = plant(pose, fps).pose
+        planted = plant(pose, fps)
+        pose, contacts = planted.pose, planted.contacts
     T = pose.shape[0]
     progress(0.6, "writing keys")
     created = armature_obj is None
@@ -85,7 +88,8 @@ def import_bvh(path, armature_obj=None, *, context=None, bone_map=None, joint_ma
         rig_map = bone_map_for(armature_obj)
     try:
         action = pose_keyframes.write_pose_keyframes(armature_obj, pose, frame_start=FRAME_START,
-                                                action_name=action_name or path.stem, bone_map=rig_map)
+                                                action_name=action_name or path.stem, bone_map=rig_map,
+                                                contacts=contacts)
     except BaseException:
         if created:
             remove_created_armature(armature_obj)

@@ -216,15 +216,16 @@ def channel_curves(channels: dict[str, BoneChannels], frames: np.ndarray, *,
     return curves
 
 
-def ik_influence_curves(obj, bones, frame: float) -> list[FCurveKeys]:
-    """One key of influence 0 on every IK constraint of ``bones`` (so the FK keys drive the legs)."""
+def ik_influence_curves(obj, bones, frame: float, *, skip=frozenset()) -> list[FCurveKeys]:
+    """One key of influence 0 on every IK constraint of ``bones`` (so the FK keys drive the legs) but
+    those in ``skip`` ({(bone, constraint name)}: the leg IK an IK-keyed action keys on)."""
     out = []
     for name in bones:
         pb = obj.pose.bones.get(name)
         if pb is None:
             continue
         for c in pb.constraints:
-            if c.type == "IK":
+            if c.type == "IK" and (name, c.name) not in skip:
                 path = (f'pose.bones["{bpy.utils.escape_identifier(name)}"]'
                         f'.constraints["{bpy.utils.escape_identifier(c.name)}"].influence')
                 out.append(FCurveKeys(path, 0, name, np.array([frame]), np.array([0.0]), "CONSTANT"))

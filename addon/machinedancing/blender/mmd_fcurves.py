@@ -448,14 +448,27 @@ def track_fcurves(retarget, channels: dict, tracks: dict, centre_location: np.nd
         if location is None:
             continue
         role = retarget.role_of[bone]
-        lkf, lkc = track_keys(tracks.get(POSE_POSITION_BONE) if role == POSE_POSITION_BONE else None, T)
-        source = matching_channels(location, centre_location)
-        loc = sparse_keys(location.T[:, :, None], [lkf] * 3, [lkc[:, source[c]].astype(float) / 127.0
-                                                              for c in range(3)],
-                          LOCATION_TOLERANCE, is_quaternion=False)
-        for c in range(3):
-            frames, controls = loc[c]
-            curves += fcurve_keys(location_path(bone), bone, frames, location[frames, c:c + 1], controls,
-                                  frame_offset, first_index=c)
-            n_keys += frames.shape[0]
+        more, n = location_fcurves(bone, location, tracks.get(POSE_POSITION_BONE) if role == POSE_POSITION_BONE
+                                   else None, centre_location, frame_offset=frame_offset)
+        curves += more
+        n_keys += n
+    return curves, n_keys
+
+
+def location_fcurves(bone: str, location: np.ndarray, track, mmd_location: np.ndarray | None, *,
+                     frame_offset: float) -> tuple[list, int]:
+    """F-curve keys of a rig bone's ``location (T, 3)`` (what MMD plays, at frames 0..T-1) keyed where
+    the MMD ``track`` is (None: wherever needed), each rig channel taking the curve of the MMD
+    channel of ``mmd_location (T, 3)`` that moves with it (:func:`matching_channels`), within
+    :data:`LOCATION_TOLERANCE`.  Returns (F-curve keys, number of keys)."""
+    lkf, lkc = track_keys(track, location.shape[0])
+    source = matching_channels(location, mmd_location)
+    loc = sparse_keys(location.T[:, :, None], [lkf] * 3, [lkc[:, source[c]].astype(float) / 127.0 for c in range(3)],
+                      LOCATION_TOLERANCE, is_quaternion=False)
+    curves, n_keys = [], 0
+    for c in range(3):
+        frames, controls = loc[c]
+        curves += fcurve_keys(location_path(bone), bone, frames, location[frames, c:c + 1], controls,
+                              frame_offset, first_index=c)
+        n_keys += frames.shape[0]
     return curves, n_keys

@@ -305,7 +305,8 @@ class MACHINEDANCING_OT_generate_dance(bpy.types.Operator):
                         density=settings.key_density, fps=fps, grid=grid, time_offset=i0 / fps,
                         tolerance=Tolerance(rotation_deg=settings.key_rotation_tolerance,
                                             position=settings.key_position_tolerance),
-                        action_name=song, bone_map=bone_map)
+                        action_name=song, bone_map=bone_map,
+                        contacts=None if dance.feet is None else dance.feet.contacts[i0:i1 + 1])
         except Exception as exc:
             return _fail(self, exc)
         keys = _rotation_keys(action, obj)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import leg_ik
 from .keyframes import channel_curves, ik_influence_curves, prepare_bones, write_action
 from .retarget import BoneMap, Retarget, RigRest
 
@@ -20,7 +21,7 @@ KEY_DENSITIES = ("REDUCED", "EVERY_FRAME")
 def write_pose_keyframes(armature_obj, pose: np.ndarray, *, frame_start: int = 1, density: str = "EVERY_FRAME",
                          fps: float = 30.0, grid=None, time_offset: float = 0.0, tolerance=None,
                          action_name: str = "MachineDancing", bone_map: BoneMap | None = None,
-                         keep_previous: bool = True):
+                         keep_previous: bool = True, contacts=None):
     """Key a 79-d pose sequence onto an armature, in a new action.
 
     Args:
@@ -37,10 +38,17 @@ def write_pose_keyframes(armature_obj, pose: np.ndarray, *, frame_start: int = 1
         action_name: the new action's name (Blender adds .001 when taken).
         bone_map: the role -> bone mapping to use.
         keep_previous: keep the previous action (fake user + muted NLA track).
+        contacts: (T, 4) bool, the standing sole points of poses whose feet are planted
+            (:class:`..core.motion.foot_planting.PlantedFeet`): on a rig with MMD leg IK
+            (:func:`.leg_ik.find_leg_ik`) the legs are then keyed through it, as MMD dances key them:
+            the IK target bones where the ankles and toes are (a standing foot one held key; within
+            ``dance_keys.IK_POSITION_TOLERANCE`` in the air, reduced keys; every frame otherwise) and
+            the leg IK on.  None, or a rig without leg IK: the legs are FK.
 
     Returns:
         The new action: quaternion keys per mapped bone (4 curves each) plus the translation
-        bone's location (3 curves), and an IK influence key of 0 per IK constraint.
+        bone's location (3 curves), an IK influence key of 0 per IK constraint of those bones (of 1
+        on the leg IK where the legs are keyed through it, with the target bones' keys).
     """
     from .properties import bone_map_for
 
@@ -52,15 +60,43 @@ def write_pose_keyframes(armature_obj, pose: np.ndarray, *, frame_start: int = 1
     bone_map = bone_map or bone_map_for(armature_obj)
     bone_map.check(armature_obj.name)
     retarget = Retarget(RigRest.from_object(armature_obj), bone_map)
+    legs = leg_ik.find_leg_ik(armature_obj, retarget) if contacts is not None else None
     if density == "EVERY_FRAME":
         channels = retarget.solve_pose(pose)
         curves = channel_curves(channels, frame_start + np.arange(pose.shape[0], dtype=float))
     else:
         curves, channels = _reduced_curves(retarget, pose, frame_start, fps, grid, time_offset, tolerance)
-    curves += ik_influence_curves(armature_obj, channels.keys(), float(frame_start))
+    keyed = list(channels)
+    skip = set()
+    if legs is not None:
+        curves += _ik_leg_curves(legs, retarget, pose, contacts, frame_start, density, fps, grid, time_offset)
+        curves += leg_ik.ik_state_curves(armature_obj, legs, [float(frame_start)], True)
+        keyed += list(legs.targets.values())
+        skip = legs.constraint_ids
+    curves += ik_influence_curves(armature_obj, channels.keys(), float(frame_start), skip=skip)
     action = write_action(armature_obj, action_name, curves, keep_previous=keep_previous)
-    prepare_bones(armature_obj, channels.keys())    # after the keys: a failed write leaves the modes alone
+    prepare_bones(armature_obj, keyed)    # after the keys: a failed write leaves the modes alone
     return action
+
+
+def _ik_leg_curves(legs, retarget, pose, contacts, frame_start, density, fps, grid, time_offset) -> list:
+    """F-curve keys of the leg IK target bones for planted poses (see write_pose_keyframes)."""
+    from ..core.motion import dance_keys
+    from ..core.motion.keyreduce import Tolerance, preferred_frames
+    from . import mmd_fcurves
+
+    contacts = np.asarray(contacts, dtype=bool)
+    if contacts.shape != (pose.shape[0], 4):
+        raise ValueError(f"contacts must be ({pose.shape[0]}, 4), got {contacts.shape}")
+    if density == "EVERY_FRAME":
+        tracks = dance_keys.every_frame_ik_tracks(pose)
+    else:
+        preferred = None if grid is None else preferred_frames(grid, pose.shape[0], fps, time_offset=time_offset)
+        tolerance = Tolerance(position=dance_keys.IK_POSITION_TOLERANCE
+                              - 2.0 * mmd_fcurves.LOCATION_TOLERANCE / retarget.scale)
+        tracks = dance_keys.reduce_ik_legs(pose, contacts, fps=fps, preferred=preferred, tolerance=tolerance)
+    return leg_ik.target_curves(legs, retarget, {t.name: t for t in tracks}, pose.shape[0],
+                                frame_offset=float(frame_start))
 
 
 def _reduced_curves(retarget, pose, frame_start, fps, grid, time_offset, tolerance):

@@ -190,6 +190,15 @@ class Retarget:
         mmd_len = standard_leg_length() * MMD_TO_METRES
         return rig_len / mmd_len if rig_len > 1e-9 else 1.0
 
+    def armature_offsets(self, d_mmd: np.ndarray) -> np.ndarray:
+        """Moves ``(..., 3)`` in MMD's world (MMD units) as moves in the rig's armature space: the
+        rig's body frame, axes and size (a bone's head moves by this from its rest head)."""
+        return quat.rotate(self._g, mmd_to_blender_positions(d_mmd, self.scale)) / self.rig.object_scale
+
+    def mmd_offsets(self, d_arm: np.ndarray) -> np.ndarray:
+        """The inverse of :meth:`armature_offsets`: armature-space moves ``(..., 3)`` in MMD units."""
+        return blender_to_mmd_positions(quat.rotate(self._g_inv, d_arm * self.rig.object_scale), self.scale)
+
     @property
     def keyed_bones(self) -> list[str]:
         """Rig bones that receive keys, in the order of the standard roles."""
@@ -265,9 +274,7 @@ class Retarget:
             pose_rot[j] = np.broadcast_to(const[j], (T, 4)) if a < 0 else quat.multiply(q_of(a), const[j])
             pose_head[j] = c_trans
         j = STANDARD.index(self.translation_role)
-        d_mmd = head_mmd - STANDARD.rest_heads[j]
-        d_arm = quat.rotate(self._g, mmd_to_blender_positions(d_mmd, self.scale)) / rig.object_scale
-        head = rig.rest_head[i] + d_arm
+        head = rig.rest_head[i] + self.armature_offsets(head_mmd - STANDARD.rest_heads[j])
         return quat.rotate(quat.conjugate(c_rot), head - c_trans)
 
     def _pose_plan(self):
@@ -389,8 +396,7 @@ class Retarget:
             delta_mmd_axes = quat.multiply(quat.multiply(self._g_inv, delta_arm), self._g)
             world_mmd[self.source_role[role]] = blender_to_mmd_quaternions(delta_mmd_axes)
             if name == self.translation_bone:
-                d_arm = (head - rig.rest_head[i]) * rig.object_scale
-                centre_offset = blender_to_mmd_positions(quat.rotate(self._g_inv, d_arm), self.scale)
+                centre_offset = self.mmd_offsets(head - rig.rest_head[i])
         if "上半身2" not in self.map and "上半身2" in world_mmd:   # the rig's one spine bone drives both
             world_mmd["上半身"] = world_mmd["上半身2"]
         # missing roles hang from their parent unchanged

@@ -27,7 +27,8 @@ from .keyreduce import ReducedKeys, Tolerance, TrackSamples, preferred_frames, r
 from .keysegments import LINEAR_CURVE_BYTES
 from .skeleton import POSE_BONES, POSE_DIM, POSE_POSITION_BONE, POSE_ROTATION_BONES, STANDARD, pose_rotation_slice
 
-__all__ = ["LEG_IK_BONES", "IK_POSITION_TOLERANCE", "ik_bone_locations", "reduce_held", "reduce_ik_legs",
+__all__ = ["LEG_IK_BONES", "IK_POSITION_TOLERANCE", "ik_bone_locations", "ik_locations_from_goals",
+           "ik_goals_from_locations", "reduce_held", "reduce_ik_legs",
            "pose_tracks", "reduce_pose", "reduced_bone_tracks", "every_frame_bone_tracks", "every_frame_ik_tracks",
            "playback_pose"]
 
@@ -55,19 +56,30 @@ def _check_pose(pose) -> np.ndarray:
 
 def ik_bone_locations(pose) -> dict:
     """{IK bone: (T, 3) its VMD location} putting each of :data:`LEG_IK_BONES` on the joint it stands
-    on in the FK of ``pose (T, 79)`` (the IK bones unturned: つま先ＩＫ's location is the toe's
-    offset from the ankle less the rest offset)."""
+    on in the FK of ``pose (T, 79)`` (:func:`ik_locations_from_goals`)."""
     pose = _check_pose(pose)
     joints = STANDARD.joints_from_pose(pose)
-    heads = STANDARD.rest_heads
-    world = {}
+    return ik_locations_from_goals({name: joints[:, STANDARD.index(joint)] for name, joint, _ in LEG_IK_BONES})
+
+
+def ik_locations_from_goals(goals) -> dict:
+    """{IK bone: (T, 3) VMD location} of the leg IK bones whose heads are at ``goals`` ({IK bone of
+    :data:`LEG_IK_BONES`: (T, 3) world position}), the IK bones unturned: a bone's location is its
+    move from its rest head, つま先ＩＫ's less its parent 足ＩＫ's move (MMD's rule for a child)."""
+    moves = {name: np.asarray(goals[name], dtype=float) - STANDARD.rest_heads[STANDARD.index(name)]
+             for name, _, _ in LEG_IK_BONES}
+    return {name: moves[name] - (moves[parent] if parent is not None else 0.0) for name, _, parent in LEG_IK_BONES}
+
+
+def ik_goals_from_locations(locations) -> dict:
+    """{IK bone: (T, 3) world head} of leg IK bones keyed ``locations`` (the inverse of
+    :func:`ik_locations_from_goals`)."""
     out = {}
-    for name, joint, parent in LEG_IK_BONES:
-        world[name] = joints[:, STANDARD.index(joint)]
-        local = world[name] - heads[STANDARD.index(name)]
+    for name, _, parent in LEG_IK_BONES:        # (parents come first)
+        move = np.asarray(locations[name], dtype=float)
         if parent is not None:
-            local = local - (world[parent] - heads[STANDARD.index(parent)])
-        out[name] = local
+            move = move + (out[parent] - STANDARD.rest_heads[STANDARD.index(parent)])
+        out[name] = move + STANDARD.rest_heads[STANDARD.index(name)]
     return out
 
 

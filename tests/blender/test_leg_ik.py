@@ -1,0 +1,84 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Legs keyed through MMD's leg IK in Blender: Generate Dance on the standard armature keys the IK
+target bones (a standing foot one held key) with the IK constraints on; a rig without leg IK gets FK."""
+import numpy as np
+
+import bpy
+
+from machinedancing.blender import keyframes, markers
+from machinedancing.blender.armature import create_standard_armature
+from machinedancing.core import pipeline
+from machinedancing.core.motion.skeleton import STANDARD
+from rigs import world_heads
+from test_generate import _setup
+
+
+def _curves(obj):
+    return {(fc.data_path, fc.array_index): fc for fc in keyframes.action_fcurves(obj.animation_data.action, obj)}
+
+
+def _key_frames(fc) -> np.ndarray:
+    return np.array([kp.co[0] for kp in fc.keyframe_points])
+
+
+def _longest_run(mask: np.ndarray) -> tuple[int, int]:
+    edges = np.diff(np.r_[0, mask.astype(np.int8), 0])
+    starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    k = int(np.argmax(stops - starts))
+    return int(starts[k]), int(stops[k])
+
+
+def test_generate_keys_the_legs_through_ik_on_the_standard_armature(scene, tmp_path, tiny_model):
+    _setup(scene, tmp_path, tiny_model[0], start=1, bars=12)
+    obj = create_standard_armature(with_mannequin=False)
+    assert bpy.ops.machinedancing.generate_dance() == {"FINISHED"}
+    curves = _curves(obj)
+    first, last = markers.marker_frame_range(scene)
+    # the four leg IK constraints on, the target bones keyed (sparse), the legs' FK keys sparse too
+    for side in "左右":
+        for bone, target in (("ひざ", "足ＩＫ"), ("足首", "つま先ＩＫ")):
+            fc = curves[(f'pose.bones["{side}{bone}"].constraints["IK"].influence', 0)]
+            assert [tuple(kp.co) for kp in fc.keyframe_points] == [(first, 1.0)]
+            for i in range(3):
+                assert len(curves[(keyframes.location_path(side + target), i)].keyframe_points) < 0.5 * (last - first)
+        assert len(curves[(keyframes.rotation_path(side + "ひざ"), 0)].keyframe_points) < 0.5 * (last - first)
+    # the dance the operator made: the core's, planted
+    dance = pipeline.generate_dance(tmp_path / "my song.wav", beats=markers.markers_to_grid(scene, 1.0, 30.0),
+                                    model=tiny_model[0])
+    joints = STANDARD.joints_from_pose(np.asarray(dance.pose, dtype=float))
+    ankles = [STANDARD.index(n) for n in ("左足首", "右足首")]
+    frames = np.arange(first, last + 1)
+    got = []
+    for f in frames:
+        scene.frame_set(int(f))
+        got.append(world_heads(obj, ["左足首", "右足首"]))
+    got = np.array(got)[..., [0, 2, 1]] / 0.08                        # MMD units and axes
+    want = joints[frames - 1][:, ankles]
+    d = np.linalg.norm(got - want, axis=-1)
+    # Blender's IK puts the ankles where the targets are: the planted ankles, within the targets'
+    # key tolerance (0.1 u) in the air
+    assert d.max() <= 0.11 and np.median(d) <= 0.02, (d.max(), np.median(d))
+    # a standing ankle is one held key of its target, and does not move
+    a, b = _longest_run(dance.feet.contacts[frames - 1, 0])
+    assert b - a >= 3, "the dance has no standing left ankle to test"
+    for i in range(3):
+        kf = _key_frames(curves[(keyframes.location_path("左足ＩＫ"), i)])
+        assert not np.any((kf > frames[a]) & (kf < frames[b - 1])), (kf, frames[a], frames[b - 1])
+    assert np.linalg.norm(got[a:b, 0] - got[a, 0], axis=-1).max() <= 0.01
+    # moving the target moves the foot (the user edits a step)
+    scene.frame_set(int(frames[a]))
+    before = world_heads(obj, ["左足首"])[0]
+    obj.pose.bones["左足ＩＫ"].location[2] += 0.04                   # a bone pointing ahead: local z is up
+    bpy.context.view_layer.update()
+    assert np.linalg.norm(world_heads(obj, ["左足首"])[0] - before - [0, 0, 0.04]) < 1e-3
+
+
+def test_generate_onto_an_armature_whose_ik_is_muted_keys_fk_legs(scene, tmp_path, tiny_model):
+    _setup(scene, tmp_path, tiny_model[0], start=1)
+    obj = create_standard_armature(with_mannequin=False)
+    obj.pose.bones["右ひざ"].constraints["IK"].mute = True            # not MMD's leg IK any more
+    assert bpy.ops.machinedancing.generate_dance() == {"FINISHED"}
+    curves = _curves(obj)
+    assert not any("ＩＫ" in path for path, _ in curves)
+    assert all([kp.co[1] for kp in fc.keyframe_points] == [0.0]
+               for (path, _), fc in curves.items() if path.endswith(".influence"))
