@@ -1,6 +1,8 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """Legs keyed through MMD's leg IK in Blender: Generate Dance on the standard armature keys the IK
 target bones (a standing foot one held key) with the IK constraints on; a rig without leg IK gets FK."""
+from pathlib import Path
+
 import numpy as np
 
 import bpy
@@ -11,6 +13,8 @@ from machinedancing.core import pipeline
 from machinedancing.core.motion.skeleton import STANDARD
 from rigs import world_heads
 from test_generate import _setup
+
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _curves(obj):
@@ -82,3 +86,93 @@ def test_generate_onto_an_armature_whose_ik_is_muted_keys_fk_legs(scene, tmp_pat
     assert not any("ＩＫ" in path for path, _ in curves)
     assert all([kp.co[1] for kp in fc.keyframe_points] == [0.0]
                for (path, _), fc in curves.items() if path.endswith(".influence"))
+
+
+def _exported(obj, path):
+    from machinedancing.blender import vmd_export
+    from machinedancing.core.motion import vmd_file
+
+    info = vmd_export.export_vmd(obj, path)
+    return info, vmd_file.read_vmd(path)
+
+
+def test_export_keeps_ik_keyed_legs_as_they_are(scene, tmp_path, tiny_model):
+    """Generate Dance's IK-keyed legs export as 足ＩＫ / つま先ＩＫ keys with IK on, a standing foot one held
+    segment; MMD's playback of the file (the project's bake) puts the ankles where the dance does."""
+    from machinedancing.core.motion import bake
+
+    _setup(scene, tmp_path, tiny_model[0], start=1, bars=12)
+    obj = create_standard_armature(with_mannequin=False)
+    assert bpy.ops.machinedancing.generate_dance() == {"FINISHED"}
+    first, last = markers.marker_frame_range(scene)
+    info, motion = _exported(obj, tmp_path / "out.vmd")
+    assert not info["reduced"]                                       # the action's own keys
+    frames = np.arange(first, last + 1)
+    for name in ("左足ＩＫ", "右足ＩＫ", "左つま先ＩＫ", "右つま先ＩＫ"):
+        assert motion.ik_enabled(name, frames - 1.0).all()
+    tracks = motion.bone_tracks()
+    ik_keys = _key_frames(_curves(obj)[(keyframes.location_path("左足ＩＫ"), 0)]) - 1
+    assert len(tracks["左足ＩＫ"]) <= len(ik_keys) + 2 and len(tracks["左足ＩＫ"]) < 0.5 * len(frames)
+    dance = pipeline.generate_dance(tmp_path / "my song.wav", beats=markers.markers_to_grid(scene, 1.0, 30.0),
+                                    model=tiny_model[0])
+    a, b = _longest_run(dance.feet.contacts[frames - 1, 0])
+    kf = np.asarray(tracks["左足ＩＫ"].frames)
+    assert not np.any((kf > frames[a] - 1) & (kf < frames[b - 1] - 1))
+    baked = bake.bake_motion(motion, frames=frames - 1.0)
+    ankles = [STANDARD.index(n) for n in ("左足首", "右足首")]
+    want = STANDARD.joints_from_pose(np.asarray(dance.pose, dtype=float))[frames - 1][:, ankles]
+    d = np.linalg.norm(baked.joints[:, ankles] - want, axis=-1)
+    assert d.max() <= 0.11 and np.median(d) <= 0.02, (d.max(), np.median(d))
+
+
+def test_export_of_an_fk_action_keeps_fk_legs_with_ik_off(scene, tmp_path, tiny_model):
+    from machinedancing.blender import pose_keyframes
+
+    obj = create_standard_armature(with_mannequin=False)
+    from dances import synthetic_pose
+
+    pose_keyframes.write_pose_keyframes(obj, synthetic_pose(40, seed=2), frame_start=1)      # FK, IK keyed off
+    _, motion = _exported(obj, tmp_path / "fk.vmd")
+    assert not any("ＩＫ" in name for name in motion.bone_tracks())
+    assert not any(motion.ik_enabled(name, np.arange(40.0)).any() for name in ("左足ＩＫ", "右つま先ＩＫ"))
+
+
+def test_export_follows_the_ik_being_switched_off_and_on(scene, tmp_path, tiny_model):
+    _setup(scene, tmp_path, tiny_model[0], start=1)
+    obj = create_standard_armature(with_mannequin=False)
+    assert bpy.ops.machinedancing.generate_dance() == {"FINISHED"}
+    for fc in keyframes.action_fcurves(obj.animation_data.action, obj):
+        if fc.data_path == 'pose.bones["左ひざ"].constraints["IK"].influence':
+            fc.keyframe_points.insert(100, 0.0).interpolation = "CONSTANT"
+            fc.keyframe_points.insert(150, 1.0).interpolation = "CONSTANT"
+    _, motion = _exported(obj, tmp_path / "switch.vmd")
+    on = motion.ik_enabled("左足ＩＫ", np.array([98.0, 99.0, 148.0, 149.0]))
+    assert on.tolist() == [True, False, False, True]
+    assert motion.ik_enabled("右足ＩＫ", np.arange(200.0)).all()
+
+
+def test_generated_ik_legs_round_trip_through_blender(scene, shared_mmd, tmp_path):
+    """A real song: generate in Blender (the bundled model), export, read and bake: the ankles where the
+    generated dance puts them (within the IK targets' 0.1 u key tolerance), the IK bones keyed about as
+    often as the hand-made dances key their 足ＩＫ (3.1-8.0 a second)."""
+    from machinedancing.core.motion import bake
+
+    song = shared_mmd / "wavefile_short.mp3"
+    grid = pipeline.generate_dance(song, beats=ROOT / "training" / "wavefile_short.beats.txt", plant=False).grid
+    settings = scene.machinedancing
+    settings.music_source, settings.audio_file, settings.audio_start_frame = "FILE", str(song), 1
+    markers.grid_to_markers(scene, grid, time_zero_frame=1)
+    obj = create_standard_armature(with_mannequin=False)
+    assert bpy.ops.machinedancing.generate_dance() == {"FINISHED"}
+    _, motion = _exported(obj, tmp_path / "wavefile.vmd")
+    first, last = markers.marker_frame_range(scene)
+    frames = np.arange(first, last + 1)
+    tracks = motion.bone_tracks()
+    for name in ("左足ＩＫ", "右足ＩＫ"):
+        assert 3.0 <= len(tracks[name]) / (len(frames) / 30.0) <= 8.0
+    dance = pipeline.generate_dance(song, beats=markers.markers_to_grid(scene, 1.0, 30.0))
+    baked = bake.bake_motion(motion, frames=frames - 1.0)
+    ankles = [STANDARD.index(n) for n in ("左足首", "右足首")]
+    want = STANDARD.joints_from_pose(np.asarray(dance.pose, dtype=float))[frames - 1][:, ankles]
+    d = np.linalg.norm(baked.joints[:, ankles] - want, axis=-1)
+    assert d.max() <= 0.11 and np.median(d) <= 0.02, (d.max(), np.median(d))

@@ -4,7 +4,7 @@
 ``machinedancing.create_armature``  the standard MMD armature with its mannequin
 ``machinedancing.import_vmd``       filepath: onto the active armature, or a new standard one
 ``machinedancing.import_bvh``       filepath (+ joint_map): a motion capture, the same way
-``machinedancing.export_vmd``       filepath: the armature's action as VMD (FK, IK off)
+``machinedancing.export_vmd``       filepath: the armature's action as VMD (IK-keyed legs kept, else FK with IK off)
 ``machinedancing.detect_beats``     beat markers from the music
 ``machinedancing.halve_tempo``      beat markers: every other beat, two bars become one
 ``machinedancing.double_tempo``     beat markers: a beat between every two, every bar becomes two
@@ -117,7 +117,7 @@ class MACHINEDANCING_OT_import_bvh(bpy.types.Operator, ImportHelper):
 
 
 class MACHINEDANCING_OT_export_vmd(bpy.types.Operator, ExportHelper):
-    """Export the armature's action as a VMD motion (FK keys, IK off)"""
+    """Export the armature's action as a VMD motion (legs keyed through IK stay so; FK legs with IK off)"""
 
     bl_idname = "machinedancing.export_vmd"
     bl_label = "Export VMD Dance"

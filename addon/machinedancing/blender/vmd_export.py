@@ -4,7 +4,11 @@
 Export reads the action's F-curves at every frame (vectorised for constant,
 linear and bezier segments), converts the rig's pose back into MMD's 79-d pose
 (:meth:`.retarget.Retarget.pose_from_channels`) and writes FK keys for the 20
-pose bones, with IK switched off by a property frame.  An action keyed on every
+pose bones, with IK switched off by a property frame.  An action keyed through
+the rig's MMD leg IK (:mod:`.leg_ik`: its target bones keyed, the IK on) keeps its
+legs as they are: 足ＩＫ / つま先ＩＫ keys where the targets are, the legs' FK keys
+as keyed (where MMD's IK starts) and IK on by property frames where the
+constraints' influence is.  An action keyed on every
 frame gets reduced keys (:mod:`..core.motion.keyreduce`); otherwise keys sit where the
 bone's F-curves have keys, handles become VMD curve bytes (the inverse of the
 import's refit for rotations), and any segment MMD would not play back within
@@ -19,12 +23,12 @@ import numpy as np
 
 import bpy
 
-from ..core.motion import quat
+from ..core.motion import quat, vmd
 from ..core.motion.curves import bezier_parameter
 from ..core.errors import UserInputError
 from ..core.motion.keyfit import bezier_y, fit_y_controls, segment_samples, slerp_parameter
-from ..core.motion.skeleton import POSE_POSITION_BONE, POSE_ROTATION_BONES
-from . import keyframes, mmd_fcurves
+from ..core.motion.skeleton import POSE_POSITION_BONE, POSE_ROTATION_BONES, STANDARD
+from . import keyframes, leg_ik, mmd_fcurves
 from .armature import IK_BONES
 from .keyframes import location_path, rotation_path
 from .mmd_fcurves import LINEAR_CONTROLS, LINEAR_CURVE, matching_channels
@@ -310,7 +314,7 @@ def export_vmd(armature_obj, path, *, bone_map: BoneMap | None = None, action=No
     Returns:
         {"frames": (first, last) VMD frames, "keys": bone keys written, "reduced": bool}.
     """
-    from ..core.motion import vmd, vmd_file
+    from ..core.motion import vmd_file
     from .properties import bone_map_for
 
     progress = progress or (lambda f, m: None)
@@ -341,8 +345,15 @@ def export_vmd(armature_obj, path, *, bone_map: BoneMap | None = None, action=No
         tracks = _reduced_tracks(pose, bpy.context.scene, first, tolerance, vmd_offset)
     else:
         tracks = _tracks_at_keys(retarget, pose, key_frames, locations, by_path, cache, first, T, vmd_offset)
-    motion = vmd.VmdMotion.from_bone_tracks(tracks, model_name=model_name,
-                                            ik_enabled={name: False for name in IK_BONES})
+    legs = _ik_keyed_legs(armature_obj, retarget, by_path, frames, cache)
+    if legs is None:
+        ik_states = [(0, {name: False for name in IK_BONES})]
+    else:
+        ik_tracks, ik_states = _ik_leg_tracks(armature_obj, legs, retarget, by_path, cache, frames, first, reduced,
+                                              vmd_offset)
+        tracks.update(ik_tracks)
+    motion = vmd.VmdMotion.from_bone_tracks(tracks, model_name=model_name, ik_enabled=ik_states[0][1])
+    motion.properties = [vmd.PropertyFrame.make(max(f, 0), True, states) for f, states in ik_states]
     progress(0.9, "writing")
     vmd_file.write_vmd(motion, path)
     progress(1.0, "done")
@@ -357,57 +368,146 @@ def _keyed_every_frame(key_frames: dict, retarget, T: int) -> bool:
     return T > 2 and counts.shape[0] > 0 and float(np.mean(counts >= DENSE_KEY_SHARE * T)) >= 0.9
 
 
-def _reduced_tracks(pose: np.ndarray, scene, first: int, tolerance, vmd_offset: int) -> dict:
-    """Reduced VMD tracks of the poses (T, 79) at Blender frames first, first + 1, ...; keys prefer
-    the timeline markers (beats) and the frames half way between them."""
-    from ..core.motion import dance_keys, keyreduce
-
-    T = pose.shape[0]
+def _preferred_frames(scene, first: int, T: int) -> np.ndarray | None:
+    """(T,) bool: the timeline markers (beats) and the frames half way between them, at Blender frames
+    first, first + 1, ... (None when there are none)."""
     marks = np.unique([m.frame for m in scene.timeline_markers]) if scene is not None else np.array([])
     preferred = np.zeros(T, dtype=bool)
     if marks.shape[0]:
         halves = np.round(0.5 * (marks[1:] + marks[:-1])).astype(np.int64)
         at = np.concatenate([marks, halves]).astype(np.int64) - first
         preferred[at[(at >= 0) & (at < T)]] = True
+    return preferred if preferred.any() else None
+
+
+def _reduced_tracks(pose: np.ndarray, scene, first: int, tolerance, vmd_offset: int) -> dict:
+    """Reduced VMD tracks of the poses (T, 79) at Blender frames first, first + 1, ...; keys prefer
+    the timeline markers (beats) and the frames half way between them."""
+    from ..core.motion import dance_keys, keyreduce
+
     reduced = keyreduce.reduce_tracks(dance_keys.pose_tracks(pose), fps=VMD_FPS,
-                                      preferred=preferred if preferred.any() else None, tolerance=tolerance)
+                                      preferred=_preferred_frames(scene, first, pose.shape[0]), tolerance=tolerance)
     return {t.name: t for t in dance_keys.reduced_bone_tracks(reduced, pose, frame_offset=vmd_offset)}
+
+
+def _ik_keyed_legs(obj, retarget, by_path, frames: np.ndarray, cache):
+    """The rig's leg IK (:func:`.leg_ik.find_leg_ik`) when the action keys its target bones' locations
+    (足ＩＫ at least) and has the IK on at some frame (the constraints' influence, keyed or not), else
+    None: the legs export as FK."""
+    legs = leg_ik.find_leg_ik(obj, retarget)
+    if legs is None or not all(any((location_path(legs.targets[n]), i) in by_path for i in range(3))
+                               for n in leg_ik.REQUIRED):
+        return None
+    on = _ik_on(obj, legs, by_path, frames, cache)
+    return legs if any(v.any() for v in on.values()) else None
+
+
+def _ik_on(obj, legs, by_path, frames: np.ndarray, cache) -> dict:
+    """{MMD IK bone: (T,) bool} whether the rig's IK constraint for it is on (influence at least 0.5)."""
+    out = {}
+    for bone, name, ik in legs.constraints:
+        path = (f'pose.bones["{bpy.utils.escape_identifier(bone)}"]'
+                f'.constraints["{bpy.utils.escape_identifier(name)}"].influence')
+        fc = by_path.get((path, 0))
+        influence = (evaluate_fcurve(fc, frames, cache) if fc is not None
+                     else np.full(frames.shape, obj.pose.bones[bone].constraints[name].influence))
+        out[ik] = influence >= 0.5
+    return out
+
+
+def _ik_leg_tracks(obj, legs, retarget, by_path, cache, frames: np.ndarray, first: int, reduced: bool,
+                   vmd_offset: int) -> tuple[dict, list]:
+    """The leg IK bones' VMD tracks (where the rig's target bones are: at the action's keys, or reduced
+    when ``reduced``, a held foot one segment) and the IK states ``[(VMD frame, {IK bone: on})]`` at
+    every change (an IK bone the rig lacks: off)."""
+    from ..core.motion import dance_keys
+    from ..core.motion.keyreduce import Tolerance, TrackSamples
+
+    T = frames.shape[0]
+    locations, key_frames = {}, {}
+    for bone in legs.targets.values():
+        fcs = [by_path.get((location_path(bone), i)) for i in range(3)]
+        if any(fcs):
+            locations[bone] = np.array([evaluate_fcurve(fc, frames, cache) if fc else np.zeros(T) for fc in fcs]).T
+            key_frames[bone] = np.unique(np.concatenate([_key_frames(fc, cache) for fc in fcs if fc]))
+    goals = leg_ik.goals_from_locations(legs, retarget, locations, T)
+    for name in IK_BONES:                                        # an IK bone the rig lacks: at rest (and off)
+        goals.setdefault(name, np.broadcast_to(STANDARD.rest_heads[STANDARD.index(name)], (T, 3)))
+    vmd_locations = dance_keys.ik_locations_from_goals(goals)
+    tracks = {}
+    preferred = _preferred_frames(bpy.context.scene, first, T) if reduced else None
+    for ik, bone in legs.targets.items():
+        dense = vmd_locations[ik]
+        if reduced:
+            keys = dance_keys.reduce_held(TrackSamples(ik, locations=dense), np.ones(T, dtype=bool), fps=VMD_FPS,
+                                          preferred=preferred,
+                                          tolerance=Tolerance(position=dance_keys.IK_POSITION_TOLERANCE))
+            values = getattr(keys, "held_values", dense)
+            track = vmd.BoneTrack.linear(ik, keys.frames[0], locations=values[keys.frames[0]])
+            track.interpolation = np.asarray(keys.curves[0], dtype=np.uint8).copy()
+        else:
+            track = _location_track(ik, bone, dense, locations.get(bone), key_frames.get(bone, np.array([])),
+                                    by_path, cache, first, T)
+        track.frames = np.asarray(track.frames, dtype=np.int64) + vmd_offset
+        tracks[ik] = track
+    on = _ik_on(obj, legs, by_path, frames, cache)
+    for name in IK_BONES:
+        on.setdefault(name, np.zeros(T, dtype=bool))
+    changes = np.flatnonzero(np.r_[True, np.any([v[1:] != v[:-1] for v in on.values()], axis=0)])
+    states = [(int(k) + vmd_offset, {ik: bool(on[ik][k]) for ik in IK_BONES}) for k in changes]
+    return tracks, states
 
 
 def _tracks_at_keys(retarget, pose, key_frames, locations, by_path, cache, first: int, T: int,
                     vmd_offset: int) -> dict:
     """VMD tracks keyed where the action's bones are, curves from their handles (see the module)."""
-    tracks = {}
-    for k, role in enumerate((POSE_POSITION_BONE,) + POSE_ROTATION_BONES):
+    bone = retarget.translation_bone
+    tracks = {POSE_POSITION_BONE: _location_track(POSE_POSITION_BONE, bone, pose[:, :3], locations.get(bone),
+                                                  key_frames.get(bone, np.array([])), by_path, cache, first, T)}
+    for k, role in enumerate(POSE_ROTATION_BONES):
         bone = retarget.map.get(role)
-        if role == POSE_POSITION_BONE:
-            bone = retarget.translation_bone
-            dense_rot, dense_loc = None, pose[:, :3]
-        else:
-            dense_rot, dense_loc = pose[:, 3 + 4 * (k - 1):7 + 4 * (k - 1)], None
-            dense_rot = quat.make_continuous(dense_rot, axis=0)
-        if bone is None:
-            kf = np.array([0])
-        else:
-            kf = key_frames.get(bone, np.array([]))
-            kf = np.unique(np.clip(np.round(kf - first), 0, T - 1)).astype(np.int64)
-            if kf.shape[0] == 0:
-                kf = np.array([0])
+        dense_rot = quat.make_continuous(pose[:, 3 + 4 * k:7 + 4 * k], axis=0)
+        kf = _vmd_key_frames(key_frames.get(bone, np.array([])) if bone is not None else np.array([]), first, T)
         curves = np.broadcast_to(LINEAR_CURVE, (kf.shape[0], 4, 4)).copy()
         if bone is not None and kf.shape[0] > 1:
             seg0 = (kf[:-1] + first).astype(float)
             seg1 = (kf[1:] + first).astype(float)
-            if dense_rot is not None:
-                rq = [by_path.get((rotation_path(bone), i)) for i in range(4)]
-                controls = np.vstack([LINEAR_CONTROLS, _controls_from_fcurves(rq, seg0, seg1, cache)])
-                curves[:, 3] = _mmd_rotation_curves(kf.astype(float), dense_rot[kf], controls)
-            else:
-                source_channel = matching_channels(dense_loc, locations.get(bone))
-                lq = [by_path.get((location_path(bone), i)) for i in range(3)]
-                for m in range(3):
-                    c = _controls_from_fcurves([lq[source_channel[m]]], seg0, seg1, cache)
-                    curves[1:, m] = np.clip(np.round(c * 127.0), 0, 127).astype(np.uint8)
-        track = _export_track(role, dense_rot, dense_loc, kf, curves)
+            rq = [by_path.get((rotation_path(bone), i)) for i in range(4)]
+            controls = np.vstack([LINEAR_CONTROLS, _controls_from_fcurves(rq, seg0, seg1, cache)])
+            curves[:, 3] = _mmd_rotation_curves(kf.astype(float), dense_rot[kf], controls)
+        tracks[role] = _export_track(role, dense_rot, None, kf, curves)
+    for track in tracks.values():
         track.frames = np.asarray(track.frames, dtype=np.int64) + vmd_offset
-        tracks[role] = track
     return tracks
+
+
+def _vmd_key_frames(key_frames: np.ndarray, first: int, T: int) -> np.ndarray:
+    """(K,) VMD frames 0..T-1 of an F-curve's key frames (Blender frames; frame ``first`` is VMD 0), at
+    least one."""
+    kf = np.unique(np.clip(np.round(key_frames - first), 0, T - 1)).astype(np.int64)
+    return kf if kf.shape[0] else np.array([0])
+
+
+def _location_curves(bone: str, dense_loc: np.ndarray, rig_loc, by_path, cache, seg0, seg1) -> np.ndarray:
+    """MMD curve bytes (S, 3, 4) of the X, Y, Z channels of a location track ``dense_loc (T, 3)`` over
+    segments seg0 -> seg1 (S,) (Blender frames), from the handles of the rig channel of ``bone``'s
+    location ``rig_loc (T, 3)`` that moves with each."""
+    source_channel = matching_channels(dense_loc, rig_loc)
+    lq = [by_path.get((location_path(bone), i)) for i in range(3)]
+    out = np.empty((seg0.shape[0], 3, 4), dtype=np.uint8)
+    for m in range(3):
+        c = _controls_from_fcurves([lq[source_channel[m]]], seg0, seg1, cache)
+        out[:, m] = np.clip(np.round(c * 127.0), 0, 127).astype(np.uint8)
+    return out
+
+
+def _location_track(role: str, bone: str, dense_loc: np.ndarray, rig_loc, key_frames: np.ndarray, by_path, cache,
+                    first: int, T: int):
+    """The VMD location track of ``role`` playing ``dense_loc (T, 3)`` keyed where rig ``bone``'s
+    location F-curves are (``key_frames``, Blender frames), curves from their handles (VMD frames 0..T-1)."""
+    kf = _vmd_key_frames(key_frames, first, T)
+    curves = np.broadcast_to(LINEAR_CURVE, (kf.shape[0], 4, 4)).copy()
+    if kf.shape[0] > 1:
+        curves[1:, :3] = _location_curves(bone, dense_loc, rig_loc, by_path, cache, (kf[:-1] + first).astype(float),
+                                          (kf[1:] + first).astype(float))
+    return _export_track(role, None, dense_loc, kf, curves)
