@@ -303,7 +303,8 @@ def _export_track(name: str, dense_rot: np.ndarray | None, dense_loc: np.ndarray
 def export_vmd(armature_obj, path, *, bone_map: BoneMap | None = None, action=None,
                model_name: str = "MachineDancing", reduce_keys: bool = True, tolerance=None,
                progress=None) -> dict:
-    """Write the armature's action as a VMD of FK keys for the 20 pose bones (IK off).
+    """Write the armature's action as a VMD of FK keys for the 20 pose bones (IK off), and where the
+    action keys the rig's leg IK (:mod:`.leg_ik`) with it on, the 足ＩＫ / つま先ＩＫ keys with IK on.
 
     Blender frame F is VMD frame F - 1; frames before Blender frame 1 are dropped.  An action
     keyed on every frame (:data:`DENSE_KEY_SHARE`) gets reduced keys when ``reduce_keys``
