@@ -176,3 +176,53 @@ def test_generated_ik_legs_round_trip_through_blender(scene, shared_mmd, tmp_pat
     want = STANDARD.joints_from_pose(np.asarray(dance.pose, dtype=float))[frames - 1][:, ankles]
     d = np.linalg.norm(baked.joints[:, ankles] - want, axis=-1)
     assert d.max() <= 0.11 and np.median(d) <= 0.02, (d.max(), np.median(d))
+
+
+def test_import_of_a_hand_made_dance_keeps_its_ik_keys_and_export_writes_them_back(scene, shared_mmd, tmp_path):
+    """WAVEFILE (legs keyed through 足ＩＫ / つま先ＩＫ, as hand-made dances are) onto the standard
+    armature: its IK bones' own keys on the target bones, the IK on; exported, the same keys again."""
+    from machinedancing.blender import vmd_import
+    from machinedancing.core.motion import vmd_file
+
+    path = shared_mmd / "wavefile_v2.vmd"
+    source = vmd_file.read_vmd(path).bone_tracks()
+    result = vmd_import.import_vmd(path)
+    obj = result.armature
+    curves = _curves(obj)
+    for name in ("左足ＩＫ", "右足ＩＫ", "左つま先ＩＫ", "右つま先ＩＫ"):
+        for i in range(3):
+            np.testing.assert_array_equal(_key_frames(curves[(keyframes.location_path(name), i)]),
+                                          np.asarray(source[name].frames) + 1)
+    assert curves[('pose.bones["左ひざ"].constraints["IK"].influence', 0)].keyframe_points[0].co[1] == 1.0
+    # the foot follows its target
+    bpy.context.scene.frame_set(500)
+    before = world_heads(obj, ["右足首"])[0]
+    obj.pose.bones["右足ＩＫ"].location[0] += 0.03
+    bpy.context.view_layer.update()
+    assert np.linalg.norm(world_heads(obj, ["右足首"])[0] - before - [-0.03, 0, 0]) < 3e-3
+    bpy.context.scene.frame_set(501)
+    _, motion = _exported(obj, tmp_path / "again.vmd")
+    back = motion.bone_tracks()
+    for name in ("左足ＩＫ", "右足ＩＫ", "左つま先ＩＫ", "右つま先ＩＫ"):
+        np.testing.assert_array_equal(back[name].frames, source[name].frames)
+        np.testing.assert_allclose(back[name].locations, source[name].locations, atol=1e-3)
+    assert motion.ik_enabled("左足ＩＫ", np.arange(2810.0)).all()
+
+
+def test_import_of_an_fk_vmd_keys_the_ik_off(scene, tmp_path):
+    """A VMD whose leg IK is off (``generate --fk-legs``, ``convert``) imports as FK: no target keys,
+    the IK constraints keyed off."""
+    from machinedancing.blender import vmd_import
+    from machinedancing.core.motion import vmd, vmd_file
+    from vmds import write_test_vmd
+
+    write_test_vmd(tmp_path / "ik.vmd")
+    tracks = vmd_file.read_vmd(tmp_path / "ik.vmd").bone_tracks()
+    fk = vmd.VmdMotion.from_bone_tracks([t for n, t in tracks.items() if "ＩＫ" not in n],
+                                        ik_enabled={n: False for n in ("左足ＩＫ", "右足ＩＫ", "左つま先ＩＫ", "右つま先ＩＫ")})
+    vmd_file.write_vmd(fk, tmp_path / "fk.vmd")
+    obj = vmd_import.import_vmd(tmp_path / "fk.vmd").armature
+    curves = _curves(obj)
+    assert not any("ＩＫ" in path for path, _ in curves)
+    influence = [fc for (path, _), fc in curves.items() if path.endswith(".influence")]
+    assert len(influence) == 4 and all(fc.keyframe_points[0].co[1] == 0.0 for fc in influence)

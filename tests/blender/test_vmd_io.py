@@ -32,6 +32,24 @@ def _worst_joint_error(obj, expected, frames):
     return worst
 
 
+KNEES = np.array(["ひざ" in n for n in BODY])
+
+
+def _check_ik_import(obj, expected, frames, *, reached: bool = True):
+    """An IK-keyed dance on the standard armature's leg IK: every joint but the knees within 1 mm of
+    the bake; the knees within 12.5 mm where the leg does not reach its goal (MMD's knee keeps its
+    0.5° bend, Blender's IK straightens it), and within 0.1 mm at most frames when the dance's legs
+    mostly ``reached`` their goals (a hand-made dance's; the test dance's goals are mostly out of reach)."""
+    errors = []
+    for f in frames:
+        bpy.context.scene.frame_set(int(f) + 1)
+        errors.append(np.abs(world_heads(obj, BODY) - expected[f]).max(axis=-1))
+    errors = np.array(errors)
+    assert errors[:, ~KNEES].max() < 1e-3, errors[:, ~KNEES].max()
+    knees = errors[:, KNEES]
+    assert knees.max() < 1.25e-2 and (np.median(knees) < 1e-4 or not reached), (knees.max(), np.median(knees))
+
+
 @pytest.fixture
 def test_vmd(tmp_path):
     path = tmp_path / "test dance.vmd"
@@ -45,7 +63,11 @@ def test_import_reproduces_core_fk_on_a_new_standard_armature(scene, test_vmd):
     obj = bpy.context.active_object
     assert obj.type == "ARMATURE" and obj.animation_data.action.name == "test dance"
     expected = _baked_joints(test_vmd)
-    assert _worst_joint_error(obj, expected, range(0, 121, 3)) < 1e-3   # metres: 1 mm
+    _check_ik_import(obj, expected, range(0, 121, 3), reached=False)     # metres
+    # its legs through the standard armature's leg IK: the targets keyed, the IK on
+    curves = {fc.data_path: fc for fc in keyframes.action_fcurves(obj.animation_data.action, obj)}
+    assert curves['pose.bones["左ひざ"].constraints["IK"].influence'].keyframe_points[0].co[1] == 1.0
+    assert 'pose.bones["右足ＩＫ"].location' in curves
 
 
 def test_import_onto_an_armature_with_other_rolls(scene, test_vmd):
@@ -60,7 +82,7 @@ def test_wavefile_reproduces_core_fk(scene, shared_mmd):
     path = shared_mmd / "wavefile_v2.vmd"
     result = vmd_import.import_vmd(path)
     expected = _baked_joints(path)
-    assert _worst_joint_error(result.armature, expected, range(0, expected.shape[0], 23)) < 1e-3
+    _check_ik_import(result.armature, expected, range(0, expected.shape[0], 23))
     rolled = standard_with_rolls()
     vmd_import.import_vmd(path, rolled)
     assert _worst_joint_error(rolled, expected, range(5, expected.shape[0], 97)) < 1e-3
@@ -140,8 +162,10 @@ def _round_trip(path, tmp_path, frames):
     out = tmp_path / "exported.vmd"
     info = vmd_export.export_vmd(first.armature, out)
     motion = vmd_file.read_vmd(out)
-    assert motion.ik_enabled("左足ＩＫ", [0.0])[0] == False   # FK keys: IK switched off  # noqa: E712
-    assert set(motion.bone_names()) == set(POSE_BONES)
+    # a dance whose legs MMD's IK plays (as hand-made dances key them) imports onto the standard
+    # armature's leg IK, and exports so: the IK bones keyed, IK on
+    assert motion.ik_enabled("左足ＩＫ", [0.0])[0] and vmd_file.read_vmd(path).ik_enabled("左足ＩＫ", [0.0])[0]
+    assert set(motion.bone_names()) == set(POSE_BONES) | {"左足ＩＫ", "右足ＩＫ", "左つま先ＩＫ", "右つま先ＩＫ"}
     second = vmd_import.import_vmd(out, create_standard_armature(with_mannequin=False))
     a = _basis_quaternions(first.armature, frames)
     b = _basis_quaternions(second.armature, frames)
@@ -149,7 +173,12 @@ def _round_trip(path, tmp_path, frames):
     a = a / np.linalg.norm(a, axis=-1, keepdims=True)
     b = b / np.linalg.norm(b, axis=-1, keepdims=True)
     a = a * np.where(np.sum(a * b, axis=-1, keepdims=True) < 0, -1.0, 1.0)
-    return np.abs(a - b).max(), info
+    err = np.abs(a - b).max(axis=(0, 2))
+    # the legs are what MMD's IK makes of the exported file, starting from the legs it solved before:
+    # the same feet, the chain a little further along its swivel (WAVEFILE: 4.7e-4, 0.05°)
+    legs = np.array([any(k in b for k in ("足", "ひざ")) for b in POSE_BONES])
+    assert err[legs].max() < 1e-3, err[legs].max()
+    return err[~legs].max(), info
 
 
 def test_export_import_round_trip_keeps_the_pose(scene, test_vmd, tmp_path):

@@ -31,7 +31,7 @@ from ..core.motion import curves as mmd_curves
 from ..core.motion import dance_keys, quat
 from ..core.motion.skeleton import STANDARD
 from .keyframes import FCurveKeys, rotation_path
-from .mmd_fcurves import location_fcurves
+from .mmd_fcurves import location_fcurves, rotation_fcurves
 
 __all__ = ["CHAINS", "LegIK", "find_leg_ik", "target_locations", "goals_from_locations", "target_curves",
            "ik_state_curves"]
@@ -94,54 +94,101 @@ def _target_parent(rig, bone: str, targets) -> str | None:
     return None
 
 
-def target_locations(leg_ik: LegIK, retarget, goals) -> dict:
-    """{rig bone: (T, 3) ``location``} putting each target bone's head where its MMD IK bone's is
-    (``goals``), the target bones unturned and their other ancestors at rest (a target bone hanging
-    from another moves by the rest of its move)."""
+def target_locations(leg_ik: LegIK, retarget, goals, rotations=None) -> tuple[dict, dict]:
+    """({rig bone: (T, 3) ``location``}, {rig bone: (T, 4) rotation basis x, y, z, w}) putting each
+    target bone's head where its MMD IK bone's is (``goals``) and turning it as ``rotations`` ({MMD IK
+    bone: (T, 4)} world rotations in MMD's frame; a bone absent is unturned, its children following
+    its parent), the target bones' other ancestors at rest: a target bone hanging from another moves
+    by the rest of its move, in its parent's turned frame."""
     rig = retarget.rig
-    moves = {bone: retarget.armature_offsets(np.asarray(goals[ik], dtype=float)
-                                             - STANDARD.rest_heads[STANDARD.index(ik)])
-             for ik, bone in leg_ik.targets.items()}
-    out = {}
-    for bone, move in moves.items():
-        parent = _target_parent(rig, bone, moves)
-        own = move - moves[parent] if parent is not None else move
-        out[bone] = quat.rotate(quat.conjugate(rig.rest_rot[rig.index(bone)]), own)
-    return out
+    rotations = rotations or {}
+    heads, turns = {}, {}
+    for ik, bone in leg_ik.targets.items():
+        i = rig.index(bone)
+        heads[bone] = rig.rest_head[i] + retarget.armature_offsets(np.asarray(goals[ik], dtype=float)
+                                                                    - STANDARD.rest_heads[STANDARD.index(ik)])
+        if ik in rotations:
+            turns[bone] = retarget.armature_rotations(np.asarray(rotations[ik], dtype=float))
+    locations, bases = {}, {}
+    for bone in sorted(heads, key=rig.index):                   # parents first
+        i = rig.index(bone)
+        parent = _target_parent(rig, bone, heads)
+        if parent is None:
+            rel = heads[bone] - rig.rest_head[i]
+        else:
+            rel = heads[bone] - heads[parent]
+            if parent in turns:
+                rel = quat.rotate(quat.conjugate(turns[parent]), rel)
+            rel = rel - (rig.rest_head[i] - rig.rest_head[rig.index(parent)])
+        locations[bone] = quat.rotate(quat.conjugate(rig.rest_rot[i]), rel)
+        if bone in turns:
+            own = turns[bone] if parent is None or parent not in turns else \
+                quat.multiply(quat.conjugate(turns[parent]), turns[bone])
+            bases[bone] = quat.multiply(quat.multiply(quat.conjugate(rig.rest_rot[i]), own), rig.rest_rot[i])
+        elif parent in turns:
+            turns[bone] = turns[parent]                          # (unturned: follows its parent)
+    return locations, bases
 
 
-def goals_from_locations(leg_ik: LegIK, retarget, locations, T: int) -> dict:
-    """The inverse of :func:`target_locations`: {MMD IK bone: (T, 3) world head} of target bones keyed
-    ``locations`` ({rig bone: (T, 3)}; a bone absent rests)."""
+def goals_from_locations(leg_ik: LegIK, retarget, locations, T: int, bases=None) -> tuple[dict, dict]:
+    """The inverse of :func:`target_locations`: ({MMD IK bone: (T, 3) world head}, {MMD IK bone:
+    (T, 4) world rotation}) of target bones keyed ``locations`` and ``bases`` ({rig bone: (T, 3)},
+    {rig bone: (T, 4)}; a bone absent rests)."""
     rig = retarget.rig
-    moves = {}
+    bases = bases or {}
+    heads, turns = {}, {}
     for bone in sorted(leg_ik.targets.values(), key=rig.index):          # parents first
+        i = rig.index(bone)
         loc = locations.get(bone)
-        own = np.zeros((T, 3)) if loc is None else quat.rotate(rig.rest_rot[rig.index(bone)], loc)
+        rel = np.zeros((T, 3)) if loc is None else quat.rotate(rig.rest_rot[i], loc)
         parent = _target_parent(rig, bone, leg_ik.targets.values())
-        moves[bone] = own + moves[parent] if parent is not None else own
-    return {ik: retarget.mmd_offsets(moves[bone]) + STANDARD.rest_heads[STANDARD.index(ik)]
-            for ik, bone in leg_ik.targets.items()}
+        own = bases.get(bone)
+        own = None if own is None else quat.multiply(quat.multiply(rig.rest_rot[i], quat.normalize(own)),
+                                                     quat.conjugate(rig.rest_rot[i]))
+        if parent is None:
+            heads[bone] = rig.rest_head[i] + rel
+            turns[bone] = own
+        else:
+            rel = rel + rig.rest_head[i] - rig.rest_head[rig.index(parent)]
+            up = turns[parent]
+            heads[bone] = heads[parent] + (rel if up is None else quat.rotate(up, rel))
+            turns[bone] = own if up is None else (up if own is None else quat.multiply(up, own))
+    goals, rotations = {}, {}
+    for ik, bone in leg_ik.targets.items():
+        goals[ik] = (retarget.mmd_offsets(heads[bone] - rig.rest_head[rig.index(bone)])
+                     + STANDARD.rest_heads[STANDARD.index(ik)])
+        if turns[bone] is not None:
+            rotations[ik] = retarget.mmd_rotations(turns[bone])
+    return goals, rotations
 
 
-def target_curves(leg_ik: LegIK, retarget, tracks, T: int, *, frame_offset: float, goals=None) -> list:
+def target_curves(leg_ik: LegIK, retarget, tracks, T: int, *, frame_offset: float, goals=None,
+                  turned: bool = False) -> list:
     """F-curve keys of the target bones playing MMD's leg IK ``tracks`` ({MMD IK bone:
-    :class:`..core.motion.vmd.BoneTrack`}, VMD frames 0..T-1 on scene frames ``frame_offset + f``):
-    each keyed where its track is, with its curves, and one identity rotation key.  ``goals``: the
-    IK bones' world heads (T, 3) where they are not the tracks' alone (a VMD moving them by
-    全ての親 or 足IK親 too); the tracks' by default."""
+    :class:`..core.motion.vmd.BoneTrack`}, VMD frames 0..T-1 on scene frames ``frame_offset + f``),
+    each keyed where its track is, with its curves.  ``goals``: the IK bones' world heads (T, 3)
+    where they are not the tracks' alone (a VMD moving them by 全ての親 or 足IK親 too); the tracks'
+    by default.  ``turned``: the 足ＩＫ bones turn as their tracks do (a hand-made dance's, which
+    turns its つま先ＩＫ about the ankle); otherwise every target bone is unturned (one key)."""
     frames = np.arange(T, dtype=float)
     names = [name for name, _, _ in dance_keys.LEG_IK_BONES]
-    loc, _ = mmd_curves.sample_tracks([tracks.get(n) for n in names], frames)      # (T, 4, 3)
+    loc, rot = mmd_curves.sample_tracks([tracks.get(n) for n in names], frames)      # (T, 4, 3), (T, 4, 4)
     played = {n: loc[:, k] for k, n in enumerate(names)}
-    goals = goals if goals is not None else dance_keys.ik_goals_from_locations(played)
-    rig_locations = target_locations(leg_ik, retarget, goals)
+    rotations = {n: quat.make_continuous(rot[:, k], axis=0) for k, (n, _, parent) in
+                 enumerate(dance_keys.LEG_IK_BONES) if turned and parent is None}
+    goals = goals if goals is not None else dance_keys.ik_goals_from_locations(played, rotations)
+    locations, bases = target_locations(leg_ik, retarget, goals, rotations)
     out = []
     for ik, bone in leg_ik.targets.items():
-        more, _ = location_fcurves(bone, rig_locations[bone], tracks.get(ik), played[ik], frame_offset=frame_offset)
+        more, _ = location_fcurves(bone, locations[bone], tracks.get(ik), played[ik], frame_offset=frame_offset)
         out += more
-        out += [FCurveKeys(rotation_path(bone), k, bone, np.array([frame_offset]), np.array([v]), "CONSTANT")
-                for k, v in enumerate((1.0, 0.0, 0.0, 0.0))]
+        if bone in bases:
+            more, _ = rotation_fcurves([bone], [quat.make_continuous(bases[bone], axis=0)], [tracks.get(ik)],
+                                       frame_offset=frame_offset)
+            out += more
+        else:
+            out += [FCurveKeys(rotation_path(bone), k, bone, np.array([frame_offset]), np.array([v]), "CONSTANT")
+                    for k, v in enumerate((1.0, 0.0, 0.0, 0.0))]
     return out
 
 

@@ -429,20 +429,8 @@ def track_fcurves(retarget, channels: dict, tracks: dict, centre_location: np.nd
     bones = list(channels)
     if not bones:
         return [], 0
-    T = channels[bones[0]].rotation.shape[0]
-    rot_dense = np.empty((len(bones), T, 4))                    # w, x, y, z (Blender's order)
-    for g, b in enumerate(bones):       # (by slices: a column index list copies several times slower)
-        rot_dense[g, :, 0] = channels[b].rotation[:, 3]
-        rot_dense[g, :, 1:] = channels[b].rotation[:, :3]
-    cand = [track_keys(tracks.get(retarget.role_of[b]), T) for b in bones]
-    rot = sparse_keys(rot_dense, [kf for kf, _ in cand], [kc[:, 3].astype(float) / 127.0 for _, kc in cand],
-                      ROTATION_TOLERANCE_DEG, is_quaternion=True)
-    curves: list[FCurveKeys] = []
-    n_keys = 0
-    for b, bone in enumerate(bones):
-        frames, controls = rot[b]
-        curves += fcurve_keys(rotation_path(bone), bone, frames, rot_dense[b, frames], controls, frame_offset)
-        n_keys += 4 * frames.shape[0]
+    curves, n_keys = rotation_fcurves(bones, [channels[b].rotation for b in bones],
+                                      [tracks.get(retarget.role_of[b]) for b in bones], frame_offset=frame_offset)
     for bone in bones:
         location = channels[bone].location
         if location is None:
@@ -452,6 +440,27 @@ def track_fcurves(retarget, channels: dict, tracks: dict, centre_location: np.nd
                                    else None, centre_location, frame_offset=frame_offset)
         curves += more
         n_keys += n
+    return curves, n_keys
+
+
+def rotation_fcurves(bones: list, rotations: list, tracks: list, *, frame_offset: float) -> tuple[list, int]:
+    """F-curve keys of rig ``bones``' rotations (each ``(T, 4)`` x, y, z, w, sign-continuous: what MMD
+    plays, at frames 0..T-1), each keyed where its MMD track of ``tracks`` is (None: wherever needed),
+    within :data:`ROTATION_TOLERANCE_DEG` (see :func:`sparse_keys`).  Returns (F-curve keys, keys)."""
+    T = rotations[0].shape[0]
+    rot_dense = np.empty((len(bones), T, 4))                    # w, x, y, z (Blender's order)
+    for g, q in enumerate(rotations):    # (by slices: a column index list copies several times slower)
+        rot_dense[g, :, 0] = q[:, 3]
+        rot_dense[g, :, 1:] = q[:, :3]
+    cand = [track_keys(track, T) for track in tracks]
+    rot = sparse_keys(rot_dense, [kf for kf, _ in cand], [kc[:, 3].astype(float) / 127.0 for _, kc in cand],
+                      ROTATION_TOLERANCE_DEG, is_quaternion=True)
+    curves: list[FCurveKeys] = []
+    n_keys = 0
+    for b, bone in enumerate(bones):
+        frames, controls = rot[b]
+        curves += fcurve_keys(rotation_path(bone), bone, frames, rot_dense[b, frames], controls, frame_offset)
+        n_keys += 4 * frames.shape[0]
     return curves, n_keys
 
 

@@ -199,6 +199,14 @@ class Retarget:
         """The inverse of :meth:`armature_offsets`: armature-space moves ``(..., 3)`` in MMD units."""
         return blender_to_mmd_positions(quat.rotate(self._g_inv, d_arm * self.rig.object_scale), self.scale)
 
+    def armature_rotations(self, q_mmd: np.ndarray) -> np.ndarray:
+        """World rotations ``(..., 4)`` in MMD's frame as rotations in the rig's armature space."""
+        return quat.multiply(quat.multiply(self._g, mmd_to_blender_quaternions(q_mmd)), self._g_inv)
+
+    def mmd_rotations(self, d_arm: np.ndarray) -> np.ndarray:
+        """The inverse of :meth:`armature_rotations`."""
+        return blender_to_mmd_quaternions(quat.multiply(quat.multiply(self._g_inv, d_arm), self._g))
+
     @property
     def keyed_bones(self) -> list[str]:
         """Rig bones that receive keys, in the order of the standard roles."""
@@ -393,8 +401,7 @@ class Retarget:
             if role is None:
                 continue
             delta_arm = quat.multiply(q, quat.conjugate(quat.multiply(self.align[name], r_i)))
-            delta_mmd_axes = quat.multiply(quat.multiply(self._g_inv, delta_arm), self._g)
-            world_mmd[self.source_role[role]] = blender_to_mmd_quaternions(delta_mmd_axes)
+            world_mmd[self.source_role[role]] = self.mmd_rotations(delta_arm)
             if name == self.translation_bone:
                 centre_offset = self.mmd_offsets(head - rig.rest_head[i])
         if "上半身2" not in self.map and "上半身2" in world_mmd:   # the rig's one spine bone drives both

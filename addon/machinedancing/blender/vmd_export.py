@@ -350,8 +350,8 @@ def export_vmd(armature_obj, path, *, bone_map: BoneMap | None = None, action=No
     if legs is None:
         ik_states = [(0, {name: False for name in IK_BONES})]
     else:
-        ik_tracks, ik_states = _ik_leg_tracks(armature_obj, legs, retarget, by_path, cache, frames, first, reduced,
-                                              vmd_offset)
+        ik_tracks, ik_states = _ik_leg_tracks(armature_obj, action, legs, retarget, by_path, cache, frames, first,
+                                              reduced, vmd_offset)
         tracks.update(ik_tracks)
     motion = vmd.VmdMotion.from_bone_tracks(tracks, model_name=model_name, ik_enabled=ik_states[0][1])
     motion.properties = [vmd.PropertyFrame.make(max(f, 0), True, states) for f, states in ik_states]
@@ -416,7 +416,7 @@ def _ik_on(obj, legs, by_path, frames: np.ndarray, cache) -> dict:
     return out
 
 
-def _ik_leg_tracks(obj, legs, retarget, by_path, cache, frames: np.ndarray, first: int, reduced: bool,
+def _ik_leg_tracks(obj, action, legs, retarget, by_path, cache, frames: np.ndarray, first: int, reduced: bool,
                    vmd_offset: int) -> tuple[dict, list]:
     """The leg IK bones' VMD tracks (where the rig's target bones are: at the action's keys, or reduced
     when ``reduced``, a held foot one segment) and the IK states ``[(VMD frame, {IK bone: on})]`` at
@@ -425,21 +425,29 @@ def _ik_leg_tracks(obj, legs, retarget, by_path, cache, frames: np.ndarray, firs
     from ..core.motion.keyreduce import Tolerance, TrackSamples
 
     T = frames.shape[0]
-    locations, key_frames = {}, {}
-    for bone in legs.targets.values():
-        fcs = [by_path.get((location_path(bone), i)) for i in range(3)]
-        if any(fcs):
-            locations[bone] = np.array([evaluate_fcurve(fc, frames, cache) if fc else np.zeros(T) for fc in fcs]).T
-            key_frames[bone] = np.unique(np.concatenate([_key_frames(fc, cache) for fc in fcs if fc]))
-    goals = leg_ik.goals_from_locations(legs, retarget, locations, T)
+    bones = list(legs.targets.values())
+    rotations, locations, key_frames, _ = _evaluate_channels(obj, action, bones, frames, cache)
+    goals, turns = leg_ik.goals_from_locations(legs, retarget, locations, T, rotations)
     for name in IK_BONES:                                        # an IK bone the rig lacks: at rest (and off)
         goals.setdefault(name, np.broadcast_to(STANDARD.rest_heads[STANDARD.index(name)], (T, 3)))
-    vmd_locations = dance_keys.ik_locations_from_goals(goals)
+    parents = {name: parent for name, _, parent in dance_keys.LEG_IK_BONES}
+    turns = {ik: quat.make_continuous(q, axis=0) for ik, q in turns.items()
+             if np.degrees(quat.angle_between(q, quat.identity())).max() > EXPORT_ROTATION_TOLERANCE_DEG}
+    vmd_locations = dance_keys.ik_locations_from_goals(goals, turns)
     tracks = {}
     preferred = _preferred_frames(bpy.context.scene, first, T) if reduced else None
     for ik, bone in legs.targets.items():
         dense = vmd_locations[ik]
-        if reduced:
+        turn = turns.get(ik)
+        up = turns.get(parents[ik]) if parents[ik] is not None else None
+        if turn is not None and up is not None:             # its own turn, in its parent's frame
+            turn = quat.multiply(quat.conjugate(up), turn)
+            turn = turn if np.degrees(quat.angle_between(turn, quat.identity())).max() > EXPORT_ROTATION_TOLERANCE_DEG \
+                else None
+        if turn is not None:
+            track = _location_track(ik, bone, dense, locations.get(bone), key_frames.get(bone, np.array([])),
+                                    by_path, cache, first, T, dense_rot=turn)
+        elif reduced:
             keys = dance_keys.reduce_held(TrackSamples(ik, locations=dense), np.ones(T, dtype=bool), fps=VMD_FPS,
                                           preferred=preferred,
                                           tolerance=Tolerance(position=dance_keys.IK_POSITION_TOLERANCE))
@@ -503,12 +511,17 @@ def _location_curves(bone: str, dense_loc: np.ndarray, rig_loc, by_path, cache, 
 
 
 def _location_track(role: str, bone: str, dense_loc: np.ndarray, rig_loc, key_frames: np.ndarray, by_path, cache,
-                    first: int, T: int):
-    """The VMD location track of ``role`` playing ``dense_loc (T, 3)`` keyed where rig ``bone``'s
-    location F-curves are (``key_frames``, Blender frames), curves from their handles (VMD frames 0..T-1)."""
+                    first: int, T: int, dense_rot: np.ndarray | None = None):
+    """The VMD location track of ``role`` playing ``dense_loc (T, 3)`` (and ``dense_rot (T, 4)``, a
+    turning IK bone's) keyed where rig ``bone``'s F-curves are (``key_frames``, Blender frames), curves
+    from their handles (VMD frames 0..T-1)."""
     kf = _vmd_key_frames(key_frames, first, T)
     curves = np.broadcast_to(LINEAR_CURVE, (kf.shape[0], 4, 4)).copy()
     if kf.shape[0] > 1:
-        curves[1:, :3] = _location_curves(bone, dense_loc, rig_loc, by_path, cache, (kf[:-1] + first).astype(float),
-                                          (kf[1:] + first).astype(float))
-    return _export_track(role, None, dense_loc, kf, curves)
+        seg0, seg1 = (kf[:-1] + first).astype(float), (kf[1:] + first).astype(float)
+        curves[1:, :3] = _location_curves(bone, dense_loc, rig_loc, by_path, cache, seg0, seg1)
+        if dense_rot is not None:
+            rq = [by_path.get((rotation_path(bone), i)) for i in range(4)]
+            controls = np.vstack([LINEAR_CONTROLS, _controls_from_fcurves(rq, seg0, seg1, cache)])
+            curves[:, 3] = _mmd_rotation_curves(kf.astype(float), dense_rot[kf], controls)
+    return _export_track(role, dense_rot, dense_loc, kf, curves)

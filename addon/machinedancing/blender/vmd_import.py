@@ -4,7 +4,12 @@
 The core bakes the motion (``bake.bake_motion`` at every VMD frame:
 全ての親/グルーブ/腰 and twist bones folded, leg IK solved by the core's
 MMD-style CCD into FK rotations), so the armature reproduces the core's FK
-joints at every frame with no IK constraint in Blender.  The baked pose goes
+joints at every frame.  On a rig with MMD leg IK (:mod:`.leg_ik`: the standard
+armature, mmd_tools models) a motion whose leg IK is on also keys the IK target
+bones where MMD's IK put the ankles and toes (where the file's 足ＩＫ / つま先ＩＫ
+are, when the legs reach them) and the IK on (as the file switches it):
+Blender's IK, starting from the solved legs, keeps them, and the user moves a
+foot by its target; elsewhere the IK constraints are keyed off.  The baked pose goes
 through :class:`.retarget.Retarget` (bone-local conversion through each bone's
 rest; any rig).  VMD frame f is Blender frame f + 1.
 
@@ -28,7 +33,7 @@ import numpy as np
 import bpy
 
 from ..core.errors import VmdFormatError
-from . import keyframes, mmd_fcurves
+from . import keyframes, leg_ik, mmd_fcurves
 from .armature import create_standard_armature
 from .retarget import BoneMap, Retarget, RigRest
 
@@ -62,8 +67,8 @@ def _bake_all_frames(motion, path):
         raise VmdFormatError(f"its last bone key is at frame {last} ({last / 30.0 / 3600.0:.1f} h at 30 fps), "
                              f"longer than one import takes ({bake.MAX_SAMPLES} frames); cut the motion in MMD "
                              "or a VMD editor and import the parts", path=path, section="bone keys")
-    pose = bake.bake_poses(motion, np.arange(last + 1, dtype=float), tracks=tracks)
-    return tracks, np.asarray(pose, dtype=float)
+    pose, goals = bake.bake_poses(motion, np.arange(last + 1, dtype=float), tracks=tracks, ik_goals=True)
+    return tracks, np.asarray(pose, dtype=float), goals
 
 
 def import_vmd(path, armature_obj=None, *, context=None, bone_map: BoneMap | None = None,
@@ -97,7 +102,7 @@ def import_vmd(path, armature_obj=None, *, context=None, bone_map: BoneMap | Non
     rig_map = checked_bone_map(armature_obj, bone_map)
     lap("read")
     progress(0.1, "baking the motion (IK, folded bones)")
-    tracks, pose = _bake_all_frames(motion, path)
+    tracks, pose, goals = _bake_all_frames(motion, path)
     T = pose.shape[0]
     lap("bake")
     progress(0.6, "converting to the armature")
@@ -111,11 +116,14 @@ def import_vmd(path, armature_obj=None, *, context=None, bone_map: BoneMap | Non
         lap("retarget")
         curves, n_keys = mmd_fcurves.track_fcurves(retarget, channels, tracks, pose[:, :3],
                                                    frame_offset=float(FRAME_OFFSET))
-        curves += keyframes.ik_influence_curves(armature_obj, channels.keys(), float(FRAME_OFFSET))
+        more, targets, skip = _ik_leg_curves(armature_obj, retarget, motion, tracks, goals, T)
+        curves += more
+        curves += keyframes.ik_influence_curves(armature_obj, channels.keys(), float(FRAME_OFFSET), skip=skip)
         lap("keys")
         progress(0.9, "writing keys")
         action = keyframes.write_action(armature_obj, action_name or path.stem, curves)
-        keyframes.prepare_bones(armature_obj, channels.keys())   # after the keys: a failed write changes nothing
+        # after the keys: a failed write changes nothing
+        keyframes.prepare_bones(armature_obj, list(channels) + targets)
         lap("write")
     except BaseException:
         if created:
@@ -127,6 +135,25 @@ def import_vmd(path, armature_obj=None, *, context=None, bone_map: BoneMap | Non
     dense = sum(4 * T + (3 * T if ch.location is not None else 0) for ch in channels.values())
     progress(1.0, "done")
     return ImportResult(armature_obj, action, (FRAME_OFFSET, T - 1 + FRAME_OFFSET), n_keys, dense)
+
+
+def _ik_leg_curves(obj, retarget, motion, tracks, goals, T: int) -> tuple[list, list, set]:
+    """The keys of a rig's MMD leg IK (:mod:`.leg_ik`) playing a VMD whose leg IK is on at some frame:
+    the target bones where the file's IK bones are (``goals``, {IK bone: (T, 3)} world heads; its
+    tracks' keys and curves), and the constraints on and off as the file's property frames switch
+    them.  With the legs' FK keys (what MMD's IK solved) Blender's IK has nothing left to do where
+    the legs reach the goals and keeps MMD's legs, and the user moves a foot by its target.
+    Returns (F-curve keys, target bones keyed, the constraints keyed), nothing for a rig without leg
+    IK or a file whose leg IK is off throughout."""
+    legs = leg_ik.find_leg_ik(obj, retarget)
+    frames = np.arange(T, dtype=float)
+    on = {ik: motion.ik_enabled(ik, frames) for ik in (legs.targets if legs is not None else ())}
+    if legs is None or not any(v.any() for v in on.values()):
+        return [], [], set()
+    curves = leg_ik.target_curves(legs, retarget, tracks, T, frame_offset=float(FRAME_OFFSET), goals=goals,
+                                  turned=True)
+    curves += leg_ik.ik_state_curves(obj, legs, frames + FRAME_OFFSET, on)
+    return curves, list(legs.targets.values()), legs.constraint_ids
 
 
 def _remove_armature(obj) -> None:

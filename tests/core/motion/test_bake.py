@@ -147,6 +147,22 @@ def test_leg_ik_parent_moves_the_foot_goal():
     np.testing.assert_allclose(ankle, H["左足ＩＫ"] + goal_shift[0], atol=1e-5)
 
 
+def test_bake_poses_gives_the_ik_goals_where_the_joints_are():
+    """``bake_poses(ik_goals=True)``: the IK bones' world heads, moved by 全ての親 and 足IK親 too (what
+    the Blender import keys the rig's IK targets at), equal to bake_motion's joints there."""
+    r = quat.from_axis_angle(np.array([0.0, 1.0, 0.0]), 0.7)
+    motion = make_motion({"全ての親": ([0, 10], np.array([[0.0, 0.0, 0.0], [2.0, 0.5, -1.0]]), np.array([r, r])),
+                          "左足IK親": ([0], np.array([[0.0, 1.0, 0.5]]), None),
+                          "右足ＩＫ": ([0, 10], np.array([[0.0, 0.0, 0.0], [0.5, 1.0, -2.0]]), None)})
+    frames = np.arange(0.0, 11.0)
+    pose, goals = bake.bake_poses(motion, frames, ik_goals=True)
+    baked = bake.bake_motion(motion, frames=frames)
+    np.testing.assert_array_equal(pose, baked.pose)
+    assert set(goals) == {c.ik_bone for c in STANDARD.ik_chains}
+    for name, goal in goals.items():
+        np.testing.assert_allclose(goal, baked.joints[:, S.index(name)], atol=1e-12)
+
+
 def test_twist_keys_are_reduced_to_their_axis():
     axis = twist_axis("左腕", "左ひじ")
     twist = quat.from_axis_angle(axis, 0.8)

@@ -102,3 +102,21 @@ def test_generated_song_round_trips_as_an_ik_legged_vmd(shared_mmd, tmp_path):
     tracks = motion.bone_tracks()
     for name in ("左足ＩＫ", "右足ＩＫ"):
         assert len(tracks[name]) / dance.duration <= 8.0
+
+
+def test_ik_locations_and_goals_are_each_others_inverse_with_a_turned_leg_ik():
+    """A turned 足ＩＫ swings its つま先ＩＫ about the ankle (MMD's rule for a child bone)."""
+    from machinedancing.core.motion import quat
+
+    rng = np.random.default_rng(4)
+    locations = {name: rng.normal(size=(6, 3)) for name, _, _ in dance_keys.LEG_IK_BONES}
+    rotations = {"左足ＩＫ": quat.normalize(rng.normal(size=(6, 4)))}
+    goals = dance_keys.ik_goals_from_locations(locations, rotations)
+    back = dance_keys.ik_locations_from_goals(goals, rotations)
+    for name in locations:
+        np.testing.assert_allclose(back[name], locations[name], atol=1e-12)
+    toe, leg = (STANDARD.rest_heads[STANDARD.index(n)] for n in ("左つま先ＩＫ", "左足ＩＫ"))
+    np.testing.assert_allclose(goals["左つま先ＩＫ"] - goals["左足ＩＫ"],
+                               quat.rotate(rotations["左足ＩＫ"], toe - leg + locations["左つま先ＩＫ"]), atol=1e-12)
+    unturned = dance_keys.ik_goals_from_locations(locations)
+    np.testing.assert_allclose(unturned["右つま先ＩＫ"], goals["右つま先ＩＫ"], atol=1e-12)

@@ -148,17 +148,23 @@ def bake_motion(motion, *, fps: float = 30.0, frames=None, skeleton: Skeleton = 
                        fps=float(fps), frames=frames.copy())
 
 
-def bake_poses(motion, frames, *, skeleton: Skeleton = STANDARD, tracks=None) -> np.ndarray:
+def bake_poses(motion, frames, *, skeleton: Skeleton = STANDARD, tracks=None, ik_goals: bool = False):
     """The poses alone of :func:`bake_motion` at ``frames (T,)``: ``(T, 79) float32``, equal to
     ``bake_motion(motion, frames=frames).pose``, for any number of frames (no joints are kept,
     so about 320 bytes per frame; the caller bounds T, e.g. by the windows of a dance).
-    ``tracks``: ``motion.bone_tracks()`` when the caller has it already."""
+    ``tracks``: ``motion.bone_tracks()`` when the caller has it already.  ``ik_goals``: also return
+    ``{IK bone: (T, 3)}``, the world heads of the skeleton's IK bones (where MMD's IK pulls: the
+    ``joints`` of :func:`bake_motion` there), as ``(pose, goals)``."""
     frames = _checked_frames(frames)
     chunks = _baked_chunks(motion, frames, skeleton, tracks, joints=False)
     pose = np.empty((frames.shape[0], POSE_DIM), dtype=np.float32)
-    for rows, chunk_pose, _ in chunks:
+    names = [c.ik_bone for c in skeleton.ik_chains]
+    goals = np.empty((frames.shape[0], len(names), 3)) if ik_goals else None
+    for rows, chunk_pose, chunk_goals in chunks:
         pose[rows] = chunk_pose
-    return pose
+        if ik_goals:
+            goals[rows] = chunk_goals
+    return (pose, {n: goals[:, k] for k, n in enumerate(names)}) if ik_goals else pose
 
 
 def source_bone_names(skeleton: Skeleton = STANDARD) -> frozenset:
@@ -175,8 +181,9 @@ def _checked_frames(frames) -> np.ndarray:
 
 
 def _baked_chunks(motion, frames: np.ndarray, skeleton: Skeleton, tracks=None, *, joints: bool = True):
-    """Yield ``(rows, pose (t, 79) float64, joints (t, J, 3) or None)`` for chunks of ``frames (T,)``
-    (``joints`` False: none, and only the positions the pose needs are computed).
+    """Yield ``(rows, pose (t, 79) float64, joints (t, J, 3))`` for chunks of ``frames (T,)``
+    (``joints`` False: the IK goals (t, C, 3) instead, of the skeleton's C IK chains, and only the
+    positions the pose needs are computed).
 
     Chunks go in time order (``rows`` a slice when ``frames`` is sorted, else indices), so
     that quaternion signs are made continuous chunk by chunk in float64 and no whole-length
@@ -237,8 +244,8 @@ def _check_key_values(motion, rig_tracks) -> None:
 
 def _bake_chunk(rig: SourceRig, rig_tracks, frames: np.ndarray, ik_on: dict, joints: bool = True
                 ) -> tuple[np.ndarray, np.ndarray | None]:
-    """Pose (t, 79) and joints (t, J, 3) of one chunk of frames (None when not ``joints``: then
-    only the heads the pose and IK read are computed, :func:`_pose_heads`).
+    """Pose (t, 79) and joints (t, J, 3) of one chunk of frames (when not ``joints``, the IK chains'
+    goals (t, C, 3) instead: then only the heads the pose and IK read are computed, :func:`_pose_heads`).
 
     Samples bone-major, ``(Jr, t, ...)``; the kinematics work component-major, ``(4, Jr, t)``
     rotations and ``(3, Jr, t)`` positions, each component of each bone contiguous
@@ -271,7 +278,10 @@ def _bake_chunk(rig: SourceRig, rig_tracks, frames: np.ndarray, ik_on: dict, joi
     anchor = "下半身" if skel.has("下半身") else POSE_POSITION_BONE
     a = skel.index(anchor)
     out[:, :3] = pos[:, rig.rig_index[a]].T - skel.rest_heads[a]
-    joint_heads = pos[:, rig.rig_index].transpose(2, 1, 0) if joints else None
+    if joints:
+        joint_heads = pos[:, rig.rig_index].transpose(2, 1, 0)
+    else:                        # (the goals are among the heads computed)
+        joint_heads = pos[:, [rig.rig_index[skel.index(c.ik_bone)] for c in skel.ik_chains]].transpose(2, 1, 0)
     del loc, rot, pos     # done with: the rotations' temporaries below reuse their memory
     own, parent, relative = rig.pose_rotation_plan
     q = wrot[:, own]                                             # (4, 19, t), all pose bones at once

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import quat
 from .keyreduce import ReducedKeys, Tolerance, TrackSamples, preferred_frames, reduce_tracks
 from .keysegments import LINEAR_CURVE_BYTES
 from .skeleton import POSE_BONES, POSE_DIM, POSE_POSITION_BONE, POSE_ROTATION_BONES, STANDARD, pose_rotation_slice
@@ -62,24 +63,42 @@ def ik_bone_locations(pose) -> dict:
     return ik_locations_from_goals({name: joints[:, STANDARD.index(joint)] for name, joint, _ in LEG_IK_BONES})
 
 
-def ik_locations_from_goals(goals) -> dict:
+def ik_locations_from_goals(goals, rotations=None) -> dict:
     """{IK bone: (T, 3) VMD location} of the leg IK bones whose heads are at ``goals`` ({IK bone of
-    :data:`LEG_IK_BONES`: (T, 3) world position}), the IK bones unturned: a bone's location is its
-    move from its rest head, つま先ＩＫ's less its parent 足ＩＫ's move (MMD's rule for a child)."""
-    moves = {name: np.asarray(goals[name], dtype=float) - STANDARD.rest_heads[STANDARD.index(name)]
-             for name, _, _ in LEG_IK_BONES}
-    return {name: moves[name] - (moves[parent] if parent is not None else 0.0) for name, _, parent in LEG_IK_BONES}
+    :data:`LEG_IK_BONES`: (T, 3) world position}): a bone's location is its move from its rest head,
+    つま先ＩＫ's in its parent 足ＩＫ's frame (MMD's rule for a child: ``goal = goal_parent + Q_parent
+    (rest offset + location)``), ``rotations`` ({IK bone: (T, 4)}, x, y, z, w) the 足ＩＫ's turns
+    (none: unturned)."""
+    rotations = rotations or {}
+    heads = {name: STANDARD.rest_heads[STANDARD.index(name)] for name, _, _ in LEG_IK_BONES}
+    out = {}
+    for name, _, parent in LEG_IK_BONES:
+        goal = np.asarray(goals[name], dtype=float)
+        if parent is None:
+            out[name] = goal - heads[name]
+            continue
+        rel = goal - np.asarray(goals[parent], dtype=float)
+        if parent in rotations:
+            rel = quat.rotate(quat.conjugate(rotations[parent]), rel)
+        out[name] = rel - (heads[name] - heads[parent])
+    return out
 
 
-def ik_goals_from_locations(locations) -> dict:
-    """{IK bone: (T, 3) world head} of leg IK bones keyed ``locations`` (the inverse of
-    :func:`ik_locations_from_goals`)."""
+def ik_goals_from_locations(locations, rotations=None) -> dict:
+    """{IK bone: (T, 3) world head} of leg IK bones keyed ``locations`` (and ``rotations``, see
+    :func:`ik_locations_from_goals`, its inverse)."""
+    rotations = rotations or {}
     out = {}
     for name, _, parent in LEG_IK_BONES:        # (parents come first)
-        move = np.asarray(locations[name], dtype=float)
-        if parent is not None:
-            move = move + (out[parent] - STANDARD.rest_heads[STANDARD.index(parent)])
-        out[name] = move + STANDARD.rest_heads[STANDARD.index(name)]
+        head = STANDARD.rest_heads[STANDARD.index(name)]
+        loc = np.asarray(locations[name], dtype=float)
+        if parent is None:
+            out[name] = head + loc
+            continue
+        rel = head - STANDARD.rest_heads[STANDARD.index(parent)] + loc
+        if parent in rotations:
+            rel = quat.rotate(rotations[parent], rel)
+        out[name] = out[parent] + rel
     return out
 
 
