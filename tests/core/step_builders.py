@@ -40,3 +40,20 @@ def step_sequence() -> tuple[np.ndarray, np.ndarray]:
     left[swing, 1] += 1.5 * np.sin(np.pi * u[swing])
     right = np.tile(REST_ANKLE_R, (T, 1))
     return legs_on(rest_pose(T), left, right), swing
+
+
+def glide_sequence(distance: float = 2.0, frames: int = 8) -> tuple[np.ndarray, np.ndarray]:
+    """(pose (100, 79), glide (100,) bool): the body stands (its centre 1.5 u low, the knees bent),
+    then glides ``distance`` u forward over ``frames`` frames from frame 40 with both feet flat on the
+    floor (too fast to stand: no contact), then stands again."""
+    T = 100
+    t = np.arange(T)
+    pose = rest_pose(T)
+    pose[:, 1] = -1.5
+    u = np.clip((t - 40) / frames, 0.0, 1.0)
+    move = -distance * (3 * u ** 2 - 2 * u ** 3)
+    pose[:, 2] += move
+    left, right = np.tile(REST_ANKLE_L, (T, 1)), np.tile(REST_ANKLE_R, (T, 1))
+    left[:, 2] += move
+    right[:, 2] += move
+    return legs_on(pose, left, right), (t > 40) & (t < 40 + frames)

@@ -6,7 +6,7 @@ import pytest
 
 from machinedancing.core.motion import foot_contact, foot_planting
 from machinedancing.core.motion.skeleton import POSE_ROTATION_BONES, STANDARD, pose_rotation_slice
-from step_builders import step_sequence
+from step_builders import glide_sequence, step_sequence
 
 LEFT_ANKLE, LEFT_TOE, RIGHT_ANKLE, RIGHT_TOE = range(4)
 def test_a_standing_foot_stays_where_it_landed_and_steps_without_a_jump():
@@ -97,3 +97,47 @@ def test_given_contacts_are_used_and_checked():
     assert np.abs(ankle[:, [0, 2]] - raw_ankle[:, [0, 2]]).max() < 0.02     # nothing held: its own path
     with pytest.raises(ValueError):
         foot_planting.plant_feet(raw, contacts=none[:, :2])
+
+
+def test_a_gliding_body_is_smoothed_where_no_foot_stands_and_its_pfc_falls(monkeypatch):
+    """Both feet glide on the floor too fast to stand (the generated dances' frames without a standing
+    sole, what EDGE's PFC counts): the centre's horizontal path is smoothed there, the standing feet
+    stay where they stand (≤ 0.01 u), the upper body is untouched, and the PFC falls."""
+    from machinedancing.core.evaluation import foot_measures
+
+    raw, glide = glide_sequence()
+    soles = foot_contact.sole_points(STANDARD.joints_from_pose(raw))
+    glide &= ~foot_contact.detect_contacts(soles, 30.0).any(axis=1)              # no contact
+    assert glide.sum() >= 4
+    planted = foot_planting.plant_feet(raw)
+    assert np.abs(planted.pose[glide][:, [0, 2]] - raw[glide][:, [0, 2]]).max() > 0.05
+    joints = STANDARD.joints_from_pose(planted.pose)
+    for p in range(4):
+        point = joints[:, foot_contact.sole_indices()[p]]
+        edges = np.diff(np.r_[0, planted.contacts[:, p].astype(np.int8), 0])
+        for a, b in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)):
+            assert np.linalg.norm(point[a:b] - point[a], axis=-1).max() <= 0.01, (p, a, b)
+    legs = {POSE_ROTATION_BONES.index(n) for n in foot_planting.LEG_BONES}
+    for k in set(range(len(POSE_ROTATION_BONES))) - legs:
+        np.testing.assert_array_equal(planted.pose[:, pose_rotation_slice(k)], raw[:, pose_rotation_slice(k)])
+    pfc = foot_measures.joint_foot_measures(joints, 30.0).pfc
+    monkeypatch.setattr(foot_planting, "CENTRE_SMOOTH_FRAMES", 0.0)
+    plain = foot_planting.plant_feet(raw)
+    np.testing.assert_array_equal(plain.pose[:, [0, 2]], raw[:, [0, 2]])
+    plain_pfc = foot_measures.joint_foot_measures(STANDARD.joints_from_pose(plain.pose), 30.0).pfc
+    assert pfc < 0.7 * plain_pfc, (pfc, plain_pfc)
+
+
+def test_the_centre_is_smoothed_only_where_no_foot_stands():
+    raw, _ = step_sequence()               # the right foot stands throughout
+    raw[:, 0] += 0.3 * np.sin(np.arange(raw.shape[0]) / 3.0)
+    contacts = foot_planting.plant_feet(raw).contacts
+    assert contacts.any(axis=1).all()
+    np.testing.assert_array_equal(foot_planting.smooth_centre(raw, contacts), raw)
+    free = contacts.copy()
+    free[30:50] = False
+    smoothed = foot_planting.smooth_centre(raw, free)
+    assert np.abs(smoothed[35:45, 0] - raw[35:45, 0]).max() > 0.05
+    np.testing.assert_array_equal(smoothed[:13], raw[:13])
+    np.testing.assert_array_equal(smoothed[:, 1], raw[:, 1])
+    np.testing.assert_array_equal(smoothed[:, 3:], raw[:, 3:])

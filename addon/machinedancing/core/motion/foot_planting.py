@@ -7,14 +7,16 @@ it landed, the legs solved by MMD's leg IK (:mod:`.ik`), the upper body untouche
 1. shifts the centre vertically by :func:`.foot_contact.floor_offsets` (the lowest sole point on
    the floor at every frame: no sinking, no floating);
 2. finds the contacts of the four sole points (:func:`.foot_contact.detect_contacts`, or takes them);
-3. per foot, moves the IK goals of its ankle (足ＩＫ) and toe (つま先ＩＫ) off the motion's own
+3. smooths the centre's horizontal path where no sole point stands (:func:`smooth_centre`: the body
+   does not lurch while both feet glide, what EDGE's PFC counts);
+4. per foot, moves the IK goals of its ankle (足ＩＫ) and toe (つま先ＩＫ) off the motion's own
    points by a correction that holds a standing point where it landed (:func:`foot_goals`);
-4. solves the leg chains (足, ひざ → 足首 on the ankle goal; 足首 → つま先 on the toe goal) with
+5. solves the leg chains (足, ひざ → 足首 on the ankle goal; 足首 → つま先 on the toe goal) with
    the project's MMD-style CCD from the pose's own leg rotations, on every frame (what MMD plays
    with the legs' IK on), and writes 足, ひざ and 足首 back.
 
-The rotations of every other bone (上半身 and above, 下半身, the arms) are the input's, and the
-centre moves only vertically.
+The rotations of every other bone (上半身 and above, 下半身, the arms) are the input's; the centre
+moves vertically, and horizontally only where no sole point stands.
 
 Goals (per foot, the ankle's correction F and the toe's G, vectors added to the shifted motion's
 own ankle and toe):
@@ -42,7 +44,8 @@ import numpy as np
 from . import foot_contact, ik, quat
 from .skeleton import POSE_DIM, POSE_ROTATION_BONES, STANDARD, pose_rotation_slice
 
-__all__ = ["BLEND_FRAMES", "FEET", "LEG_BONES", "PlantedFeet", "plant_feet", "foot_goals", "solve_legs"]
+__all__ = ["BLEND_FRAMES", "FEET", "LEG_BONES", "PlantedFeet", "plant_feet", "smooth_centre", "foot_goals",
+           "solve_legs"]
 
 #: Frames (at 30 fps) over which a change of goal rule is blended in.
 BLEND_FRAMES = 6
@@ -56,6 +59,12 @@ LEG_BONES = tuple(name for foot in FEET for name in foot[2:5])
 REACH_MARGIN = 0.05
 #: ... spread over this many frames (at 30 fps) either side.
 REACH_SMOOTH_FRAMES = 5
+
+#: Where no sole point stands the centre's horizontal path is smoothed by a Gaussian of this σ
+#: (frames at 30 fps; fitted leaving one song out, ``training/pfc_probe.py``) ...
+CENTRE_SMOOTH_FRAMES = 6.0
+#: ... blended in over this many frames (at 30 fps) before and after.
+CENTRE_SMOOTH_MARGIN = 8
 
 _FREE, _ANKLE, _TOE = 0, 1, 2
 
@@ -104,17 +113,39 @@ def plant_feet(pose, fps: float = 30.0, *, contacts=None) -> PlantedFeet:
     offset = foot_contact.floor_offsets(soles)
     pose[:, 1] += offset
     soles[..., 1] += offset[:, None]
+    blend = max(1, int(round(BLEND_FRAMES * fps / 30.0)))
     if contacts is None:
         contacts = foot_contact.detect_contacts(soles, fps)
     contacts = np.asarray(contacts, dtype=bool)
     if contacts.shape != soles.shape[:2]:
         raise ValueError(f"contacts must be {soles.shape[:2]}, got {contacts.shape}")
-    ankle_goals, toe_goals = foot_goals(soles, contacts, blend_frames=max(1, int(round(BLEND_FRAMES * fps / 30.0))))
+    smoothed = smooth_centre(pose, contacts, fps)
+    soles[..., [0, 2]] += (smoothed[:, [0, 2]] - pose[:, [0, 2]])[:, None]      # (the body moves with the centre)
+    pose = smoothed
+    ankle_goals, toe_goals = foot_goals(soles, contacts, blend_frames=blend)
     drop = reach_drop(pose, ankle_goals, fps)
     pose[:, 1] -= drop
     planted, ankles, toes = solve_legs(pose, ankle_goals, toe_goals)
     return PlantedFeet(pose=planted, contacts=contacts, ankle_goals=ankle_goals, toe_goals=toe_goals,
                        ankles=ankles, toes=toes, floor_offset=offset - drop, ik_start=pose)
+
+
+def smooth_centre(pose, contacts, fps: float = 30.0) -> np.ndarray:
+    """Poses ``(T, 79)`` whose centre's horizontal path is smoothed (a Gaussian of
+    :data:`CENTRE_SMOOTH_FRAMES`) where no sole point stands (``contacts (T, 4)``), blended in and out
+    over :data:`CENTRE_SMOOTH_MARGIN` frames; elsewhere, and every rotation, as they were."""
+    pose = np.asarray(pose, dtype=float)
+    free = ~np.asarray(contacts, dtype=bool).any(axis=1)
+    if not free.any() or CENTRE_SMOOTH_FRAMES <= 0:
+        return pose.copy()
+    from scipy.ndimage import gaussian_filter1d, maximum_filter1d, uniform_filter1d
+
+    k = 2 * max(1, int(round(CENTRE_SMOOTH_MARGIN * fps / 30.0))) + 1
+    weight = uniform_filter1d(maximum_filter1d(free.astype(float), k), k)
+    smoothed = gaussian_filter1d(pose[:, [0, 2]], CENTRE_SMOOTH_FRAMES * fps / 30.0, axis=0, mode="nearest")
+    out = pose.copy()
+    out[:, [0, 2]] += weight[:, None] * (smoothed - pose[:, [0, 2]])
+    return out
 
 
 def _leg_reach() -> float:
