@@ -16,7 +16,10 @@ On the songs of ../shared/data/music and WAVEFILE (the bundled model, each song'
    accept on every one of them (against the planting without it: goal correction at most 6.5 u or
    the plain's, centre drop at most 2 u or the plain's, the centre moved sideways at most 1.5 u, the
    lower toe at least -0.25 u or the plain's, the report's skating at most 0.05 u/s above the
-   plain's), and what it gives on the song left out.
+   plain's), and what it gives on the song left out;
+4. what ``generate`` writes with the shipped settings, per song (the README's "Feet on the floor"
+   table): the feet measures planted and not, the upper body against the unplanted dance, the IK
+   bones' keys per second, and the same measures of the hand-made dances.
 
 Tried and not shipped (the README's "Feet on the floor"): holding the lowest sole point too where
 none stands (up to 16-24 u/s).  It lowered the PFC (0.35 to 0.28 on the mean) only by holding feet
@@ -147,6 +150,43 @@ def main() -> None:
         print(f"  without {out}: σ {best:g}; on {out}: PFC {r['pfc']:.2f} (not smoothed {plain[out]['pfc']:.2f}), "
               f"acceptable: {acceptable(r, plain[out])}")
     print(f"shipped: σ {foot_planting.CENTRE_SMOOTH_FRAMES:g} frames")
+    shipped(raws)
+
+
+def shipped(raws) -> None:
+    from machinedancing.core.motion import quat
+    from machinedancing.core.motion.skeleton import POSE_ROTATION_BONES, pose_rotation_slice
+
+    upper = [k for k, n in enumerate(POSE_ROTATION_BONES) if n not in foot_planting.LEG_BONES]
+    print()
+    print("4. As generate writes it (bundled model, each song's own beats):")
+    print()
+    print("| dance | skating (report's, u/s) | planted share | skating while planted (u/s) | lower toe p5 (u) | PFC "
+          "| upper body vs unplanted (°, largest) | 足ＩＫ keys / s | つま先ＩＫ keys / s |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for name, raw in raws.items():
+        dance = pipeline.plant_dance(raw)
+        m = foot_measures.joint_foot_measures(STANDARD.joints_from_pose(np.asarray(dance.pose, dtype=float)), dance.fps)
+        u = foot_measures.joint_foot_measures(STANDARD.joints_from_pose(np.asarray(raw.pose, dtype=float)), raw.fps)
+        angle = max(float(np.degrees(quat.angle_between(dance.pose[:, pose_rotation_slice(k)].astype(float),
+                                                        raw.pose[:, pose_rotation_slice(k)].astype(float))).max())
+                    for k in upper)
+        tracks = pipeline.dance_to_vmd(dance).bone_tracks()
+        rate = [np.mean([len(tracks[s + n]) for s in "左右"]) / dance.duration for n in ("足ＩＫ", "つま先ＩＫ")]
+        print(f"| {name} | {m.report_skating:.2f} | {m.planted_share:.2f} | {m.skating:.2f} | {m.lower_toe_p5:.2f} | "
+              f"{m.pfc:.2f} | {angle:.4f} | {rate[0]:.2f} | {rate[1]:.2f} |")
+        print(f"| {name}, unplanted | {u.report_skating:.2f} | {u.planted_share:.2f} | {u.skating:.2f} | "
+              f"{u.lower_toe_p5:.2f} | {u.pfc:.2f} | — | — | — |")
+    for path in sorted((SHARED / "mmd").glob("*.vmd")):
+        motion = vmd_file.read_vmd(path)
+        baked = bake.bake_motion(motion)
+        m = foot_measures.joint_foot_measures(baked.joints, 30.0)
+        tracks = motion.bone_tracks()
+        seconds = baked.frames[-1] / 30.0
+        rate = [np.mean([len(tracks[s + n]) if s + n in tracks else 0 for s in "左右"]) / seconds
+                for n in ("足ＩＫ", "つま先ＩＫ")]
+        print(f"| {path.stem} (hand-made) | {m.report_skating:.2f} | {m.planted_share:.2f} | {m.skating:.2f} | "
+              f"{m.lower_toe_p5:.2f} | {m.pfc:.2f} | — | {rate[0]:.2f} | {rate[1]:.2f} |")
 
 
 if __name__ == "__main__":

@@ -96,11 +96,21 @@ def _exported(obj, path):
     return info, vmd_file.read_vmd(path)
 
 
+def _check_played_ankles(motion, dance, frames) -> None:
+    """MMD's playback of ``motion`` (the project's bake) at scene ``frames`` puts the ankles where the
+    generated ``dance`` does: within the IK targets' 0.1 u key tolerance in the air, 0.02 u at the median."""
+    from machinedancing.core.motion import bake
+
+    baked = bake.bake_motion(motion, frames=frames - 1.0)
+    ankles = [STANDARD.index(n) for n in ("左足首", "右足首")]
+    want = STANDARD.joints_from_pose(np.asarray(dance.pose, dtype=float))[frames - 1][:, ankles]
+    d = np.linalg.norm(baked.joints[:, ankles] - want, axis=-1)
+    assert d.max() <= 0.11 and np.median(d) <= 0.02, (d.max(), np.median(d))
+
+
 def test_export_keeps_ik_keyed_legs_as_they_are(scene, tmp_path, tiny_model):
     """Generate Dance's IK-keyed legs export as 足ＩＫ / つま先ＩＫ keys with IK on, a standing foot one held
     segment; MMD's playback of the file (the project's bake) puts the ankles where the dance does."""
-    from machinedancing.core.motion import bake
-
     _setup(scene, tmp_path, tiny_model[0], start=1, bars=12)
     obj = create_standard_armature(with_mannequin=False)
     assert bpy.ops.machinedancing.generate_dance() == {"FINISHED"}
@@ -118,19 +128,14 @@ def test_export_keeps_ik_keyed_legs_as_they_are(scene, tmp_path, tiny_model):
     a, b = _longest_run(dance.feet.contacts[frames - 1, 0])
     kf = np.asarray(tracks["左足ＩＫ"].frames)
     assert not np.any((kf > frames[a] - 1) & (kf < frames[b - 1] - 1))
-    baked = bake.bake_motion(motion, frames=frames - 1.0)
-    ankles = [STANDARD.index(n) for n in ("左足首", "右足首")]
-    want = STANDARD.joints_from_pose(np.asarray(dance.pose, dtype=float))[frames - 1][:, ankles]
-    d = np.linalg.norm(baked.joints[:, ankles] - want, axis=-1)
-    assert d.max() <= 0.11 and np.median(d) <= 0.02, (d.max(), np.median(d))
+    _check_played_ankles(motion, dance, frames)
 
 
-def test_export_of_an_fk_action_keeps_fk_legs_with_ik_off(scene, tmp_path, tiny_model):
+def test_export_of_an_fk_action_keeps_fk_legs_with_ik_off(scene, tmp_path):
+    from dances import synthetic_pose
     from machinedancing.blender import pose_keyframes
 
     obj = create_standard_armature(with_mannequin=False)
-    from dances import synthetic_pose
-
     pose_keyframes.write_pose_keyframes(obj, synthetic_pose(40, seed=2), frame_start=1)      # FK, IK keyed off
     _, motion = _exported(obj, tmp_path / "fk.vmd")
     assert not any("ＩＫ" in name for name in motion.bone_tracks())
@@ -155,8 +160,6 @@ def test_generated_ik_legs_round_trip_through_blender(scene, shared_mmd, tmp_pat
     """A real song: generate in Blender (the bundled model), export, read and bake: the ankles where the
     generated dance puts them (within the IK targets' 0.1 u key tolerance), the IK bones keyed about as
     often as the hand-made dances key their 足ＩＫ (3.1-8.0 a second)."""
-    from machinedancing.core.motion import bake
-
     song = shared_mmd / "wavefile_short.mp3"
     grid = pipeline.generate_dance(song, beats=ROOT / "training" / "wavefile_short.beats.txt", plant=False).grid
     settings = scene.machinedancing
@@ -171,11 +174,7 @@ def test_generated_ik_legs_round_trip_through_blender(scene, shared_mmd, tmp_pat
     for name in ("左足ＩＫ", "右足ＩＫ"):
         assert 3.0 <= len(tracks[name]) / (len(frames) / 30.0) <= 8.0
     dance = pipeline.generate_dance(song, beats=markers.markers_to_grid(scene, 1.0, 30.0))
-    baked = bake.bake_motion(motion, frames=frames - 1.0)
-    ankles = [STANDARD.index(n) for n in ("左足首", "右足首")]
-    want = STANDARD.joints_from_pose(np.asarray(dance.pose, dtype=float))[frames - 1][:, ankles]
-    d = np.linalg.norm(baked.joints[:, ankles] - want, axis=-1)
-    assert d.max() <= 0.11 and np.median(d) <= 0.02, (d.max(), np.median(d))
+    _check_played_ankles(motion, dance, frames)
 
 
 def test_import_of_a_hand_made_dance_keeps_its_ik_keys_and_export_writes_them_back(scene, shared_mmd, tmp_path):
