@@ -36,6 +36,8 @@ def test_a_standing_foot_stays_where_it_landed_and_steps_without_a_jump():
 
 
 def test_planting_leaves_the_upper_body_and_the_centres_path_alone():
+    """Every rotation above the legs as it was; the centre's horizontal path too, where a foot stands
+    (here throughout: the right foot never moves)."""
     raw, _ = step_sequence()
     rng = np.random.default_rng(3)
     for name in ("上半身", "首", "左腕", "右ひじ", "下半身"):
