@@ -429,12 +429,30 @@ def track_fcurves(retarget, channels: dict, tracks: dict, centre_location: np.nd
     bones = list(channels)
     if not bones:
         return [], 0
-    T = channels[bones[0]].rotation.shape[0]
+    curves, n_keys = rotation_fcurves(bones, [channels[b].rotation for b in bones],
+                                      [tracks.get(retarget.role_of[b]) for b in bones], frame_offset=frame_offset)
+    for bone in bones:
+        location = channels[bone].location
+        if location is None:
+            continue
+        role = retarget.role_of[bone]
+        more, n = location_fcurves(bone, location, tracks.get(POSE_POSITION_BONE) if role == POSE_POSITION_BONE
+                                   else None, centre_location, frame_offset=frame_offset)
+        curves += more
+        n_keys += n
+    return curves, n_keys
+
+
+def rotation_fcurves(bones: list, rotations: list, tracks: list, *, frame_offset: float) -> tuple[list, int]:
+    """F-curve keys of rig ``bones``' rotations (each ``(T, 4)`` x, y, z, w, sign-continuous: what MMD
+    plays, at frames 0..T-1), each keyed where its MMD track of ``tracks`` is (None: wherever needed),
+    within :data:`ROTATION_TOLERANCE_DEG` (see :func:`sparse_keys`).  Returns (F-curve keys, keys)."""
+    T = rotations[0].shape[0]
     rot_dense = np.empty((len(bones), T, 4))                    # w, x, y, z (Blender's order)
-    for g, b in enumerate(bones):       # (by slices: a column index list copies several times slower)
-        rot_dense[g, :, 0] = channels[b].rotation[:, 3]
-        rot_dense[g, :, 1:] = channels[b].rotation[:, :3]
-    cand = [track_keys(tracks.get(retarget.role_of[b]), T) for b in bones]
+    for g, q in enumerate(rotations):    # (by slices: a column index list copies several times slower)
+        rot_dense[g, :, 0] = q[:, 3]
+        rot_dense[g, :, 1:] = q[:, :3]
+    cand = [track_keys(track, T) for track in tracks]
     rot = sparse_keys(rot_dense, [kf for kf, _ in cand], [kc[:, 3].astype(float) / 127.0 for _, kc in cand],
                       ROTATION_TOLERANCE_DEG, is_quaternion=True)
     curves: list[FCurveKeys] = []
@@ -443,19 +461,23 @@ def track_fcurves(retarget, channels: dict, tracks: dict, centre_location: np.nd
         frames, controls = rot[b]
         curves += fcurve_keys(rotation_path(bone), bone, frames, rot_dense[b, frames], controls, frame_offset)
         n_keys += 4 * frames.shape[0]
-    for bone in bones:
-        location = channels[bone].location
-        if location is None:
-            continue
-        role = retarget.role_of[bone]
-        lkf, lkc = track_keys(tracks.get(POSE_POSITION_BONE) if role == POSE_POSITION_BONE else None, T)
-        source = matching_channels(location, centre_location)
-        loc = sparse_keys(location.T[:, :, None], [lkf] * 3, [lkc[:, source[c]].astype(float) / 127.0
-                                                              for c in range(3)],
-                          LOCATION_TOLERANCE, is_quaternion=False)
-        for c in range(3):
-            frames, controls = loc[c]
-            curves += fcurve_keys(location_path(bone), bone, frames, location[frames, c:c + 1], controls,
-                                  frame_offset, first_index=c)
-            n_keys += frames.shape[0]
+    return curves, n_keys
+
+
+def location_fcurves(bone: str, location: np.ndarray, track, mmd_location: np.ndarray | None, *,
+                     frame_offset: float) -> tuple[list, int]:
+    """F-curve keys of a rig bone's ``location (T, 3)`` (what MMD plays, at frames 0..T-1) keyed where
+    the MMD ``track`` is (None: wherever needed), each rig channel taking the curve of the MMD
+    channel of ``mmd_location (T, 3)`` that moves with it (:func:`matching_channels`), within
+    :data:`LOCATION_TOLERANCE`.  Returns (F-curve keys, number of keys)."""
+    lkf, lkc = track_keys(track, location.shape[0])
+    source = matching_channels(location, mmd_location)
+    loc = sparse_keys(location.T[:, :, None], [lkf] * 3, [lkc[:, source[c]].astype(float) / 127.0 for c in range(3)],
+                      LOCATION_TOLERANCE, is_quaternion=False)
+    curves, n_keys = [], 0
+    for c in range(3):
+        frames, controls = loc[c]
+        curves += fcurve_keys(location_path(bone), bone, frames, location[frames, c:c + 1], controls,
+                              frame_offset, first_index=c)
+        n_keys += frames.shape[0]
     return curves, n_keys

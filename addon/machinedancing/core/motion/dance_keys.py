@@ -23,11 +23,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import quat
 from .keyreduce import ReducedKeys, Tolerance, TrackSamples, preferred_frames, reduce_tracks
 from .keysegments import LINEAR_CURVE_BYTES
 from .skeleton import POSE_BONES, POSE_DIM, POSE_POSITION_BONE, POSE_ROTATION_BONES, STANDARD, pose_rotation_slice
 
-__all__ = ["LEG_IK_BONES", "IK_POSITION_TOLERANCE", "ik_bone_locations", "reduce_held", "reduce_ik_legs",
+__all__ = ["LEG_IK_BONES", "IK_POSITION_TOLERANCE", "ik_bone_locations", "ik_locations_from_goals",
+           "ik_goals_from_locations", "reduce_held", "reduce_ik_legs",
            "pose_tracks", "reduce_pose", "reduced_bone_tracks", "every_frame_bone_tracks", "every_frame_ik_tracks",
            "playback_pose"]
 
@@ -55,19 +57,48 @@ def _check_pose(pose) -> np.ndarray:
 
 def ik_bone_locations(pose) -> dict:
     """{IK bone: (T, 3) its VMD location} putting each of :data:`LEG_IK_BONES` on the joint it stands
-    on in the FK of ``pose (T, 79)`` (the IK bones unturned: つま先ＩＫ's location is the toe's
-    offset from the ankle less the rest offset)."""
+    on in the FK of ``pose (T, 79)`` (:func:`ik_locations_from_goals`)."""
     pose = _check_pose(pose)
     joints = STANDARD.joints_from_pose(pose)
-    heads = STANDARD.rest_heads
-    world = {}
+    return ik_locations_from_goals({name: joints[:, STANDARD.index(joint)] for name, joint, _ in LEG_IK_BONES})
+
+
+def ik_locations_from_goals(goals, rotations=None) -> dict:
+    """{IK bone: (T, 3) VMD location} of the leg IK bones whose heads are at ``goals`` ({IK bone of
+    :data:`LEG_IK_BONES`: (T, 3) world position}): a bone's location is its move from its rest head,
+    つま先ＩＫ's in its parent 足ＩＫ's frame (MMD's rule for a child: ``goal = goal_parent + Q_parent
+    (rest offset + location)``), ``rotations`` ({IK bone: (T, 4)}, x, y, z, w) the 足ＩＫ's turns
+    (none: unturned)."""
+    rotations = rotations or {}
+    heads = {name: STANDARD.rest_heads[STANDARD.index(name)] for name, _, _ in LEG_IK_BONES}
     out = {}
-    for name, joint, parent in LEG_IK_BONES:
-        world[name] = joints[:, STANDARD.index(joint)]
-        local = world[name] - heads[STANDARD.index(name)]
-        if parent is not None:
-            local = local - (world[parent] - heads[STANDARD.index(parent)])
-        out[name] = local
+    for name, _, parent in LEG_IK_BONES:
+        goal = np.asarray(goals[name], dtype=float)
+        if parent is None:
+            out[name] = goal - heads[name]
+            continue
+        rel = goal - np.asarray(goals[parent], dtype=float)
+        if parent in rotations:
+            rel = quat.rotate(quat.conjugate(rotations[parent]), rel)
+        out[name] = rel - (heads[name] - heads[parent])
+    return out
+
+
+def ik_goals_from_locations(locations, rotations=None) -> dict:
+    """{IK bone: (T, 3) world head} of leg IK bones keyed ``locations`` (and ``rotations``, see
+    :func:`ik_locations_from_goals`, its inverse)."""
+    rotations = rotations or {}
+    out = {}
+    for name, _, parent in LEG_IK_BONES:        # (parents come first)
+        head = STANDARD.rest_heads[STANDARD.index(name)]
+        loc = np.asarray(locations[name], dtype=float)
+        if parent is None:
+            out[name] = head + loc
+            continue
+        rel = head - STANDARD.rest_heads[STANDARD.index(parent)] + loc
+        if parent in rotations:
+            rel = quat.rotate(rotations[parent], rel)
+        out[name] = out[parent] + rel
     return out
 
 
