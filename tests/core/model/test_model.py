@@ -354,3 +354,34 @@ def test_held_out_evaluation_sees_the_structure():
     assert figures["viterbi_rank"] >= 0.85
     assert figures["viterbi_per_element"] > figures["music_blind_per_element"] + 0.3
     assert figures["oracle_per_element"] >= figures["viterbi_per_element"]
+
+
+def test_a_vocabulary_whose_members_turn_a_bone_opposite_ways_is_not_generated():
+    """Two members spinning 下半身 left and right average to a quaternion near zero, which normalised
+    jumps by up to 160° between samples: such a vocabulary is not generated (``fitting.rotations_agree``)."""
+    from types import SimpleNamespace
+
+    from machinedancing.core.model import fitting
+
+    t = np.linspace(-0.5, 1.0, 48)
+    k = POSE_ROTATION_BONES.index("下半身")
+
+    def window(turn_degrees):
+        pose = np.zeros((t.size, 79))
+        pose[:, 6::4] = 1.0                                              # every bone at rest (w = 1)
+        angle = np.radians(turn_degrees) * (t + 0.5) / 1.5
+        pose[:, pose_rotation_slice(k)] = quat.from_axis_angle(np.array([0.0, 1.0, 0.0]), angle)
+        return pose
+
+    class Mean:
+        def __init__(self, pose):
+            self.pose = pose
+
+        def mean(self, _t):
+            return self.pose
+
+    spin = 0.5 * (window(170.0) + window(-170.0))                        # the two members' mean
+    still = window(30.0)
+    model = SimpleNamespace(grid_t=t, n_vocab=2, pose_standardizer=SimpleNamespace(inverse=lambda z: z),
+                            vocab=SimpleNamespace(posteriors=lambda _t: [Mean(spin), Mean(still)]))
+    np.testing.assert_array_equal(fitting.rotations_agree(model), [False, True])

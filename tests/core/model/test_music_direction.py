@@ -167,3 +167,4 @@ def test_both_switches_off_give_the_papers_path(model, quiet_and_loud):
 def test_a_bad_repeat_mode_is_refused():
     with pytest.raises(ValueError, match="repeat mode"):
         Direction(repeat_mode="twice")
+

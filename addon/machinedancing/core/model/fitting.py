@@ -40,6 +40,11 @@ DUPLICATE_MSE = 0.03
 #: near-identical windows, say) is not generated; in a larger one the mean passing close
 #: to one member is a move several windows agree on.
 COPY_CHECK_MAX_MEMBERS = 3
+#: A generated vocabulary's mean rotations keep at least this quaternion norm (before normalising):
+#: where members turn a bone opposite ways (one spins left, one right) their mean passes near zero and,
+#: normalised, jumps by up to 160° between two samples (a fold's model spun 下半身 139° in a frame).
+#: The bundled model's generated vocabularies keep at least 0.69.
+MIN_ROTATION_NORM = 0.5
 
 
 #: Generation keeps the dance's mean upper-body speed within this factor (in log) of the
@@ -259,6 +264,20 @@ def fit_model(dances: Sequence[TrainingDance], grid_t: np.ndarray, *, n_vocab: i
     return model
 
 
+def rotations_agree(model: "Model") -> np.ndarray:
+    """(K,) bool: the vocabularies whose posterior-mean rotations keep a quaternion norm of at least
+    :data:`MIN_ROTATION_NORM` at every grid sample, for every bone (before normalising)."""
+    from ..motion.skeleton import POSE_ROTATION_BONES
+
+    posts = model.vocab.posteriors(model.grid_t)
+    out = np.ones(model.n_vocab, dtype=bool)
+    for k, post in enumerate(posts):
+        pose = model.pose_standardizer.inverse(post.mean(model.grid_t))          # (S, 79), not normalised
+        norms = np.linalg.norm(pose[:, 3:].reshape(pose.shape[0], len(POSE_ROTATION_BONES), 4), axis=2)
+        out[k] = bool(norms.min() >= MIN_ROTATION_NORM)
+    return out
+
+
 def copy_free_vocabularies(model: "Model", member_windows: np.ndarray, labels: np.ndarray) -> np.ndarray:
     """(K,) bool: the vocabularies generation may use.
 
@@ -269,10 +288,12 @@ def copy_free_vocabularies(model: "Model", member_windows: np.ndarray, labels: n
     :data:`.move_distance.COPY_DISTANCE` from every member's, over the whole window and over
     the part no neighbour blends into (``blend.SOLO_SPAN``).  ``member_windows (N, S, 79)``
     are the raw training windows the vocabularies were fitted on, ``labels (N,)`` theirs.
+    Nor may its members' rotations cancel: every bone's mean quaternion keeps a norm of at least
+    :data:`MIN_ROTATION_NORM` at every sample (:func:`rotations_agree`).
     """
     from .move_distance import COPY_DISTANCE, pose_body_joints, window_distances
 
-    out = model.vocab.count >= MIN_GENERATED_MEMBERS
+    out = (model.vocab.count >= MIN_GENERATED_MEMBERS) & rotations_agree(model)
     solo = blend.solo_mask(model.grid_t)
     for k in np.flatnonzero(out & (model.vocab.count <= COPY_CHECK_MAX_MEMBERS)):
         mean = pose_body_joints(model.window_poses(int(k), model.grid_t)[None])
