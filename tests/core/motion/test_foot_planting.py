@@ -35,6 +35,41 @@ def test_a_standing_foot_stays_where_it_landed_and_steps_without_a_jump():
     assert np.linalg.norm(right - right[0], axis=-1).max() <= 0.01
 
 
+def test_a_foot_that_never_lifts_is_not_dragged_off_its_own_path():
+    """The raw left foot slides on 0.1 u a frame for 4 s while its ankle and toe stand in turn, never
+    both free (a generated dance's repeated move did this: the hold carried on over 200 frames and
+    the foot ended 10 u off its own path, the centre 9.9 u down for the leg to reach).  The hold
+    goes at most MAX_HOLD_OFFSET off the foot's own path (within the frame or two the foot takes to
+    start back); there the stance ends, the foot steps back without a jump and stands again, held
+    still."""
+    T = 120
+    t = np.arange(T)
+    soles = np.zeros((T, 4, 3))
+    soles[..., 1] = foot_contact.SOLE_FLOOR_LEVELS
+    soles[:, RIGHT_TOE, 2] = soles[:, LEFT_TOE, 2] = -2.46
+    soles[:, [LEFT_ANKLE, LEFT_TOE], 0] += 0.1 * t[:, None]
+    contacts = np.zeros((T, 4), dtype=bool)
+    contacts[:, LEFT_ANKLE] = t % 20 < 12
+    contacts[:, LEFT_TOE] = t % 20 >= 8
+    contacts[:, [RIGHT_ANKLE, RIGHT_TOE]] = True
+    ankle_goals, toe_goals, held = foot_planting.foot_goals(soles, contacts)
+    off = np.hypot(*(ankle_goals[:, 0] - soles[:, LEFT_ANKLE])[:, [0, 2]].T)
+    assert off.max() <= foot_planting.MAX_HOLD_OFFSET + 0.2                # (a frame or two of the slide)
+    assert 0.9 * foot_planting.MAX_HOLD_OFFSET < off.max()                  # it did hold up to there
+    stands = held[:, LEFT_ANKLE] | held[:, LEFT_TOE]
+    starts = np.flatnonzero(np.diff(stands.astype(int)) == 1) + 1
+    assert starts.size >= 2 and not stands.all()                           # released and standing again
+    for a, b in zip(np.flatnonzero(np.diff(np.r_[0, held[:, LEFT_ANKLE].astype(int)]) == 1),
+                    np.flatnonzero(np.diff(np.r_[held[:, LEFT_ANKLE].astype(int), 0]) == -1) + 1):
+        run = ankle_goals[a:b, 0]
+        assert np.linalg.norm(run - run[0], axis=-1).max() <= 0.01, (a, b)
+    step = np.linalg.norm(np.diff(ankle_goals[:, 0], axis=0), axis=-1).max()
+    # no jump: back over the blend's frames, at most 1.5 times the mean speed of that return, and the slide
+    assert step <= 1.5 * (foot_planting.MAX_HOLD_OFFSET + 0.2) / foot_planting.BLEND_FRAMES + 0.2
+    np.testing.assert_array_equal(held[:, RIGHT_ANKLE], contacts[:, RIGHT_ANKLE])   # a still foot is held on
+    np.testing.assert_allclose(ankle_goals[:, 1], soles[:, RIGHT_ANKLE], atol=1e-12)
+
+
 def test_planting_leaves_the_upper_body_and_the_centres_path_alone():
     """Every rotation above the legs as it was; the centre's horizontal path too, where a foot stands
     (here throughout: the right foot never moves)."""

@@ -26,6 +26,11 @@ own ankle and toe):
 * toe standing, ankle not (heel up): F = P_t - toe(t), the foot turning about its planted toe;
 * neither: F = 0; the toe follows the foot (G = F) unless it stands itself (G = P_t - toe(t)).
 
+A hold goes at most :data:`MAX_HOLD_OFFSET` (horizontally) off the motion's own point: where it would
+go further (a foot the motion slides on while its ankle and toe stand in turn never lifts, and its
+hold would carry on for seconds), the stance ends there, the foot's two points are free for
+:data:`BLEND_FRAMES` + 1 frames, and then land anew on the foot's own path.
+
 Where a rule changes other than by a point landing (a lift-off, a heel raised or lowered while the
 toe stands), the change is spread over :data:`BLEND_FRAMES` frames by a cubic Hermite term that
 starts at the difference in value and velocity and ends at zero with zero velocity, so the goals
@@ -44,11 +49,15 @@ import numpy as np
 from . import foot_contact, ik, quat
 from .skeleton import POSE_DIM, POSE_ROTATION_BONES, STANDARD, pose_rotation_slice
 
-__all__ = ["BLEND_FRAMES", "FEET", "LEG_BONES", "PlantedFeet", "plant_feet", "smooth_centre", "foot_goals",
+__all__ = ["BLEND_FRAMES", "MAX_HOLD_OFFSET", "FEET", "LEG_BONES", "PlantedFeet", "plant_feet", "smooth_centre", "foot_goals",
            "solve_legs"]
 
 #: Frames (at 30 fps) over which a change of goal rule is blended in.
 BLEND_FRAMES = 6
+#: A standing foot is held at most this far (MMD units, horizontally) off the motion's own path; where
+#: the hold would go further the stance ends and the foot steps back onto its path (fitted leaving one
+#: song out, ``training/planting_fit.py``).
+MAX_HOLD_OFFSET = 3.0
 #: Per foot: (ankle IK bone, toe IK bone, thigh, knee, ankle, toe) of the standard skeleton.
 FEET = (("左足ＩＫ", "左つま先ＩＫ", "左足", "左ひざ", "左足首", "左つま先"),
         ("右足ＩＫ", "右つま先ＩＫ", "右足", "右ひざ", "右足首", "右つま先"))
@@ -61,8 +70,9 @@ REACH_MARGIN = 0.05
 REACH_SMOOTH_FRAMES = 5
 
 #: Where no sole point stands the centre's horizontal path is smoothed by a Gaussian of this σ
-#: (frames at 30 fps; fitted leaving one song out, ``training/pfc_probe.py``) ...
-CENTRE_SMOOTH_FRAMES = 6.0
+#: (frames at 30 fps; fitted leaving one song out with the contact speed and the hold's limit,
+#: ``training/planting_fit.py``) ...
+CENTRE_SMOOTH_FRAMES = 4.5
 #: ... blended in over this many frames (at 30 fps) before and after.
 CENTRE_SMOOTH_MARGIN = 8
 
@@ -75,7 +85,8 @@ class PlantedFeet:
 
     Attributes:
         pose: (T, 79) the planted poses (float64).
-        contacts: (T, 4) bool, the sole points standing (:data:`.foot_contact.SOLE_POINTS` order).
+        contacts: (T, 4) bool, the sole points held standing (:data:`.foot_contact.SOLE_POINTS` order):
+            the contacts found or given, less where a stance was ended at :data:`MAX_HOLD_OFFSET`.
         ankle_goals, toe_goals: (T, 2, 3) the goals the IK was given, per foot (left, right).
         ankles, toes: (T, 2, 3) where the solved legs put the ankles and toes (the goals, where the
             leg reaches): what 足ＩＫ and つま先ＩＫ key for MMD to play the same legs.
@@ -122,11 +133,11 @@ def plant_feet(pose, fps: float = 30.0, *, contacts=None) -> PlantedFeet:
     smoothed = smooth_centre(pose, contacts, fps)
     soles[..., [0, 2]] += (smoothed[:, [0, 2]] - pose[:, [0, 2]])[:, None]      # (the body moves with the centre)
     pose = smoothed
-    ankle_goals, toe_goals = foot_goals(soles, contacts, blend_frames=blend)
+    ankle_goals, toe_goals, held = foot_goals(soles, contacts, blend_frames=blend)
     drop = reach_drop(pose, ankle_goals, fps)
     pose[:, 1] -= drop
     planted, ankles, toes = solve_legs(pose, ankle_goals, toe_goals)
-    return PlantedFeet(pose=planted, contacts=contacts, ankle_goals=ankle_goals, toe_goals=toe_goals,
+    return PlantedFeet(pose=planted, contacts=held, ankle_goals=ankle_goals, toe_goals=toe_goals,
                        ankles=ankles, toes=toes, floor_offset=offset - drop, ik_start=pose)
 
 
@@ -244,7 +255,7 @@ def _one_foot(ankle: np.ndarray, toe: np.ndarray, on_ankle: np.ndarray, on_toe: 
         if gm == _TOE:
             if toe_lands:
                 g_rule = (_TOE, plant_t, a, zero, zero)
-        elif a == 0 or on_toe[a - 1]:                        # lifts: follows the foot again
+        elif a > 0 and on_toe[a - 1]:                        # lifts: follows the foot again
             f_next = F[a + 1] if b - a > 1 else _f_rule_values(f_rule, a + 1, a + 2, ankle, toe, blend)[0] \
                 if a + 1 < T else F[a]
             g_rule = (_FREE, zero, a, prev_g - F[a], prev_g_vel - (f_next - F[a]))
@@ -280,22 +291,62 @@ def _hermite_from(k0: int, length: int, blend: int, value, velocity) -> np.ndarr
     return out
 
 
-def foot_goals(soles, contacts, *, blend_frames: int = BLEND_FRAMES) -> tuple[np.ndarray, np.ndarray]:
+def _held_foot(ankle: np.ndarray, toe: np.ndarray, on_ankle: np.ndarray, on_toe: np.ndarray, blend: int,
+               max_offset: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`_one_foot`'s corrections F, G (T, 3) of one foot, its stances ended where a held point
+    would be more than ``max_offset`` (horizontally) off the motion's own: from that frame the foot's
+    two points are free for ``blend`` + 1 frames (its goals blend back onto its own path), then land
+    anew where the contacts say.  Returns F, G and the contacts held, ``on_ankle``, ``on_toe (T,)``.
+
+    Computed chunk by chunk: a foot free for ``blend`` + 1 frames has no correction left, so what
+    follows does not depend on what came before."""
+    T = ankle.shape[0]
+    on_ankle, on_toe = on_ankle.copy(), on_toe.copy()
+    F, G = np.zeros((T, 3)), np.zeros((T, 3))
+    quiet = blend + 1
+    r = 0
+    while r < T:
+        stands = on_ankle[r:] | on_toe[r:]
+        if not stands.any():
+            break
+        s = r + int(np.argmax(stands))
+        free = ~(on_ankle[s:] | on_toe[s:])
+        run = np.convolve(free, np.ones(quiet, dtype=int), mode="full")[:free.size]      # free frames ending here
+        ends = np.flatnonzero(run >= quiet)
+        e = s + int(ends[0]) + 1 if ends.size else T
+        f, g = _one_foot(ankle[s:e], toe[s:e], on_ankle[s:e], on_toe[s:e], blend)
+        off = np.maximum(np.hypot(f[:, 0], f[:, 2]), np.hypot(g[:, 0], g[:, 2]))
+        over = np.flatnonzero((on_ankle[s:e] | on_toe[s:e]) & (off > max_offset))
+        if over.size:                  # end the stance there and do this chunk again
+            t = s + int(over[0])
+            on_ankle[t:t + quiet] = False
+            on_toe[t:t + quiet] = False
+            continue
+        F[s:e], G[s:e] = f, g
+        r = e
+    return F, G, on_ankle, on_toe
+
+
+def foot_goals(soles, contacts, *, blend_frames: int = BLEND_FRAMES,
+               max_offset: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The IK goals of the ankles and toes ``((T, 2, 3), (T, 2, 3))`` that hold each standing sole
     point of ``soles (T, 4, 3)`` (``contacts (T, 4)``) where it landed (see the module docstring),
-    never below the points' floor levels."""
+    never below the points' floor levels, and the contacts held ``(T, 4)``: a stance is ended where
+    its hold would be more than ``max_offset`` (:data:`MAX_HOLD_OFFSET`) off the motion's own path."""
     soles = np.asarray(soles, dtype=float)
-    contacts = np.asarray(contacts, dtype=bool)
+    held = np.array(contacts, dtype=bool)
+    max_offset = MAX_HOLD_OFFSET if max_offset is None else max_offset
     ankle_goals = np.empty((soles.shape[0], 2, 3))
     toe_goals = np.empty((soles.shape[0], 2, 3))
     for side in range(2):
         a, t = 2 * side, 2 * side + 1
-        F, G = _one_foot(soles[:, a], soles[:, t], contacts[:, a], contacts[:, t], blend_frames)
+        F, G, held[:, a], held[:, t] = _held_foot(soles[:, a], soles[:, t], held[:, a], held[:, t], blend_frames,
+                                                  max_offset)
         ankle_goals[:, side] = soles[:, a] + F
         toe_goals[:, side] = soles[:, t] + G
         ankle_goals[:, side, 1] = np.maximum(ankle_goals[:, side, 1], foot_contact.SOLE_FLOOR_LEVELS[a])
         toe_goals[:, side, 1] = np.maximum(toe_goals[:, side, 1], foot_contact.SOLE_FLOOR_LEVELS[t])
-    return ankle_goals, toe_goals
+    return ankle_goals, toe_goals, held
 
 
 # ----------------------------------------------------------------------------- the legs
