@@ -42,7 +42,7 @@ def step_sequence() -> tuple[np.ndarray, np.ndarray]:
     return legs_on(rest_pose(T), left, right), swing
 
 
-def glide_sequence(distance: float = 2.0, frames: int = 8) -> tuple[np.ndarray, np.ndarray]:
+def glide_sequence(distance: float = 4.0, frames: int = 8) -> tuple[np.ndarray, np.ndarray]:
     """(pose (100, 79), glide (100,) bool): the body stands (its centre 1.5 u low, the knees bent),
     then glides ``distance`` u forward over ``frames`` frames from frame 40 with both feet flat on the
     floor (too fast to stand: no contact), then stands again."""

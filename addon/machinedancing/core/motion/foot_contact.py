@@ -39,8 +39,9 @@ SOLE_FLOOR_LEVELS = np.array([STANDARD.rest_heads[STANDARD.index(n), 1] for n in
 FLOOR_SOFTNESS = 0.05
 #: A sole point is low while at most this far above its floor level (MMD units, 0.3 ≈ 2.4 cm) ...
 CONTACT_HEIGHT = 0.3
-#: ... and slow while its 3-d speed is at most this (MMD units / s).
-CONTACT_SPEED = 8.0
+#: ... and slow while its 3-d speed is at most this (MMD units / s; the report's own contact speed, fitted
+#: leaving one song out with the hold's limit and the centre's smoothing, ``training/planting_fit.py``).
+CONTACT_SPEED = 12.5
 #: Contacts shorter than this many frames (at 30 fps) are not contacts ...
 MIN_CONTACT_FRAMES = 3
 #: ... and gaps up to this many frames inside one are closed.
