@@ -18,7 +18,9 @@ Each is planted (``foot_planting.plant_feet``) on the songs of ../shared/data/mu
 WAVEFILE and measured: the report's skating, the issue's planted share, how far the feet are
 moved off their own path (the goals' correction, p99 and largest), how far the centre had to go
 down for the legs to reach, and how often the two ways agree (intersection over union); then the
-contact speed fitted leaving one song out, and what ``generate`` writes with the shipped settings
+contact speed fitted leaving one song out (the first fit, 8 u/s; since issue 20's livelier dances the
+contact speed is fitted with the hold's limit and the centre's smoothing by ``training/planting_fit.py``),
+and what ``generate`` writes with the shipped settings
 (the README's "Feet on the floor" table: the feet measures, the upper body against the unplanted
 dance, the IK bones' keys per second).
 """

@@ -12,7 +12,9 @@ On the songs of ../shared/data/music and WAVEFILE (the bundled model, each song'
    ``foot_planting.CENTRE_SMOOTH_FRAMES``): per σ the PFC, the report's skating, planted share,
    lower toe p5, how far the feet are moved off their own path (goal correction), how far the
    centre goes down for the legs to reach and how far it is moved sideways;
-3. σ fitted leaving one song out: on the other songs, the σ of lowest mean PFC that a user would
+3. σ fitted alone leaving one song out (the first fit, 6 frames; since issue 20's livelier dances σ is
+   fitted with the contact speed and the hold's limit by ``training/planting_fit.py``): on the other
+   songs, the σ of lowest mean PFC that a user would
    accept on every one of them (against the planting without it: goal correction at most 6.5 u or
    the plain's, centre drop at most 2 u or the plain's, the centre moved sideways at most 1.5 u, the
    lower toe at least -0.25 u or the plain's, the report's skating at most 0.05 u/s above the
