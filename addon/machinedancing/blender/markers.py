@@ -103,7 +103,7 @@ def marker_names(grid, time_zero_frame: float, fps: float, unsure=None) -> list[
     """
     positions = np.asarray(grid.positions, dtype=float)
     times = np.asarray(grid.times, dtype=float)
-    first_bar = int(np.ceil(float(grid.time_to_position(0.0)) - 1e-6))
+    first_bar = grid.first_bar_from(0.0)
     flags = np.zeros(len(times), bool) if unsure is None else np.asarray(unsure, dtype=bool)
     out, used = [], set()
     for t, p, doubt in zip(times, positions, flags):

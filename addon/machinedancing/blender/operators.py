@@ -330,12 +330,10 @@ def direction_of(settings):
 
 def sections_text(dance) -> str:
     """``A 1–8 · B 9–16 · …``: the dance's song sections, bars numbered as the beat markers number them."""
-    import math
-
     structure = dance.plan.structure if dance.plan is not None else None
     if structure is None:
         return ""
-    return structure.describe(math.ceil(float(dance.grid.time_to_position(0.0)) - 1e-6))
+    return structure.describe(dance.grid.first_bar_from(0.0))
 
 
 def _rotation_keys(action, obj) -> int:

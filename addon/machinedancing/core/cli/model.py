@@ -13,7 +13,6 @@ outputs are written through a temporary file and a rename.
 from __future__ import annotations
 
 import json
-import math
 import sys
 import time
 
@@ -196,7 +195,7 @@ def run_generate(args) -> int:
              f", within {tolerance.rotation_deg:g}° and {tolerance.position:g} units)"))
     structure = dance.plan.structure if dance.plan is not None else None
     if structure is not None:
-        first_bar = math.ceil(float(dance.grid.time_to_position(0.0)) - 1e-6)
+        first_bar = dance.grid.first_bar_from(0.0)
         copied = dance.plan.copied(dance.vocab)
         print(f"sections (bars): {structure.describe(first_bar)}; {int(copied.sum())} of {copied.size} bars "
               f"dance repeated music with its first moves" + ("" if args.repeats == "same" else f" ({args.repeats})"))

@@ -7,7 +7,7 @@ user's :class:`Direction`; Viterbi and the windows then follow it:
 * ``copy_of (N,)``: the earlier bar whose move each bar is asked to take (repeated music; −1: new
   music); Viterbi favours it strongly (``hmm.varied_viterbi``).  Off with
   ``Direction.follow_repeats`` = False.
-* ``groups (N,)``: the section letter of each bar (an int; −1 for all when repeats are not
+* ``groups (N,)`` or None: the section letter of each bar (an int; None when repeats are not
   followed): moves of sections of other letters cost more, so contrasting sections get
   different sets of moves.
 * ``intensity (N,)`` in [0, 1] or None: how intense each bar is within the song, which the

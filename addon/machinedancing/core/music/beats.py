@@ -195,6 +195,11 @@ class BeatGrid:
         hi = int(np.floor(self.positions[-1] + _POSITION_TOL))
         return np.arange(lo, hi + 1)
 
+    def first_bar_from(self, t: float = 0.0) -> int:
+        """The first bar that starts at or after time ``t`` (s): the song's "Bar 1" for ``t`` = 0, as the
+        beat markers and the sections number bars."""
+        return int(np.ceil(float(self.time_to_position(t)) - 1e-6))
+
     def bar_starts(self) -> np.ndarray:
         """(K,) times in seconds of the bar starts within the beats."""
         return self.position_to_time(self.bar_numbers().astype(float))
