@@ -57,3 +57,23 @@ def glide_sequence(distance: float = 4.0, frames: int = 8) -> tuple[np.ndarray, 
     left[:, 2] += move
     right[:, 2] += move
     return legs_on(pose, left, right), (t > 40) & (t < 40 + frames)
+
+
+def bounce_sequence(dip: float = 1.0, sway: float = 0.5, frames: int = 16) -> tuple[np.ndarray, np.ndarray]:
+    """(pose (100, 79), bounce (100,) bool): the body stands, then from frame 40 for ``frames`` frames
+    both feet glide 8 u forward on the floor (too fast to stand) while the centre bends down ``dip`` u
+    at the knees and comes back up and sways ``sway`` u to the side and back (it accelerates as if a
+    foot pushed it, with none standing: a generated dance's bounce), then stands again."""
+    T = 100
+    t = np.arange(T)
+    pose = rest_pose(T)
+    u = np.clip((t - 40) / frames, 0.0, 1.0)
+    bump = np.sin(np.pi * u) ** 2
+    pose[:, 1] -= dip * bump
+    pose[:, 0] += sway * bump
+    move = -8.0 * (3 * u ** 2 - 2 * u ** 3)
+    pose[:, 2] += move
+    left, right = np.tile(REST_ANKLE_L, (T, 1)), np.tile(REST_ANKLE_R, (T, 1))
+    left[:, 2] += move
+    right[:, 2] += move
+    return legs_on(pose, left, right), (t > 40) & (t < 40 + frames)

@@ -6,7 +6,7 @@ import pytest
 
 from machinedancing.core.motion import foot_contact, foot_planting
 from machinedancing.core.motion.skeleton import POSE_ROTATION_BONES, STANDARD, pose_rotation_slice
-from step_builders import glide_sequence, step_sequence
+from step_builders import bounce_sequence, glide_sequence, step_sequence
 
 LEFT_ANKLE, LEFT_TOE, RIGHT_ANKLE, RIGHT_TOE = range(4)
 def test_a_standing_foot_stays_where_it_landed_and_steps_without_a_jump():
@@ -159,7 +159,7 @@ def test_a_gliding_body_is_smoothed_where_no_foot_stands_and_its_pfc_falls(monke
         np.testing.assert_array_equal(planted.pose[:, pose_rotation_slice(k)], raw[:, pose_rotation_slice(k)])
     pfc = foot_measures.joint_foot_measures(joints, 30.0).pfc
     monkeypatch.setattr(foot_planting, "CENTRE_SMOOTH_FRAMES", 0.0)
-    plain = foot_planting.plant_feet(raw)
+    plain = foot_planting.plant_feet(raw, flight=False)
     np.testing.assert_array_equal(plain.pose[:, [0, 2]], raw[:, [0, 2]])
     plain_pfc = foot_measures.joint_foot_measures(STANDARD.joints_from_pose(plain.pose), 30.0).pfc
     assert pfc < 0.7 * plain_pfc, (pfc, plain_pfc)
@@ -178,3 +178,43 @@ def test_the_centre_is_smoothed_only_where_no_foot_stands():
     np.testing.assert_array_equal(smoothed[:13], raw[:13])
     np.testing.assert_array_equal(smoothed[:, 1], raw[:, 1])
     np.testing.assert_array_equal(smoothed[:, 3:], raw[:, 3:])
+
+
+def test_a_body_that_bounces_with_no_foot_standing_flies_and_its_pfc_is_bounded():
+    """Both feet glide too fast to stand while the centre dips at the knees, comes back up and sways
+    (accelerating as if a foot pushed it: a generated dance's bounce, what EDGE's PFC counts).  Planted,
+    the body flies over those frames: constant horizontal velocity, never accelerating upward, never
+    lower than before (no sole through the floor); the standing feet stay held, the upper body is
+    untouched, nothing jumps, and the PFC falls to a twentieth of the planting without flight."""
+    from machinedancing.core.evaluation import foot_measures
+
+    raw, bounce = bounce_sequence()
+    planted = foot_planting.plant_feet(raw)
+    free = ~planted.contacts.any(axis=1)
+    assert free.sum() >= 10 and not free[~bounce].any()
+    a, b = np.flatnonzero(free)[[0, -1]]
+    assert np.flatnonzero(free).size == b - a + 1                       # one run
+    joints = STANDARD.joints_from_pose(planted.pose)
+    centre = joints[:, 0]
+    run = centre[a - 1:b + 2]
+    np.testing.assert_allclose(np.diff(run[:, [0, 2]], 2, axis=0), 0.0, atol=1e-9)
+    assert np.diff(run[:, 1], 2).max() <= 1e-9
+    plain = foot_planting.plant_feet(raw, flight=False)
+    assert np.all(planted.pose[:, 1] >= plain.pose[:, 1] - 1e-9)
+    np.testing.assert_array_equal(planted.pose[~free, :3], plain.pose[~free, :3])
+    heights = foot_contact.sole_heights(joints[:, foot_contact.sole_indices()])
+    assert heights.min() >= -0.02
+    assert heights[free].min(axis=1).max() > 0.5                        # the body in the air, its feet too
+    for p in range(4):
+        point = joints[:, foot_contact.sole_indices()[p]]
+        edges = np.diff(np.r_[0, planted.contacts[:, p].astype(np.int8), 0])
+        for s, e in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)):
+            assert np.linalg.norm(point[s:e] - point[s], axis=-1).max() <= 0.01, (p, s, e)
+    legs = {POSE_ROTATION_BONES.index(n) for n in foot_planting.LEG_BONES}
+    for k in set(range(len(POSE_ROTATION_BONES))) - legs:
+        np.testing.assert_array_equal(planted.pose[:, pose_rotation_slice(k)], raw[:, pose_rotation_slice(k)])
+    raw_step = np.linalg.norm(np.diff(STANDARD.joints_from_pose(raw), axis=0), axis=-1).max()
+    assert np.linalg.norm(np.diff(joints, axis=0), axis=-1).max() <= 1.5 * raw_step
+    pfc = foot_measures.joint_foot_measures(joints, 30.0).pfc
+    plain_pfc = foot_measures.joint_foot_measures(STANDARD.joints_from_pose(plain.pose), 30.0).pfc
+    assert plain_pfc > 0.5 and pfc < 0.05 * plain_pfc, (pfc, plain_pfc)

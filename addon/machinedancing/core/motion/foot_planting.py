@@ -11,7 +11,11 @@ it landed, the legs solved by MMD's leg IK (:mod:`.ik`), the upper body untouche
    does not lurch while both feet glide, what EDGE's PFC counts);
 4. per foot, moves the IK goals of its ankle (足ＩＫ) and toe (つま先ＩＫ) off the motion's own
    points by a correction that holds a standing point where it landed (:func:`foot_goals`);
-5. solves the leg chains (足, ひざ → 足首 on the ankle goal; 足首 → つま先 on the toe goal) with
+5. where no sole point is held, between two frames where one is, moves the body onto a path that
+   needs no push (:func:`.centre_flight.flight_offsets`: constant horizontal velocity, never
+   accelerating upward, never lower than before), its free feet's goals with it: nothing pushes a
+   body no foot supports, what EDGE's PFC counts;
+6. solves the leg chains (足, ひざ → 足首 on the ankle goal; 足首 → つま先 on the toe goal) with
    the project's MMD-style CCD from the pose's own leg rotations, on every frame (what MMD plays
    with the legs' IK on), and writes 足, ひざ and 足首 back.
 
@@ -46,7 +50,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import foot_contact, ik, quat
+from . import centre_flight, foot_contact, ik, quat
 from .skeleton import POSE_DIM, POSE_ROTATION_BONES, STANDARD, pose_rotation_slice
 
 __all__ = ["BLEND_FRAMES", "MAX_HOLD_OFFSET", "FEET", "LEG_BONES", "PlantedFeet", "plant_feet", "smooth_centre", "foot_goals",
@@ -90,7 +94,7 @@ class PlantedFeet:
         ankle_goals, toe_goals: (T, 2, 3) the goals the IK was given, per foot (left, right).
         ankles, toes: (T, 2, 3) where the solved legs put the ankles and toes (the goals, where the
             leg reaches): what 足ＩＫ and つま先ＩＫ key for MMD to play the same legs.
-        floor_offset: (T,) the centre's vertical shift.
+        floor_offset: (T,) the centre's vertical shift (the floor, the legs' reach and the flight).
         ik_start: (T, 79) the poses the legs' IK started from (the input with the centre shifted):
             its leg rotations are what an IK-keyed dance keys on 足, ひざ and 足首 for MMD's solve to
             start from, so that MMD finds the planted legs again.
@@ -106,13 +110,15 @@ class PlantedFeet:
     ik_start: np.ndarray
 
 
-def plant_feet(pose, fps: float = 30.0, *, contacts=None) -> PlantedFeet:
+def plant_feet(pose, fps: float = 30.0, *, contacts=None, flight: bool = True) -> PlantedFeet:
     """Plant the feet of poses ``(T, 79)`` sampled at ``fps`` (see the module docstring).
 
     Args:
         pose: (T, 79) センター position + 19 quaternions.
         fps: frames per second of the poses.
         contacts: (T, 4) bool contacts to use instead of detecting them on the floor-shifted motion.
+        flight: where no sole point is held, the centre on a path that needs no push
+            (:func:`.centre_flight.flight_offsets`); False leaves it where the steps before put it.
 
     Returns:
         :class:`PlantedFeet`.
@@ -136,9 +142,15 @@ def plant_feet(pose, fps: float = 30.0, *, contacts=None) -> PlantedFeet:
     ankle_goals, toe_goals, held = foot_goals(soles, contacts, blend_frames=blend)
     drop = reach_drop(pose, ankle_goals, fps)
     pose[:, 1] -= drop
+    lift = np.zeros((pose.shape[0], 3))
+    if flight:
+        lift = centre_flight.flight_offsets(pose[:, :3], ~held.any(axis=1))
+        pose[:, :3] += lift                         # the body moves, its free feet with it
+        ankle_goals += lift[:, None]
+        toe_goals += lift[:, None]
     planted, ankles, toes = solve_legs(pose, ankle_goals, toe_goals)
     return PlantedFeet(pose=planted, contacts=held, ankle_goals=ankle_goals, toe_goals=toe_goals,
-                       ankles=ankles, toes=toes, floor_offset=offset - drop, ik_start=pose)
+                       ankles=ankles, toes=toes, floor_offset=offset - drop + lift[:, 1], ik_start=pose)
 
 
 def smooth_centre(pose, contacts, fps: float = 30.0) -> np.ndarray:
