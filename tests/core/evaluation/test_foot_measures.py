@@ -69,3 +69,30 @@ def test_joint_foot_measures_reads_the_sole_points_by_name():
     body = [n for n in STANDARD.names if "ＩＫ" not in n]
     m2 = foot_measures.joint_foot_measures(joints[:, [STANDARD.index(n) for n in body]], 30.0, body)
     assert m2 == m
+
+
+def _edge_pfc_of_one_clip(joints_m, up=1):
+    """EDGE's ``eval/eval_pfc.py`` for one clip, written out from its definition: joints (S, 4 + 1, 3)
+    in metres at 30 fps, the root last, the feet (left ankle, left foot, right ankle, right foot)."""
+    dt = 1.0 / 30.0
+    root = joints_m[:, 4]
+    acc = (root[2:] - 2.0 * root[1:-1] + root[:-2]) / dt ** 2
+    acc[:, up] = np.maximum(acc[:, up], 0.0)
+    acc = np.linalg.norm(acc, axis=-1)
+    acc = acc / acc.max()
+    flat = [c for c in range(3) if c != up]
+    feet = joints_m[:, :4][:, :, flat]
+    v = np.linalg.norm(feet[2:] - feet[1:-1], axis=-1)
+    return float(np.mean(np.minimum(v[:, 0], v[:, 1]) * np.minimum(v[:, 2], v[:, 3]) * acc)) * 10000.0
+
+
+def test_pfc_is_edges_on_each_5_second_clip_in_metres():
+    """Ours against EDGE's formula: 5-second clips at 30 fps (the rest of the dance dropped), MMD units
+    as metres (0.08 m each), the root's upward acceleration only, each foot's slower point."""
+    rng = np.random.default_rng(7)
+    T = 2 * 150 + 40
+    soles = _soles(T) + rng.normal(scale=0.3, size=(T, 4, 3)).cumsum(axis=0)
+    root = rng.normal(scale=0.2, size=(T, 3)).cumsum(axis=0)
+    joints = np.concatenate([soles, root[:, None]], axis=1) * foot_measures.METRES_PER_UNIT
+    expected = np.mean([_edge_pfc_of_one_clip(joints[s:s + 150]) for s in (0, 150)])
+    assert foot_measures.pfc(soles, root, 30.0) == pytest.approx(expected, rel=1e-12)
