@@ -13,9 +13,11 @@ combination of
 * the hold's limit (``foot_planting.MAX_HOLD_OFFSET``, u; inf = none, as before),
 * the centre's smoothing where no sole point stands (``foot_planting.CENTRE_SMOOTH_FRAMES``, σ frames)
 
-plants each song and measures the report's skating, the planted share, the lower toe's 5th
-percentile, EDGE's PFC, how far the feet are moved off their own path (the goals' correction), how
-far the centre goes down for the legs to reach and how far it is moved sideways.  The blend span
+plants each song (with the centre's flight where no sole point is held, as ``generate`` plants;
+``--no-flight``: without it, as the first fit of these constants did) and measures the report's
+skating, the planted share, the lower toe's 5th percentile, EDGE's PFC, how far the feet are moved
+off their own path (the goals' correction), how far the centre goes down for the legs to reach and
+how far it is moved sideways.  The blend span
 (``foot_planting.BLEND_FRAMES``) is not in the grid: under 6 frames the step test's held foot pops
 (``tests/core/motion/test_foot_planting.py``), over 6 the feet skate more (see ``--blends``).
 
@@ -64,6 +66,9 @@ def songs():
     return out + [("wavefile_short", SHARED / "mmd" / "wavefile_short.mp3", ROOT / "training" / "wavefile_short.beats.txt")]
 
 
+FLIGHT = True                                   # plant_feet's flight (--no-flight: off)
+
+
 def planted(pose, fps, speed, height, hold, sigma, blend=foot_planting.BLEND_FRAMES):
     """``plant_feet`` of raw poses with the given constants (the module's restored afterwards)."""
     soles = foot_contact.sole_points(STANDARD.joints_from_pose(pose))
@@ -72,7 +77,7 @@ def planted(pose, fps, speed, height, hold, sigma, blend=foot_planting.BLEND_FRA
     saved = foot_planting.MAX_HOLD_OFFSET, foot_planting.CENTRE_SMOOTH_FRAMES, foot_planting.BLEND_FRAMES
     foot_planting.MAX_HOLD_OFFSET, foot_planting.CENTRE_SMOOTH_FRAMES, foot_planting.BLEND_FRAMES = hold, sigma, blend
     try:
-        return foot_planting.plant_feet(pose, fps, contacts=contacts)
+        return foot_planting.plant_feet(pose, fps, contacts=contacts, flight=FLIGHT)
     finally:
         foot_planting.MAX_HOLD_OFFSET, foot_planting.CENTRE_SMOOTH_FRAMES, foot_planting.BLEND_FRAMES = saved
 
@@ -113,7 +118,10 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="the shipped constants and their neighbours only")
     parser.add_argument("--blends", action="store_true", help="also the blend spans at the shipped constants")
+    parser.add_argument("--no-flight", action="store_true", help="plant without the centre's flight (the first fit)")
     args = parser.parse_args()
+    global FLIGHT
+    FLIGHT = not args.no_flight
     raws = {name: pipeline.generate_dance(audio, beats=beats, plant=False) for name, audio, beats in songs()}
     names = list(raws)
     poses = {n: (np.asarray(raws[n].pose, dtype=float), raws[n].fps) for n in names}
