@@ -149,14 +149,7 @@ def test_a_gliding_body_is_smoothed_where_no_foot_stands_and_its_pfc_falls(monke
     planted = foot_planting.plant_feet(raw)
     assert np.abs(planted.pose[glide][:, [0, 2]] - raw[glide][:, [0, 2]]).max() > 0.05
     joints = STANDARD.joints_from_pose(planted.pose)
-    for p in range(4):
-        point = joints[:, foot_contact.sole_indices()[p]]
-        edges = np.diff(np.r_[0, planted.contacts[:, p].astype(np.int8), 0])
-        for a, b in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)):
-            assert np.linalg.norm(point[a:b] - point[a], axis=-1).max() <= 0.01, (p, a, b)
-    legs = {POSE_ROTATION_BONES.index(n) for n in foot_planting.LEG_BONES}
-    for k in set(range(len(POSE_ROTATION_BONES))) - legs:
-        np.testing.assert_array_equal(planted.pose[:, pose_rotation_slice(k)], raw[:, pose_rotation_slice(k)])
+    _assert_held_still_and_upper_body_kept(planted, raw)
     pfc = foot_measures.joint_foot_measures(joints, 30.0).pfc
     monkeypatch.setattr(foot_planting, "CENTRE_SMOOTH_FRAMES", 0.0)
     plain = foot_planting.plant_feet(raw, flight=False)
@@ -205,16 +198,23 @@ def test_a_body_that_bounces_with_no_foot_standing_flies_and_its_pfc_is_bounded(
     heights = foot_contact.sole_heights(joints[:, foot_contact.sole_indices()])
     assert heights.min() >= -0.02
     assert heights[free].min(axis=1).max() > 0.5                        # the body in the air, its feet too
-    for p in range(4):
-        point = joints[:, foot_contact.sole_indices()[p]]
-        edges = np.diff(np.r_[0, planted.contacts[:, p].astype(np.int8), 0])
-        for s, e in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)):
-            assert np.linalg.norm(point[s:e] - point[s], axis=-1).max() <= 0.01, (p, s, e)
-    legs = {POSE_ROTATION_BONES.index(n) for n in foot_planting.LEG_BONES}
-    for k in set(range(len(POSE_ROTATION_BONES))) - legs:
-        np.testing.assert_array_equal(planted.pose[:, pose_rotation_slice(k)], raw[:, pose_rotation_slice(k)])
+    _assert_held_still_and_upper_body_kept(planted, raw)
     raw_step = np.linalg.norm(np.diff(STANDARD.joints_from_pose(raw), axis=0), axis=-1).max()
     assert np.linalg.norm(np.diff(joints, axis=0), axis=-1).max() <= 1.5 * raw_step
     pfc = foot_measures.joint_foot_measures(joints, 30.0).pfc
     plain_pfc = foot_measures.joint_foot_measures(STANDARD.joints_from_pose(plain.pose), 30.0).pfc
     assert plain_pfc > 0.5 and pfc < 0.05 * plain_pfc, (pfc, plain_pfc)
+
+
+def _assert_held_still_and_upper_body_kept(planted, raw):
+    """Every held sole point of ``planted`` (a PlantedFeet) stays within 0.01 u through its contact;
+    every rotation above the legs is ``raw``'s."""
+    joints = STANDARD.joints_from_pose(planted.pose)
+    for p in range(4):
+        point = joints[:, foot_contact.sole_indices()[p]]
+        edges = np.diff(np.r_[0, planted.contacts[:, p].astype(np.int8), 0])
+        for a, b in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)):
+            assert np.linalg.norm(point[a:b] - point[a], axis=-1).max() <= 0.01, (p, a, b)
+    legs = {POSE_ROTATION_BONES.index(n) for n in foot_planting.LEG_BONES}
+    for k in set(range(len(POSE_ROTATION_BONES))) - legs:
+        np.testing.assert_array_equal(planted.pose[:, pose_rotation_slice(k)], raw[:, pose_rotation_slice(k)])
