@@ -119,7 +119,7 @@ def song_beat_grid(y: np.ndarray, sr: int, *, beats=None, bpm: float | None = No
 def generate_dance(audio_path, *, beats=None, bpm: float | None = None, downbeat: float | None = None,
                    model=None, fps: float = 30.0, seed: int = 0, variation: float = 0.0,
                    beat_accent: float | None = None, direction: Direction = Direction(), plant: bool = True,
-                   progress: Progress | None = None, timings: dict | None = None) -> GeneratedDance:
+                   rendering=None, progress: Progress | None = None, timings: dict | None = None) -> GeneratedDance:
     """Generate a dance for a song.
 
     Args:
@@ -136,6 +136,8 @@ def generate_dance(audio_path, *, beats=None, bpm: float | None = None, downbeat
             repeats danced alike, mirrored or varied; contrasting sections; energy following the music).
         plant: plant the feet (:func:`plant_dance`: the lowest sole on the floor, standing feet
             held by the legs' IK, the upper body as generated); False: the model's poses as they are.
+        rendering: a ``model.bar_rendering.BarRendering`` of the song's bars to dance as it is (a
+            directed dance's plan, ``model.dance_plan``) instead of decoding the music.
         progress: ``progress(fraction, message)``.
         timings: if a dict, the seconds of each stage are added to it (profiling).
 
@@ -150,7 +152,7 @@ def generate_dance(audio_path, *, beats=None, bpm: float | None = None, downbeat
     with single_threaded_blas():
         dance = _generate_dance(audio_path, beats=beats, bpm=bpm, downbeat=downbeat, model=model, fps=fps,
                                 seed=seed, variation=variation, beat_accent=beat_accent, direction=direction,
-                                progress=progress, timings=timings)
+                                rendering=rendering, progress=progress, timings=timings)
         return _planted(dance, plant, timings)
 
 
@@ -191,7 +193,7 @@ def _checked_beat_accent(fps, variation, beat_accent):
 
 
 def _generate_dance(audio_path, *, beats, bpm, downbeat, model, fps, seed, variation, beat_accent, direction,
-                    progress, timings):
+                    progress, timings, rendering=None):
     from .music import audio
 
     progress = progress or _no_progress
@@ -205,7 +207,7 @@ def _generate_dance(audio_path, *, beats, bpm, downbeat, model, fps, seed, varia
     lap("audio load")
     return _dance_for_samples(y, sr, audio_path, beats=beats, bpm=bpm, downbeat=downbeat, model=the_model,
                               fps=fps, seed=seed, variation=variation, beat_accent=beat_accent,
-                              direction=direction, progress=progress, lap=lap, timings=timings)
+                              direction=direction, progress=progress, lap=lap, timings=timings, rendering=rendering)
 
 
 def dance_for_samples(y: np.ndarray, sr: int, *, beats=None, bpm: float | None = None,
@@ -230,7 +232,7 @@ def dance_for_samples(y: np.ndarray, sr: int, *, beats=None, bpm: float | None =
 
 
 def _dance_for_samples(y, sr, name, *, beats, bpm, downbeat, model, fps, seed, variation, beat_accent,
-                       direction, progress, lap, timings):
+                       direction, progress, lap, timings, rendering=None):
     from .model.generation import song_bars
     from .music import audio, bar_features
 
@@ -251,7 +253,7 @@ def _dance_for_samples(y, sr, name, *, beats, bpm, downbeat, model, fps, seed, v
     music = bar_features.bar_music(mel, chroma, grid, song_bars(grid, duration))
     lap("bar music")
     return model.generate(features, grid, duration, fps=fps, seed=seed, variation=variation,
-                          beat_accent=beat_accent, bar_music=music, direction=direction,
+                          beat_accent=beat_accent, bar_music=music, direction=direction, rendering=rendering,
                           progress=_sub(progress, 0.5, 1.0), timings=timings)
 
 

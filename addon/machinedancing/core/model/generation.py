@@ -38,11 +38,12 @@ from typing import Callable
 import numpy as np
 
 from . import beat_accent as beat_accent_mod, blend, hmm, music_link
-from .song_plan import VARY_VARIATION, Direction, SongPlan, plan_song
+from .bar_rendering import BarRendering, frame_positions, render_windows
+from .song_plan import Direction, SongPlan, plan_song
 from ..motion import quat
 from ..errors import ModelFileError
 from ..fileio import atomic_output
-from ..motion.skeleton import POSE_BONES, POSE_ROTATION_BONES, mirrored_pose
+from ..motion.skeleton import POSE_BONES, POSE_ROTATION_BONES
 from .gp_clusters import GpClusters
 from .standardization import Standardizer, normalise_music
 
@@ -131,6 +132,9 @@ class GeneratedDance:
         emission: (N, K) the log music emission the path was decoded with (every music term;
             None where not recorded).
         plan: the :class:`.song_plan.SongPlan` the dance followed (None where not recorded).
+        rendering: the ``bar_rendering.BarRendering`` of its bars (vocabulary, draw, mirror, vary per
+            bar; None where not recorded).
+        beat_accent: the beat accent α it was rendered with (None where not recorded).
         feet: the planted feet (``motion.foot_planting.PlantedFeet``: contacts, where the IK bones
             go) when ``pose`` was planted (``pipeline.generate_dance``), else None.
     """
@@ -145,6 +149,8 @@ class GeneratedDance:
     emission: np.ndarray | None = None
     plan: SongPlan | None = None
     feet: object = None
+    rendering: object = None
+    beat_accent: float | None = None
 
 
 def single_threaded_blas():
@@ -450,7 +456,7 @@ class Model:
 
     def generate(self, features, grid, duration: float, *, fps: float = 30.0, seed: int = 0,
                  variation: float = 0.0, beat_accent: float | None = None, bar_music=None,
-                 direction: Direction = Direction(), progress: Progress | None = None,
+                 direction: Direction = Direction(), rendering=None, progress: Progress | None = None,
                  timings: dict | None = None) -> GeneratedDance:
         """A dance for a song given its feature frames and beat grid.
 
@@ -467,6 +473,8 @@ class Model:
                 structure (``music.song_structure.analyse_song``: repeats, sections, intensity) the
                 dance follows; None: no structure is followed (the paper's path).
             direction: what of the structure the dance follows (``song_plan.Direction``).
+            rendering: a ``bar_rendering.BarRendering`` of the song's bars to render as it is (a
+                directed dance's plan, ``dance_plan``) instead of decoding the music; None: decode.
             timings: if a dict, the seconds of each stage are added to it.
 
         Returns:
@@ -480,10 +488,10 @@ class Model:
         with single_threaded_blas():
             return self._generate(features, grid, duration, fps=fps, seed=seed, variation=variation,
                                   accent=accent, bar_music=bar_music, direction=direction,
-                                  progress=progress or _no_progress, lap=Laps(timings))
+                                  rendering=rendering, progress=progress or _no_progress, lap=Laps(timings))
 
     def _generate(self, features, grid, duration, *, fps, seed, variation, accent, bar_music, direction,
-                  progress, lap) -> GeneratedDance:
+                  rendering, progress, lap) -> GeneratedDance:
         from .windows import bar_durations, feature_windows, window_times
 
         bars = song_bars(grid, duration)
@@ -494,24 +502,24 @@ class Model:
         lap("music windows")
         if bar_music is not None and not np.array_equal(np.asarray(bar_music.bars), bars):
             raise ValueError("bar_music must describe the song's bars (generation.song_bars)")
-        path, plan, emission = self.decode(music, inside, bar_durations(grid, bars), bar_music=bar_music,
-                                           direction=direction)
+        if rendering is None:
+            path, plan, emission = self.decode(music, inside, bar_durations(grid, bars), bar_music=bar_music,
+                                               direction=direction)
+            mirrored, varied = plan.renderings(path)
+            rendering = BarRendering.of_path(path, seed, mirrored, varied)
+        else:                               # a plan's bars (``dance_plan``): rendered as they are
+            if len(rendering) != bars.size:
+                raise ValueError(f"the rendering has {len(rendering)} bars, the song {bars.size}")
+            plan = None
+            emission = None
+            path = rendering.vocab
         lap("structure, emissions + viterbi")
         progress(0.4, "dance windows")
         num_frames = int(math.floor(duration * fps + 1e-9)) + 1
         times = np.arange(num_frames) / fps
-        positions = beat_accent_mod.accented_positions(grid, times, accent)
+        positions = frame_positions(grid, np.arange(num_frames), fps, accent)
         frames = blend.window_frames(positions, bars)
-        rng = np.random.default_rng(seed)
-        mirrored, varied = plan.renderings(path)
-        poses = []
-        for n, (v, (_, t)) in enumerate(zip(path, frames)):
-            if varied[n]:                   # a varied repeat: a draw of its own
-                own = np.random.default_rng([seed, n])
-                pose_n = self.window_poses(v, t, variation=max(variation, VARY_VARIATION), rng=own)
-            else:
-                pose_n = self.window_poses(v, t, variation=variation, rng=rng)
-            poses.append(mirrored_pose(pose_n) if mirrored[n] else pose_n)
+        poses = render_windows(self, rendering, np.arange(bars.size), frames, variation=variation)
         lap("GP means" if variation == 0 else "GP means + samples")
         progress(0.8, "cross-fading")
         pose = blend.blend_windows(num_frames, frames, poses)
@@ -523,7 +531,8 @@ class Model:
         lap("blending")
         progress(1.0, "done")
         return GeneratedDance(pose=pose, times=times, fps=float(fps), grid=grid, bars=bars,
-                              vocab=path, duration=float(duration), emission=emission, plan=plan)
+                              vocab=np.asarray(path, dtype=np.int64).copy(), duration=float(duration),
+                              emission=emission, plan=plan, rendering=rendering, beat_accent=accent)
 
     # -- file
     def to_arrays(self) -> dict[str, np.ndarray]:
