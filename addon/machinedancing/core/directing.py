@@ -350,9 +350,9 @@ def splice(old_vmd, old_plan: DancePlan, new_plan: DancePlan, model):
 def _splice_region(motion, plan: DancePlan, model, a: int, b: int):
     from .motion import quat
     from .motion.curves import sample_tracks
-    from .motion.dance_keys import IK_POSITION_TOLERANCE, reduce_held
-    from .motion.key_splice import LINEAR_CURVES, splice_keys
-    from .motion.keyreduce import Tolerance, TrackSamples, preferred_frames, reduce_tracks
+    from .motion.dance_keys import IK_POSITION_TOLERANCE
+    from .motion.key_splice import LINEAR_CURVES, Region, Span, key_span, reduce_spans, splice_keys
+    from .motion.keyreduce import Tolerance, preferred_frames
     from .motion.skeleton import POSE_POSITION_BONE, POSE_ROTATION_BONES, pose_rotation_slice
     from .motion.vmd import BoneTrack, VmdMotion
 
@@ -360,105 +360,76 @@ def _splice_region(motion, plan: DancePlan, model, a: int, b: int):
     grid = plan.grid()
     n_frames = int(math.floor(float(plan.song["duration"]) * VMD_FPS + 1e-9)) + 1
     first, still_left, still_right, last, w = _region(grid, a, b, n_frames, VMD_FPS)
-    open_left = a == int(plan.bars[0])            # the region starts the song: nothing old to keep there
-    open_right = b == int(plan.bars[-1])
-    if open_left:
-        w[np.asarray(grid.time_to_position(np.arange(first, last + 1) / VMD_FPS)) < a] = 1.0
-        still_left = first - 1
-    if open_right:
-        w[np.asarray(grid.time_to_position(np.arange(first, last + 1) / VMD_FPS)) > b] = 1.0
-        still_right = last + 1
+    p = np.asarray(grid.time_to_position(np.arange(first, last + 1) / VMD_FPS), dtype=float)
+    region = Region(first, still_left, still_right, last, open_left=a == int(plan.bars[0]),
+                    open_right=b == int(plan.bars[-1]))
+    if region.open_left:
+        w[p < a] = 1.0
+    if region.open_right:
+        w[p > b] = 1.0
     keyed, legs, contacts = _new_tracks(model, plan, first, last, n_frames)
     names = [POSE_POSITION_BONE] + list(POSE_ROTATION_BONES) + (list(legs) if legs is not None else [])
     old_tracks = motion.bone_tracks(set(names))
-    frames = np.arange(first, last + 1)
-    old_loc, old_rot = sample_tracks([old_tracks.get(n) for n in names], frames)        # (T, B, 3), (T, B, 4)
-    preferred = preferred_frames(grid, n_frames, VMD_FPS)
-    tolerance = tolerance_of_settings(s)
+    old_loc, old_rot = sample_tracks([old_tracks.get(n) for n in names], np.arange(first, last + 1))
     held = np.c_[contacts[:, 0] | contacts[:, 1], contacts[:, 2] | contacts[:, 3]] & (w == 1.0)[:, None]
     wc = w[:, None]
-    new_tracks, drops = [], {}
+    targets, spans, old_keys = [], [], []
     for j, name in enumerate(names):
         loc, rot = old_loc[:, j].copy(), old_rot[:, j].copy()
+        is_leg = legs is not None and name in legs
         if name == POSE_POSITION_BONE:
             loc = (1.0 - wc) * loc + wc * keyed[:, :3]
-        elif legs is not None and name in legs:
+        elif is_leg:
             loc = (1.0 - wc) * loc + wc * legs[name]
         else:
             q = _align(keyed[:, pose_rotation_slice(POSE_ROTATION_BONES.index(name))], rot)
             rot = quat.normalize((1.0 - wc) * rot + wc * q)
-        values = np.c_[loc, rot]
-
-        def reduce(ka, kb, name=name, values=values):
-            part = values[ka - first:kb - first + 1]
-            pref = preferred[ka:kb + 1]
-            if s["every_frame"]:
-                n = kb - ka + 1
-                return np.arange(ka, kb + 1), part, np.broadcast_to(LINEAR_CURVES, (n, 4, 4))
-            if name == POSE_POSITION_BONE or (legs is not None and name in legs):
-                if legs is not None and name in legs:
-                    side = 0 if name.startswith("左") else 1
-                    red = reduce_held(TrackSamples(name, locations=part[:, :3]), held[ka - first:kb - first + 1, side],
-                                      fps=VMD_FPS, preferred=pref, tolerance=Tolerance(position=IK_POSITION_TOLERANCE))
-                    locs = getattr(red, "held_values", part[:, :3])
-                else:
-                    red = reduce_tracks([TrackSamples(name, locations=part[:, :3])], fps=VMD_FPS, preferred=pref,
-                                        tolerance=tolerance)
-                    locs = part[:, :3]
-                f = red.frames[0]
-                out = np.c_[locs[f], np.tile([0.0, 0.0, 0.0, 1.0], (f.size, 1))]
-            else:
-                red = reduce_tracks([TrackSamples(name, rotations=part[:, 3:])], fps=VMD_FPS, preferred=pref,
-                                    tolerance=tolerance)
-                f = red.frames[0]
-                rots = red.rotations[0] if red.rotations and red.rotations[0] is not None else part[f, 3:]
-                out = np.c_[np.zeros((f.size, 3)), rots]
-            return f + ka, out, red.curves[0]
-
+        targets.append(np.c_[loc, rot])
         of, ov, oc = _track_values(old_tracks.get(name))
-        if open_left or open_right:
-            kf, kv, kc = reduce(first, last)
-            keys = (np.asarray(kf), np.asarray(kv), np.asarray(kc))
-            lo_drop, hi_drop = first, last
-            if not open_left:
-                spliced = splice_keys(of, ov, oc, values[0], values[-1], first, still_left, last + 1, last, reduce)
-                keys = (spliced.frames, spliced.values, spliced.curves)
-                lo_drop = spliced.drop_from
-            elif not open_right:
-                spliced = _open_left_splice(of, ov, values, first, still_right, last, reduce)
-                keys, hi_drop = spliced
+        old_keys.append((of, ov, oc))
+        ka, kb, _, _ = key_span(of, region)
+        part = slice(ka - first, kb - first + 1)
+        if name == POSE_POSITION_BONE:
+            spans.append(Span(ka, locations=loc[part]))
+        elif is_leg:
+            side = 0 if name.startswith("左") else 1
+            spans.append(Span(ka, locations=loc[part], held=held[part, side]))
         else:
-            spliced = splice_keys(of, ov, oc, values[0], values[-1], first, still_left, still_right, last, reduce)
-            keys = (spliced.frames, spliced.values, spliced.curves)
-            lo_drop, hi_drop = spliced.drop_from, spliced.drop_to
-        kf, kv, kc = keys
+            spans.append(Span(ka, rotations=rot[part]))
+    if s["every_frame"]:
+        reduced = [(np.arange(sp.start, sp.start + (sp.locations if sp.rotations is None else sp.rotations).shape[0]),
+                    None, None) for sp in spans]
+        reduced = [(f, targets[j][f - first][:, :3] if spans[j].rotations is None else targets[j][f - first][:, 3:],
+                    np.broadcast_to(LINEAR_CURVES, (f.size, 4, 4))) for j, (f, _, _) in enumerate(reduced)]
+    else:
+        preferred = preferred_frames(grid, n_frames, VMD_FPS)
+        fk = [j for j, sp in enumerate(spans) if sp.held is None]
+        ik = [j for j, sp in enumerate(spans) if sp.held is not None]
+        reduced = [None] * len(spans)
+        for group, tolerance, pref in ((fk, tolerance_of_settings(s), preferred),
+                                       (ik, Tolerance(position=IK_POSITION_TOLERANCE), None)):
+            if group:
+                for j, r in zip(group, reduce_spans([spans[j] for j in group], fps=VMD_FPS, tolerance=tolerance,
+                                                    preferred=pref)):
+                    reduced[j] = r
+    new_tracks, drops = [], {}
+    for j, name in enumerate(names):
+        f, v, c = reduced[j]
+        full = np.tile(np.r_[0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0], (len(f), 1))
+        if spans[j].rotations is not None:
+            full[:, 3:] = v
+        else:
+            full[:, :3] = v
+        of, ov, oc = old_keys[j]
+        spliced = splice_keys(of, ov, oc, targets[j][0], targets[j][-1], region, (f, full, c))
         old = old_tracks.get(name)
-        track = BoneTrack(name, np.asarray(kf, dtype=np.int64), np.asarray(kv)[:, :3], np.asarray(kv)[:, 3:],
-                          np.asarray(kc, dtype=np.uint8).copy(), None if old is None else old.raw_name)
-        new_tracks.append(track)
-        drops[name] = (lo_drop, hi_drop)
+        new_tracks.append(BoneTrack(name, spliced.frames, spliced.values[:, :3], spliced.values[:, 3:],
+                                    spliced.curves.copy(), None if old is None else old.raw_name))
+        drops[name] = (spliced.drop_from, spliced.drop_to)
     names_of_records = np.asarray(motion.bone_names(), dtype=object)
     frames_of_records = np.asarray(motion.bones["frame"], dtype=np.int64)
     keep = np.ones(motion.bones.shape[0], dtype=bool)
     for name, (lo_drop, hi_drop) in drops.items():
         keep &= ~((names_of_records == name) & (frames_of_records >= lo_drop) & (frames_of_records <= hi_drop))
     added = VmdMotion.from_bone_tracks(new_tracks).bones
-    bones = np.concatenate([np.asarray(motion.bones)[keep], added])
-    return replace(motion, bones=bones, path=None)
-
-
-def _open_left_splice(of, ov, values, first, still_right, last, reduce):
-    """Keys for a region that starts the song: the reduction from ``first`` to the right anchor (an old
-    key in the right margin, value kept) or to ``last``; returns ((frames, values, curves), drop_to)."""
-    right = np.flatnonzero((of >= still_right) & (of <= last))
-    b = int(of[right[0]]) if right.size else last
-    kf, kv, kc = reduce(first, b)
-    kf, kv, kc = np.asarray(kf), np.array(kv, dtype=float), np.array(kc, dtype=np.uint8)
-    if kf[-1] != b:
-        from .motion.key_splice import LINEAR_CURVES
-
-        kf, kv, kc = np.r_[kf, b], np.r_[kv, values[b - first][None]], np.r_[kc, LINEAR_CURVES[None]]
-    if right.size:
-        kv[-1] = ov[right[0]]
-    return (kf, kv, kc), b
-
+    return replace(motion, bones=np.concatenate([np.asarray(motion.bones)[keep], added]), path=None)

@@ -21,6 +21,8 @@ Arrays: T frames; pose (T, 79) as :mod:`.skeleton` defines it.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from . import quat
@@ -29,7 +31,7 @@ from .keysegments import LINEAR_CURVE_BYTES
 from .skeleton import POSE_BONES, POSE_DIM, POSE_POSITION_BONE, POSE_ROTATION_BONES, STANDARD, pose_rotation_slice
 
 __all__ = ["LEG_IK_BONES", "IK_POSITION_TOLERANCE", "ik_bone_locations", "ik_locations_from_goals",
-           "ik_goals_from_locations", "reduce_held", "reduce_ik_legs",
+           "ik_goals_from_locations", "HeldSeries", "held_series", "reduce_held", "reduce_ik_legs",
            "pose_tracks", "reduce_pose", "reduced_bone_tracks", "every_frame_bone_tracks", "every_frame_ik_tracks",
            "playback_pose"]
 
@@ -122,7 +124,47 @@ def reduce_held(track: TrackSamples, held, *, fps: float, preferred=None, tolera
     the same frames on either time axis, and lifting both ends of a segment lifts its whole curve, so
     the tolerance holds on the dance; a run plays its value throughout (linear between equal keys).
     """
-    loc = np.array(track.locations, dtype=float)
+    series = held_series(track.locations, held)
+    if series is None:
+        return reduce_tracks([TrackSamples(track.name, locations=np.asarray(track.locations, dtype=float))], fps=fps,
+                             preferred=preferred, tolerance=tolerance)
+    pref = None if preferred is None else np.asarray(preferred, dtype=bool)[series.index]
+    reduced = reduce_tracks([TrackSamples(track.name, locations=series.lifted)], fps=fps, preferred=pref,
+                            tolerance=tolerance)
+    reduced.frames, reduced.curves = [series.frames_of(reduced.frames[0])], [series.curves_of(reduced.frames[0],
+                                                                                               reduced.curves[0])]
+    reduced.n_frames = series.values.shape[0]
+    reduced.held_values = series.values                            # the values keyed (runs made exact)
+    return reduced
+
+
+@dataclass
+class HeldSeries:
+    """A location track made ready for :func:`reduce_held`'s reduction: ``index (S,)`` the frames kept
+    (a held run's inner frames taken out), ``lifted (S, 3)`` their values with everything after each run
+    lifted by :data:`_HOLD_LIFT`, ``values (T, 3)`` the track with its runs made exact, ``run_ends`` the
+    runs' last frames."""
+
+    index: np.ndarray
+    lifted: np.ndarray
+    values: np.ndarray
+    run_ends: np.ndarray
+
+    def frames_of(self, keys: np.ndarray) -> np.ndarray:
+        """The dance frames of key indices into :attr:`lifted`."""
+        return self.index[np.asarray(keys)]
+
+    def curves_of(self, keys: np.ndarray, curves: np.ndarray) -> np.ndarray:
+        """The keys' curves, a held run's (the key on its last frame) linear and constant."""
+        curves = np.array(curves, dtype=np.uint8)
+        curves[np.isin(self.frames_of(keys), self.run_ends)] = LINEAR_CURVE_BYTES
+        return curves
+
+
+def held_series(locations, held) -> HeldSeries | None:
+    """The :class:`HeldSeries` of ``locations (T, 3)`` held on runs of ``held (T,)`` (:func:`reduce_held`),
+    or None when no run holds still."""
+    loc = np.array(locations, dtype=float)
     T = loc.shape[0]
     held = np.asarray(held, dtype=bool)
     # the held steps that do not move (a foot standing on its toe while the heel lifts moves its ankle)
@@ -131,8 +173,7 @@ def reduce_held(track: TrackSamples, held, *, fps: float, preferred=None, tolera
     runs = [(a, b + 1) for a, b in zip(starts.tolist(), last_steps.tolist())
             if b + 1 - a >= 2 and np.max(np.abs(loc[a:b + 2] - loc[a])) <= HOLD_SPREAD]
     if not runs:
-        return reduce_tracks([TrackSamples(track.name, locations=loc)], fps=fps, preferred=preferred,
-                             tolerance=tolerance)
+        return None
     kept = np.ones(T, dtype=bool)
     lift = np.zeros(T)
     for a, b in runs:
@@ -140,17 +181,8 @@ def reduce_held(track: TrackSamples, held, *, fps: float, preferred=None, tolera
         kept[a + 1:b] = False
         lift[b:] += _HOLD_LIFT
     index = np.flatnonzero(kept)                                   # compressed sample -> frame
-    pref = None if preferred is None else np.asarray(preferred, dtype=bool)[index]
-    reduced = reduce_tracks([TrackSamples(track.name, locations=loc[index] + lift[index, None])], fps=fps,
-                            preferred=pref, tolerance=tolerance)
-    frames = index[reduced.frames[0]]
-    curves = reduced.curves[0].copy()
-    run_ends = np.array([b for _, b in runs])
-    at_end = np.isin(frames, run_ends)
-    curves[at_end] = LINEAR_CURVE_BYTES                            # the held run: linear, constant
-    reduced.frames, reduced.curves, reduced.n_frames = [frames], [curves], T
-    reduced.held_values = loc                                      # the values keyed (runs made exact)
-    return reduced
+    return HeldSeries(index=index, lifted=loc[index] + lift[index, None], values=loc,
+                      run_ends=np.array([b for _, b in runs], dtype=np.int64))
 
 
 def reduce_ik_legs(pose, contacts, *, fps: float = 30.0, preferred=None, tolerance: Tolerance | None = None
