@@ -16,6 +16,9 @@ import json
 import sys
 import time
 
+from ..errors import UserInputError
+from .direct import add_direct_arguments
+
 
 def add_commands(subparsers) -> None:
     """Add ``train``, ``generate`` and ``info`` to the top-level ``subparsers``."""
@@ -44,7 +47,7 @@ def add_commands(subparsers) -> None:
                     "floor) and the legs keyed as MMD dances key them, through 足ＩＫ and つま先ＩＫ with "
                     "IK on, besides rotation keys for センター and 19 bones.")
     gen.add_argument("audio", metavar="AUDIO", help="the song (wav, flac, ogg or mp3)")
-    gen.add_argument("-o", "--output", required=True, metavar="OUT.vmd", help="the VMD to write")
+    gen.add_argument("-o", "--output", default=None, metavar="OUT.vmd", help="the VMD to write")
     gen.add_argument("-m", "--model", default=None, metavar="MODEL",
                      help="a model file (default: the bundled model)")
     gen.add_argument("--beats", default=None, metavar="FILE",
@@ -53,7 +56,8 @@ def add_commands(subparsers) -> None:
     gen.add_argument("--bpm", type=float, default=None, metavar="X", help="constant tempo (with --downbeat)")
     gen.add_argument("--downbeat", type=float, default=None, metavar="T",
                      help="time in seconds of a bar start (with --bpm)")
-    gen.add_argument("--seed", type=int, default=0, help="seed of the variation (default 0)")
+    gen.add_argument("--seed", type=int, default=None,
+                     help="seed of the variation (default 0; with --redo: the new bars' seed)")
     gen.add_argument("--variation", type=float, default=0.0, metavar="F",
                      help="0 = the most likely motion (default); > 0 adds F x a random posterior "
                           "deviation (try 0.5-1)")
@@ -79,6 +83,7 @@ def add_commands(subparsers) -> None:
     gen.add_argument("--npz", default=None, metavar="OUT.npz",
                      help="also write the poses (T x 79), times, bars, vocabularies and beats as .npz")
     gen.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    add_direct_arguments(gen)
     gen.set_defaults(run=run_generate)
 
     info = subparsers.add_parser(
@@ -164,7 +169,15 @@ def direction_of(args):
 def run_generate(args) -> int:
     from ..fileio import check_output_path
     from ..pipeline import generate_dance, write_dance_npz, write_dance_vmd
+    from .direct import OPERATIONS, run_planned
 
+    if args.plan is not None or args.plan_out is not None or any(getattr(args, n) is not None for n in OPERATIONS):
+        if args.npz is not None:
+            raise UserInputError("--npz is not written with --plan / --plan-out; generate without them for it")
+        return run_planned(args, key_tolerance, direction_of(args))
+    if args.output is None:
+        raise UserInputError("give the VMD to write with -o OUT.vmd")
+    args.seed = 0 if args.seed is None else args.seed
     # both checked first, so that a bad --npz does not fail after the VMD is written
     check_output_path(args.output, option="-o", example="dance.vmd")
     if args.npz is not None:
