@@ -332,6 +332,14 @@ def _align(q: np.ndarray, ref: np.ndarray) -> np.ndarray:
 
 
 def splice(old_vmd, old_plan: DancePlan, new_plan: DancePlan, model):
+    """The VMD of ``new_plan`` (see :func:`_splice`), with BLAS on one thread (small matrices)."""
+    from .model.generation import single_threaded_blas
+
+    with single_threaded_blas():
+        return _splice(old_vmd, old_plan, new_plan, model)
+
+
+def _splice(old_vmd, old_plan: DancePlan, new_plan: DancePlan, model):
     """The VMD of ``new_plan``: ``old_vmd`` (the dance of ``old_plan``, with whatever the user edited)
     with the regions of the bars whose rendering changed keyed anew (module doc); every other record
     of the file as it was."""
