@@ -6,16 +6,17 @@ rest-orientation conversion), ``keyframes`` (bulk keys, actions on 4.2 and
 4.4+), ``mmd_fcurves`` (VMD keys as F-curves), ``pose_keyframes`` (a pose sequence as keys),
 ``vmd_import`` / ``vmd_export``,
 ``bvh_io`` (BVH import), ``markers`` (beat markers <-> BeatGrid), ``properties``,
-``operators`` (with ``operator_support``), ``panel``, ``preview`` (Workbench previews;
+``operators`` (with ``operator_support``), ``directing`` + ``direct_operators`` (the panel's Direct part),
+``panel``, ``preview`` (Workbench previews;
 ``preview_framing``: meshes and camera, ``preview_media``: MP4 and contact sheet).
 """
 from __future__ import annotations
 
 import bpy
 
-from . import operators, panel, properties
+from . import direct_operators, operators, panel, properties
 
-_classes = properties.classes + operators.classes + panel.classes
+_classes = properties.classes + operators.classes + direct_operators.classes + panel.classes
 _register_classes, _unregister_classes = bpy.utils.register_classes_factory(_classes)
 
 

@@ -188,6 +188,22 @@ def write_keys(fcurve, keys: FCurveKeys) -> None:
         fcurve.update()
 
 
+def add_keys(fcurve, keys: FCurveKeys) -> None:
+    """Add ``keys`` to an F-curve that has points already (none on their frames), leaving those
+    points as they are: each key inserted in frame order, with its interpolation and free handles."""
+    names = {v: k for k, v in _INTERPOLATION.items()}
+    n = len(keys.frames)
+    for i in range(n):
+        point = fcurve.keyframe_points.insert(float(keys.frames[i]), float(keys.values[i]), options={"FAST"})
+        point.interpolation = keys.interpolation if isinstance(keys.interpolation, str) \
+            else names[int(np.asarray(keys.interpolation)[i])]
+        if keys.handles_left is not None and keys.handles_right is not None:
+            point.handle_left_type = point.handle_right_type = "FREE"
+            point.handle_left = tuple(float(x) for x in keys.handles_left[i])
+            point.handle_right = tuple(float(x) for x in keys.handles_right[i])
+    fcurve.update()
+
+
 # --------------------------------------------------------------------------- bones
 
 def rotation_path(bone: str) -> str:

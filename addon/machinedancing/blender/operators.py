@@ -301,13 +301,17 @@ class MACHINEDANCING_OT_generate_dance(bpy.types.Operator):
                                              "or the sound strip")
                     progress(0.92, "writing keys" + (" (reducing)" if settings.key_density == "REDUCED" else ""))
                     leave_edit_mode(context, obj)
+                    tolerance = Tolerance(rotation_deg=settings.key_rotation_tolerance,
+                                          position=settings.key_position_tolerance)
+                    tracks: dict = {}
                     action = write_pose_keyframes(
                         obj, pose[i0:i1 + 1], frame_start=int(round(zero_frame)) + i0,
                         density=settings.key_density, fps=fps, grid=grid, time_offset=i0 / fps,
-                        tolerance=Tolerance(rotation_deg=settings.key_rotation_tolerance,
-                                            position=settings.key_position_tolerance),
-                        action_name=song, bone_map=bone_map,
-                        contacts=None if dance.feet is None else dance.feet.contacts[i0:i1 + 1])
+                        tolerance=tolerance, action_name=song, bone_map=bone_map,
+                        contacts=None if dance.feet is None else dance.feet.contacts[i0:i1 + 1],
+                        keyed_tracks=tracks)
+                    direction_stored = store_dance_plan(obj, action, dance, path, model, settings, tolerance,
+                                                        tracks, zero_frame, i0, fps)
         except Exception as exc:
             return _fail(self, exc)
         settings.sections = sections_text(dance)
@@ -316,8 +320,33 @@ class MACHINEDANCING_OT_generate_dance(bpy.types.Operator):
         self.report({"INFO"}, f"{obj.name}: new action {action.name!r}, frames "
                               f"{int(round(zero_frame)) + i0}-{int(round(zero_frame)) + i1}, "
                               f"{keys} bone keys ({keys / max(len(bone_map.bones), 1) / seconds:.1f} per bone "
-                              "per second)")
+                              "per second)" + ("" if direction_stored else "; at this frame rate or key "
+                                               "density it cannot be directed bar by bar (needs 30 fps, reduced keys)"))
         return {"FINISHED"}
+
+
+def store_dance_plan(obj, action, dance, path, model, settings, tolerance, tracks, zero_frame, i0, fps) -> bool:
+    """Keep the dance's plan and keyed tracks on ``action`` (``directing``) so that it can be directed bar by
+    bar; False where it cannot be (not 30 fps, not reduced keys, a song time 0 between frames)."""
+    from ..core import directing as core_directing
+    from ..core.model.dance_plan import file_digest
+    from ..core.pipeline import resolve_model
+    from . import directing
+    from .pose_keyframes import reduced_tolerance
+    from .retarget import Retarget, RigRest
+
+    if abs(fps - 30.0) > 1e-9 or settings.key_density != "REDUCED" or abs(zero_frame - round(zero_frame)) > 1e-6:
+        return False
+    the_model = resolve_model(model)
+    retarget = Retarget(RigRest.from_object(obj), bone_map_for(obj))
+    plan_settings = core_directing.settings_of(
+        seed=settings.seed, variation=settings.variation, beat_accent=dance.beat_accent,
+        tolerance=reduced_tolerance(tolerance, retarget), ik_legs=any("ＩＫ" in n for n in tracks),
+        direction=direction_of(settings))
+    plan_settings["leg_fk"] = "planted"           # (the legs' FK keys are the planted legs, as written here)
+    plan = core_directing.plan_of_dance(dance, the_model, file_digest(path), plan_settings)
+    directing.store_direction(action, plan, tracks, int(round(zero_frame)), i0)
+    return True
 
 
 def direction_of(settings):

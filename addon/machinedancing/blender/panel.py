@@ -5,6 +5,7 @@ from __future__ import annotations
 import bpy
 
 from . import markers
+from .direct_operators import draw_direct
 from .properties import sequencer_strips_attr, sound_strips, stored_bone_map
 
 
@@ -42,6 +43,7 @@ class VIEW3D_PT_machinedancing(_Sidebar, bpy.types.Panel):
         row = layout.row()
         row.scale_y = 2.0
         row.operator("machinedancing.generate_dance", text="Generate dance", icon="PLAY")
+        draw_direct(layout, context)
 
         box = layout.box()
         box.label(text="Armature", icon="ARMATURE_DATA")

@@ -21,7 +21,7 @@ KEY_DENSITIES = ("REDUCED", "EVERY_FRAME")
 def write_pose_keyframes(armature_obj, pose: np.ndarray, *, frame_start: int = 1, density: str = "EVERY_FRAME",
                          fps: float = 30.0, grid=None, time_offset: float = 0.0, tolerance=None,
                          action_name: str = "MachineDancing", bone_map: BoneMap | None = None,
-                         keep_previous: bool = True, contacts=None):
+                         keep_previous: bool = True, contacts=None, keyed_tracks: dict | None = None):
     """Key a 79-d pose sequence onto an armature, in a new action.
 
     Args:
@@ -44,6 +44,9 @@ def write_pose_keyframes(armature_obj, pose: np.ndarray, *, frame_start: int = 1
             the IK target bones where the ankles and toes are (a standing foot one held key; within
             ``dance_keys.IK_POSITION_TOLERANCE`` in the air, reduced keys; every frame otherwise) and
             the leg IK on.  None, or a rig without leg IK: the legs are FK.
+        keyed_tracks: if a dict, filled with the MMD tracks the reduced keys play ({MMD bone:
+            ``vmd.BoneTrack``}, frames 0 .. T − 1 = poses 0 .. T − 1; the leg IK bones' too where the legs
+            are keyed through IK): what a directed dance splices into (``directing``).
 
     Returns:
         The new action: quaternion keys per mapped bone (4 curves each) plus the translation
@@ -65,11 +68,13 @@ def write_pose_keyframes(armature_obj, pose: np.ndarray, *, frame_start: int = 1
         channels = retarget.solve_pose(pose)
         curves = channel_curves(channels, frame_start + np.arange(pose.shape[0], dtype=float))
     else:
-        curves, channels = _reduced_curves(retarget, pose, frame_start, fps, grid, time_offset, tolerance)
+        curves, channels = _reduced_curves(retarget, pose, frame_start, fps, grid, time_offset, tolerance,
+                                           keyed_tracks)
     keyed = list(channels)
     skip = set()
     if legs is not None:
-        curves += _ik_leg_curves(legs, retarget, pose, contacts, frame_start, density, fps, grid, time_offset)
+        curves += _ik_leg_curves(legs, retarget, pose, contacts, frame_start, density, fps, grid, time_offset,
+                                 keyed_tracks)
         curves += leg_ik.ik_state_curves(armature_obj, legs, [float(frame_start)], True)
         keyed += list(legs.targets.values())
         skip = legs.constraint_ids
@@ -79,7 +84,8 @@ def write_pose_keyframes(armature_obj, pose: np.ndarray, *, frame_start: int = 1
     return action
 
 
-def _ik_leg_curves(legs, retarget, pose, contacts, frame_start, density, fps, grid, time_offset) -> list:
+def _ik_leg_curves(legs, retarget, pose, contacts, frame_start, density, fps, grid, time_offset,
+                   keyed_tracks=None) -> list:
     """F-curve keys of the leg IK target bones for planted poses (see write_pose_keyframes)."""
     from ..core.motion import dance_keys
     from ..core.motion.keyreduce import Tolerance, preferred_frames
@@ -95,26 +101,37 @@ def _ik_leg_curves(legs, retarget, pose, contacts, frame_start, density, fps, gr
         tolerance = Tolerance(position=dance_keys.IK_POSITION_TOLERANCE
                               - 2.0 * mmd_fcurves.LOCATION_TOLERANCE / retarget.scale)
         tracks = dance_keys.reduce_ik_legs(pose, contacts, fps=fps, preferred=preferred, tolerance=tolerance)
+    if keyed_tracks is not None:
+        keyed_tracks.update({t.name: t for t in tracks})
     return leg_ik.target_curves(legs, retarget, {t.name: t for t in tracks}, pose.shape[0],
                                 frame_offset=float(frame_start))
 
 
-def _reduced_curves(retarget, pose, frame_start, fps, grid, time_offset, tolerance):
-    """F-curve keys of the reduced dance and the rig channels they play (see write_pose_keyframes)."""
+def reduced_tolerance(tolerance, retarget):
+    """The key tolerance that leaves room for Blender's playback of MMD's curves (``mmd_fcurves``)."""
     from dataclasses import replace
 
-    from ..core.motion import dance_keys
     from ..core.motion.keyreduce import Tolerance
+    from . import mmd_fcurves
+
+    tolerance = tolerance or Tolerance()
+    return replace(tolerance, rotation_deg=tolerance.rotation_deg - mmd_fcurves.ROTATION_TOLERANCE_DEG,
+                   position=tolerance.position - 2.0 * mmd_fcurves.LOCATION_TOLERANCE / retarget.scale,
+                   blender_deg=mmd_fcurves.ROTATION_TOLERANCE_DEG)
+
+
+def _reduced_curves(retarget, pose, frame_start, fps, grid, time_offset, tolerance, keyed_tracks=None):
+    """F-curve keys of the reduced dance and the rig channels they play (see write_pose_keyframes)."""
+    from ..core.motion import dance_keys
     from . import mmd_fcurves
 
     # the same keys must play in Blender: segments Blender's component-wise quaternion curves
     # follow within the import's tolerance (see core.motion.keysegments), which the reduction leaves room for
-    tolerance = tolerance or Tolerance()
-    tolerance = replace(tolerance, rotation_deg=tolerance.rotation_deg - mmd_fcurves.ROTATION_TOLERANCE_DEG,
-                        position=tolerance.position - 2.0 * mmd_fcurves.LOCATION_TOLERANCE / retarget.scale,
-                        blender_deg=mmd_fcurves.ROTATION_TOLERANCE_DEG)
+    tolerance = reduced_tolerance(tolerance, retarget)
     reduced = dance_keys.reduce_pose(pose, fps=fps, grid=grid, time_offset=time_offset, tolerance=tolerance)
     tracks = {t.name: t for t in dance_keys.reduced_bone_tracks(reduced, pose)}
+    if keyed_tracks is not None:
+        keyed_tracks.update(tracks)
     played = dance_keys.playback_pose(tracks, np.arange(pose.shape[0], dtype=float))
     channels = retarget.solve_pose(played)
     curves, _ = mmd_fcurves.track_fcurves(retarget, channels, tracks, played[:, :3], frame_offset=float(frame_start))

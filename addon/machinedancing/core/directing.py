@@ -53,7 +53,8 @@ def settings_of(*, seed: int, variation: float, beat_accent: float, tolerance=No
 
     tolerance = tolerance or Tolerance()
     direction = direction or Direction()
-    return {"fps": float(VMD_FPS), "seed": int(seed), "variation": float(variation),
+    extra = {} if tolerance.blender_deg is None else {"blender_deg": float(tolerance.blender_deg)}
+    return extra | {"fps": float(VMD_FPS), "seed": int(seed), "variation": float(variation),
             "beat_accent": float(beat_accent), "rotation_tolerance": float(tolerance.rotation_deg),
             "position_tolerance": float(tolerance.position), "ik_legs": bool(ik_legs),
             "every_frame": bool(every_frame), "follow_repeats": bool(direction.follow_repeats),
@@ -92,9 +93,11 @@ def direction_of_settings(settings: dict):
 
 
 def tolerance_of_settings(settings: dict):
+    """The key tolerance of a plan's settings (with ``blender_deg``, the Blender side's, when recorded)."""
     from .motion.keyreduce import Tolerance
 
-    return Tolerance(rotation_deg=settings["rotation_tolerance"], position=settings["position_tolerance"])
+    return Tolerance(rotation_deg=settings["rotation_tolerance"], position=settings["position_tolerance"],
+                     blender_deg=settings.get("blender_deg"))
 
 
 def dance_of_plan(audio_path, plan: DancePlan, model):
@@ -313,6 +316,9 @@ def _new_tracks(model, plan: DancePlan, first: int, last: int, n_frames: int):
     if not s["ik_legs"]:
         return planted[cut], None, feet.contacts[cut]
     keyed = planted.copy()
+    if s.get("leg_fk") == "planted":               # (Blender's actions key the planted legs' rotations)
+        legs = {name: loc[cut] for name, loc in ik_bone_locations(planted).items()}
+        return keyed[cut], legs, feet.contacts[cut]
     for name in LEG_BONES:
         cols = pose_rotation_slice(POSE_ROTATION_BONES.index(name))
         keyed[:, cols] = feet.ik_start[:, cols]

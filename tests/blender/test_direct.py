@@ -1,0 +1,138 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""The panel's Direct operators (issue 22) on a generated action: the plan kept with the action and
+read back, each operation's F-curve keys outside its region untouched (a hand edit included), inside
+changed, locks kept, undo restoring the action exactly; on the standard armature (MMD leg IK as
+mmd_tools sets it up) and a Mixamo-named FK rig."""
+import json
+
+import numpy as np
+import pytest
+
+import bpy
+
+from machinedancing.blender import directing, keyframes, markers
+from machinedancing.blender.armature import create_standard_armature
+from rigs import mixamo_tpose
+from songs import write_song
+
+BARS = 16
+
+
+def _setup(scene, tmp_path, model_path):
+    grid = write_song(tmp_path / "song.wav", bpm=120.0, bars=BARS, seed=4)
+    st = scene.machinedancing
+    st.music_source, st.audio_file, st.audio_start_frame = "FILE", str(tmp_path / "song.wav"), 1
+    st.model_source, st.model_file = "FILE", str(model_path)
+    markers.grid_to_markers(scene, grid, time_zero_frame=1)
+    return grid
+
+
+def _points(obj) -> dict:
+    """{(data path, index): [(frame, value, left handle, right handle, interpolation)]} of the action."""
+    out = {}
+    for fc in keyframes.action_fcurves(obj.animation_data.action, obj):
+        out[(fc.data_path, fc.array_index)] = [(tuple(kp.co), tuple(kp.handle_left), tuple(kp.handle_right),
+                                                kp.interpolation) for kp in fc.keyframe_points]
+    return out
+
+
+def _outside(points: dict, lo: float, hi: float) -> dict:
+    return {k: [p for p in v if not lo <= p[0][0] <= hi] for k, v in points.items()}
+
+
+def _inside(points: dict, lo: float, hi: float) -> dict:
+    return {k: [p for p in v if lo <= p[0][0] <= hi] for k, v in points.items()}
+
+
+def _bar_frame(plan, number: int) -> float:
+    """The scene frame (time 0 at frame 1) where bar ``number`` starts."""
+    grid = plan.grid()
+    return 1.0 + float(grid.position_to_time(float(number + plan.first_bar - 1))) * 30.0
+
+
+def _region(plan, first: int, last: int) -> tuple[float, float]:
+    return np.ceil(_bar_frame(plan, first - 1) - 1e-6), np.floor(_bar_frame(plan, last + 2) + 1e-6)
+
+
+@pytest.mark.parametrize("rig", ["standard", "mixamo"])
+def test_direct_operators_keep_keys_outside_and_undo(scene, tmp_path, tiny_model, rig):
+    _setup(scene, tmp_path, tiny_model[0])
+    obj = create_standard_armature(with_mannequin=False) if rig == "standard" else mixamo_tpose()
+    scene.machinedancing.target = obj
+    assert bpy.ops.machinedancing.generate_dance() == {"FINISHED"}
+    action = obj.animation_data.action
+    # the plan is kept with the action and read back
+    assert directing.PLAN_PROPERTY in action and json.loads(action[directing.PLAN_PROPERTY])["version"] == 1
+    _, plan, motion, zero = directing.read_direction(obj)
+    assert zero == 1 and plan.num_bars >= BARS and motion.bones.shape[0] > 100
+    # a hand edit well outside the range
+    fc = max((f for f in keyframes.action_fcurves(action, obj) if f.data_path.endswith("rotation_quaternion")),
+             key=lambda f: len(f.keyframe_points))
+    late = [kp for kp in fc.keyframe_points if kp.co[0] > _bar_frame(plan, 12)]
+    late[0].co[1] += 0.05
+    late[0].handle_left[1] += 0.05
+    late[0].handle_right[1] += 0.05
+    fc.update()
+    before = _points(obj)
+    # Redo bars 5-7 (the preview range)
+    scene.use_preview_range = True
+    scene.frame_preview_start, scene.frame_preview_end = int(_bar_frame(plan, 5)) + 1, int(_bar_frame(plan, 8)) - 1
+    bpy.ops.ed.undo_push(message="before")
+    assert bpy.ops.machinedancing.direct_redo() == {"FINISHED"}
+    bpy.ops.ed.undo_push(message="Redo bars")
+    after = _points(obj)
+    lo, hi = _region(plan, 5, 7)
+    assert _outside(after, lo, hi) == _outside(before, lo, hi)                 # the hand edit included
+    assert _inside(after, lo, hi) != _inside(before, lo, hi)
+    new_plan = directing.read_direction(obj)[1]
+    idx = [plan.index_of(n) for n in (5, 6, 7)]
+    assert np.all(new_plan.rendering.vocab[idx] != plan.rendering.vocab[idx])
+    # undo: the action exactly as before, plan included
+    name = obj.name
+    bpy.ops.ed.undo()
+    obj, scene = bpy.data.objects[name], bpy.context.scene
+    assert _points(obj) == before
+    assert directing.read_direction(obj)[1].to_json() == plan.to_json()
+    # lock bars 5-7, then redo bars 3-9: 5-7 keep their moves
+    assert bpy.ops.machinedancing.direct_lock(lock=True) == {"FINISHED"}
+    assert _points(obj) == before                                             # a lock keys nothing
+    scene.frame_preview_start, scene.frame_preview_end = int(_bar_frame(plan, 3)) + 1, int(_bar_frame(plan, 10)) - 1
+    assert bpy.ops.machinedancing.direct_redo() == {"FINISHED"}
+    locked = directing.read_direction(obj)[1]
+    assert np.array_equal(locked.rendering.vocab[idx], plan.rendering.vocab[idx])
+    assert locked.locked[idx].all() and directing.locked_text(locked) == "5–7"
+    # mirror bar 12 (the playhead), copy bars 2-3 to bar 13
+    scene.use_preview_range = False
+    before = _points(obj)
+    scene.frame_set(int(_bar_frame(plan, 12)) + 5)
+    assert bpy.ops.machinedancing.direct_mirror() == {"FINISHED"}
+    lo, hi = _region(plan, 12, 12)
+    assert _outside(_points(obj), lo, hi) == _outside(before, lo, hi)
+    assert directing.read_direction(obj)[1].rendering.mirror[plan.index_of(12)]
+    before = _points(obj)
+    scene.use_preview_range = True
+    scene.frame_preview_start, scene.frame_preview_end = int(_bar_frame(plan, 2)) + 1, int(_bar_frame(plan, 4)) - 1
+    scene.frame_set(int(_bar_frame(plan, 13)) + 2)
+    assert bpy.ops.machinedancing.direct_copy() == {"FINISHED"}
+    lo, hi = _region(plan, 13, 14)
+    assert _outside(_points(obj), lo, hi) == _outside(before, lo, hi)
+    copied = directing.read_direction(obj)[1]
+    assert list(copied.rendering.vocab[[plan.index_of(13), plan.index_of(14)]]) == \
+        list(copied.rendering.vocab[[plan.index_of(2), plan.index_of(3)]])
+    # the alternatives list: ranked, distinct vocabularies with a strip each; choosing one dances it
+    from machinedancing.blender.direct_operators import _candidate_items
+
+    listed = _candidate_items(None, bpy.context)
+    vocabs = [int(i[0]) for i in listed]
+    assert len(set(vocabs)) == len(vocabs) >= 2 and all(v >= 0 for v in vocabs)
+    pick = next(v for v in vocabs if v != copied.rendering.vocab[plan.index_of(2)])
+    assert bpy.ops.machinedancing.direct_choose(vocab=str(pick)) == {"FINISHED"}
+    assert directing.read_direction(obj)[1].rendering.vocab[plan.index_of(2)] == pick
+
+
+def test_direct_without_a_plan_says_what_to_do(scene, tmp_path, tiny_model):
+    _setup(scene, tmp_path, tiny_model[0])
+    obj = create_standard_armature(with_mannequin=False)
+    scene.machinedancing.target = obj
+    with pytest.raises(RuntimeError, match="generate a dance first"):
+        bpy.ops.machinedancing.direct_redo()
