@@ -41,14 +41,11 @@ def _vmd(data: bytes, tmp_path, name="x.vmd"):
 
 
 def _region_frames(plan, lo, hi):
-    grid = plan.grid()
-    a, b = int(plan.bars[lo]), int(plan.bars[hi])
-    return (int(np.ceil(grid.position_to_time(a - 1.0) * 30 - 1e-6)),
-            int(np.floor(grid.position_to_time(b + 2.0) * 30 + 1e-6)))
+    return directing.region_frames(plan.grid(), int(plan.bars[lo]), int(plan.bars[hi]), directing.song_frames(plan))
 
 
 def _joints(motion, plan):
-    return dm.baked_joints(motion, int(np.floor(plan.song["duration"] * 30 + 1e-9)) + 1)
+    return dm.baked_joints(motion, directing.song_frames(plan))
 
 
 def test_plan_round_trip_dances_the_same(song, tmp_path):

@@ -159,7 +159,7 @@ def apply_plan(obj, new_plan, *, model) -> dict:
         return {"bars": [], "keys": 0}
     new_motion = directing.splice(motion, plan, new_plan, model)
     tracks = new_motion.bone_tracks()
-    n_frames = int(np.floor(float(plan.song["duration"]) * 30.0 + 1e-9)) + 1
+    n_frames = directing.song_frames(plan)
     retarget = Retarget(RigRest.from_object(obj), bone_map_for(obj))
     legs = find_leg_ik(obj, retarget) if any("ＩＫ" in n for n in tracks) else None
     by_path = _fcurves_by_path(action, obj)
@@ -167,8 +167,7 @@ def apply_plan(obj, new_plan, *, model) -> dict:
     written = 0
     for lo, hi in runs:
         a, b = int(plan.bars[lo]), int(plan.bars[hi])
-        first = max(0, int(np.ceil(float(grid.position_to_time(a - 1.0)) * 30.0 - 1e-6)))
-        last = min(n_frames - 1, int(np.floor(float(grid.position_to_time(b + 2.0)) * 30.0 + 1e-6)))
+        first, last = directing.region_frames(grid, a, b, n_frames)
         s0, s1 = max(0, first - WINDOW_MARGIN), min(n_frames - 1, last + WINDOW_MARGIN)
         for keys in _region_curves(obj, retarget, legs, tracks, s0, s1, zero):
             fc = by_path.get((keys.data_path, keys.index))

@@ -32,7 +32,7 @@ from .motion.vmd_layout import VMD_FPS
 
 __all__ = ["LEFT_FADE", "RIGHT_FADE", "PLANT_MARGIN_BARS", "SongMusic", "settings_of", "plan_of_dance",
            "dance_of_plan", "parse_range", "redo", "set_vocabulary", "candidates", "set_lock", "copy_bars",
-           "mirror_bars", "changed_runs", "splice"]
+           "mirror_bars", "changed_runs", "song_frames", "region_frames", "splice"]
 
 #: The fade from the old motion into the new, in bar positions relative to the first changed bar a:
 #: old up to a − 0.8, new from a − 0.5 (where bar a's window starts fading in).
@@ -279,11 +279,22 @@ def _smooth_step(x: np.ndarray) -> np.ndarray:
     return x * x * x * (x * (6.0 * x - 15.0) + 10.0)
 
 
+def song_frames(plan: DancePlan) -> int:
+    """The number of VMD frames of the plan's song (frames 0 .. floor(duration · 30))."""
+    return int(math.floor(float(plan.song["duration"]) * VMD_FPS + 1e-9)) + 1
+
+
+def region_frames(grid, a: int, b: int, n_frames: int, fps: float = VMD_FPS) -> tuple[int, int]:
+    """(first, last) frames of the region of grid bars a .. b: the start of bar a − 1 to the end of bar b + 1."""
+    first = max(0, int(math.ceil(float(grid.position_to_time(a - 1.0)) * fps - 1e-6)))
+    last = min(n_frames - 1, int(math.floor(float(grid.position_to_time(b + 2.0)) * fps + 1e-6)))
+    return first, last
+
+
 def _region(grid, a: int, b: int, n_frames: int, fps: float):
     """Frames (first, still_left, still_right, last) of the region of grid bars a .. b, and the
     weight of the new motion ``w (last − first + 1,)``."""
-    first = max(0, int(math.ceil(float(grid.position_to_time(a - 1.0)) * fps - 1e-6)))
-    last = min(n_frames - 1, int(math.floor(float(grid.position_to_time(b + 2.0)) * fps + 1e-6)))
+    first, last = region_frames(grid, a, b, n_frames, fps)
     frames = np.arange(first, last + 1)
     p = np.asarray(grid.time_to_position(frames / fps), dtype=float)
     w = _smooth_step((p - (a + LEFT_FADE[0])) / (LEFT_FADE[1] - LEFT_FADE[0]))
@@ -372,7 +383,7 @@ def _splice_region(motion, plan: DancePlan, model, a: int, b: int):
 
     s = plan.settings
     grid = plan.grid()
-    n_frames = int(math.floor(float(plan.song["duration"]) * VMD_FPS + 1e-9)) + 1
+    n_frames = song_frames(plan)
     first, still_left, still_right, last, w = _region(grid, a, b, n_frames, VMD_FPS)
     p = np.asarray(grid.time_to_position(np.arange(first, last + 1) / VMD_FPS), dtype=float)
     region = Region(first, still_left, still_right, last, open_left=a == int(plan.bars[0]),

@@ -5,50 +5,29 @@ byte-identically; --redo 9-16 --seed 5 keeps every key outside bars 8-17 and cha
 --lock survives a redo of the whole song; the joins are as smooth as inside.  Bad plans: one line,
 exit 2, nothing written."""
 import json
-import os
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
+from machinedancing.core import directing
 from machinedancing.core.evaluation import direct_measures as dm
 from machinedancing.core.model.dance_plan import read_plan
 from machinedancing.core.motion import vmd_file
 
 import choreography
+from test_cli_model import assert_clear_failure, run
 
-ROOT = Path(__file__).resolve().parents[3]
 SONGS = ("armygeddon", "chaos_god", "internal_degeneration", "mutilated_mime")
-
-
-def run(*args):
-    env = dict(os.environ)
-    env["PYTHONPATH"] = str(ROOT / "addon")
-    return subprocess.run([sys.executable, "-m", "machinedancing", *map(str, args)], capture_output=True,
-                          text=True, env=env, timeout=600)
-
-
-def assert_clear_failure(proc, *words):
-    assert proc.returncode == 2, (proc.returncode, proc.stderr)
-    assert "Traceback" not in proc.stderr
-    lines = [line for line in proc.stderr.splitlines() if line.startswith("machinedancing: error:")]
-    assert len(lines) == 1, proc.stderr
-    for w in words:
-        assert w in lines[0], lines[0]
 
 
 def region(plan, first_bar: int, last_bar: int) -> tuple[int, int]:
     """Frames from the start of bar first − 1 to the end of bar last + 1 (bar numbers as the markers)."""
-    grid = plan.grid()
-    a, b = first_bar + plan.first_bar - 1, last_bar + plan.first_bar - 1
-    return (int(np.ceil(grid.position_to_time(a - 1.0) * 30 - 1e-6)),
-            int(np.floor(grid.position_to_time(b + 2.0) * 30 + 1e-6)))
+    return directing.region_frames(plan.grid(), first_bar + plan.first_bar - 1, last_bar + plan.first_bar - 1,
+                                   directing.song_frames(plan))
 
 
 def joints(path, plan):
-    return dm.baked_joints(vmd_file.read_vmd(path), int(np.floor(plan.song["duration"] * 30 + 1e-9)) + 1)
+    return dm.baked_joints(vmd_file.read_vmd(path), directing.song_frames(plan))
 
 
 @pytest.fixture(scope="module")
