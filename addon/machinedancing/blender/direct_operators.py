@@ -38,7 +38,7 @@ def _state(context):
     from . import directing
 
     obj = target_armature(context)
-    _, plan, _, zero = directing.read_direction(obj)
+    _, plan, _, zero = directing.read_direction(obj, motion=False)
     lo, hi = directing.bars_of_frames(plan, zero, *range_frames(context))
     model = resolve_model(model_argument(context))
     plan.check_model(model, where="the action's plan")
@@ -168,7 +168,7 @@ class MACHINEDANCING_OT_direct_copy(_DirectOperator, bpy.types.Operator):
         from ..core import directing as core_directing
         from . import directing
 
-        zero = directing.read_direction(target_armature(context))[3]
+        zero = directing.read_direction(target_armature(context), motion=False)[3]
         frame = context.scene.frame_current
         dest, _ = directing.bars_of_frames(plan, zero, frame, frame)
         return core_directing.copy_bars(plan, lo, hi, dest)
@@ -194,7 +194,8 @@ def draw_direct(layout, context) -> None:
     box.label(text="Direct", icon="SEQ_STRIP_DUPLICATE")
     obj = context.scene.machinedancing.target or context.active_object
     try:
-        _, plan, _, zero = directing.read_direction(obj) if obj is not None and obj.type == "ARMATURE" else (None,) * 4
+        _, plan, _, zero = (directing.read_direction(obj, motion=False) if obj is not None and obj.type == "ARMATURE"
+                            else (None,) * 4)
     except Exception:
         plan = None
     if plan is None:

@@ -48,9 +48,9 @@ def store_direction(action, plan, tracks: dict, zero_frame: int, first_frame: in
     action[ZERO_PROPERTY] = int(zero_frame)
 
 
-def read_direction(obj):
-    """(action, plan, VMD motion of its tracks, zero frame) of ``obj``'s action; UserInputError when the
-    action was not generated with a plan."""
+def read_direction(obj, *, motion: bool = True):
+    """(action, plan, VMD motion of its tracks (None unless ``motion``), zero frame) of ``obj``'s action;
+    UserInputError when the action was not generated with a plan."""
     from ..core.model.dance_plan import plan_from_json
     from ..core.motion.vmd_file import parse_vmd
 
@@ -60,8 +60,8 @@ def read_direction(obj):
         raise UserInputError(f"{obj.name}: its action was not made by Generate dance at 30 fps, so it has no "
                              f"plan to direct; generate a dance first")
     plan = plan_from_json(json.loads(action[PLAN_PROPERTY]), f"action {action.name!r}")
-    motion = parse_vmd(zlib.decompress(base64.b64decode(action[VMD_PROPERTY])))
-    return action, plan, motion, int(action[ZERO_PROPERTY])
+    tracks = parse_vmd(zlib.decompress(base64.b64decode(action[VMD_PROPERTY]))) if motion else None
+    return action, plan, tracks, int(action[ZERO_PROPERTY])
 
 
 def bars_of_frames(plan, zero_frame: int, first: float, last: float) -> tuple[int, int]:
