@@ -40,7 +40,7 @@ LEFT_FADE = (-0.8, -0.5)
 #: ... and back, relative to the last changed bar b: new up to b + 1 (bar b's window ends), old from b + 1.5.
 RIGHT_FADE = (1.0, 1.5)
 #: Bars rendered and planted beyond the region on either side (the feet's context).
-PLANT_MARGIN_BARS = 2
+PLANT_MARGIN_BARS = 1
 
 
 # ----------------------------------------------------------------------------- the plan of a dance
