@@ -114,3 +114,44 @@ def test_generate_dance_on_an_mmd_tools_model_keys_its_leg_ik(scene, shared_mmd,
     want = joints[np.array(frames) - 1][:, [STANDARD.index("左足首"), STANDARD.index("右足首")]][..., [0, 2, 1]]
     d = np.linalg.norm(got - want, axis=-1)
     assert d.max() <= 0.11 and np.median(d) <= 0.02, (d.max(), np.median(d))
+
+
+def test_direct_redo_on_an_mmd_tools_model_keeps_keys_outside(scene, shared_mmd, peer):
+    """The panel's Direct part on a model as mmd_tools imports it (issue 22): Redo of bars 9-12 keys only
+    the region from bar 8 to bar 13; every F-curve point outside it is the same point."""
+    from machinedancing.blender import directing, keyframes, markers
+    from machinedancing.core import pipeline
+
+    obj = mmd_tools_peer.import_model(peer)
+    song = shared_mmd / "wavefile_short.mp3"
+    grid = pipeline.generate_dance(song, beats=ROOT / "training" / "wavefile_short.beats.txt", plant=False).grid
+    sc = bpy.context.scene
+    sc.render.fps = 30
+    settings = sc.machinedancing
+    settings.music_source, settings.audio_file, settings.audio_start_frame = "FILE", str(song), 1
+    settings.target = obj
+    markers.grid_to_markers(sc, grid, time_zero_frame=1)
+    assert bpy.ops.machinedancing.generate_dance() == {"FINISHED"}
+
+    def points():
+        return {(fc.data_path, fc.array_index): [(tuple(kp.co), tuple(kp.handle_left), tuple(kp.handle_right))
+                                                 for kp in fc.keyframe_points]
+                for fc in keyframes.action_fcurves(obj.animation_data.action, obj)}
+
+    _, plan, _, zero = directing.read_direction(obj, motion=False)
+    marked = plan.grid()                                  # the beat markers' grid (frames), as the plan keeps it
+    start = [1.0 + float(marked.position_to_time(float(n + plan.first_bar - 1))) * 30.0 for n in (8, 9, 13, 14)]
+    before = points()
+    sc.use_preview_range = True
+    sc.frame_preview_start, sc.frame_preview_end = int(start[1]) + 1, int(start[2]) - 1
+    assert bpy.ops.machinedancing.direct_redo() == {"FINISHED"}
+    after = points()
+    lo, hi = np.ceil(start[0] - 1e-6), np.floor(start[3] + 1e-6)
+
+    def outside(p):
+        return {k: [q for q in v if not lo <= q[0][0] <= hi] for k, v in p.items()}
+    assert outside(after) == outside(before)
+    assert after != before
+    new = directing.read_direction(obj, motion=False)[1]
+    idx = [plan.index_of(n) for n in range(9, 13)]
+    assert np.all(new.rendering.vocab[idx] != plan.rendering.vocab[idx])
