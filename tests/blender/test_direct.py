@@ -105,8 +105,17 @@ def test_direct_operators_keep_keys_outside_and_undo(scene, tmp_path, tiny_model
     scene.use_preview_range = False
     before = _points(obj)
     scene.frame_set(int(_bar_frame(plan, 12)) + 5)
+    bpy.ops.ed.undo_push(message="before mirror")
     assert bpy.ops.machinedancing.direct_mirror() == {"FINISHED"}
+    bpy.ops.ed.undo_push(message="Mirror bars")
     lo, hi = _region(plan, 12, 12)
+    assert _outside(_points(obj), lo, hi) == _outside(before, lo, hi)
+    assert _inside(_points(obj), lo, hi) != _inside(before, lo, hi)
+    bpy.ops.ed.undo()                                                         # undo, then redo the mirror
+    obj, scene = bpy.data.objects[name], bpy.context.scene
+    assert _points(obj) == before
+    bpy.ops.ed.redo()
+    obj, scene = bpy.data.objects[name], bpy.context.scene
     assert _outside(_points(obj), lo, hi) == _outside(before, lo, hi)
     assert directing.read_direction(obj)[1].rendering.mirror[plan.index_of(12)]
     before = _points(obj)
