@@ -76,13 +76,10 @@ def test_an_ik_legged_generated_vmd_plays_in_mmd_tools_as_our_bake(scene, shared
     assert d.max() <= 0.1 and np.median(d) <= 0.02, (d.max(), np.median(d))
 
 
-def test_generate_dance_on_an_mmd_tools_model_keys_its_leg_ik(scene, shared_mmd, peer):
-    """Generate Dance onto a model as mmd_tools imports it: its 足ＩＫ / つま先ＩＫ bones keyed and its
-    IK constraints on (mmd_tools' own IK toggle too, which its VMD export reads); the ankles where the
-    planted dance puts them (within the targets' 0.1 u key tolerance in the air)."""
-    from machinedancing.blender import keyframes, markers
+def _generated_on_mmd_tools_model(peer, shared_mmd):
+    """(the model as mmd_tools imports it, with a dance generated onto it at 30 fps, the song, the scene)."""
+    from machinedancing.blender import markers
     from machinedancing.core import pipeline
-    from machinedancing.core.motion.skeleton import STANDARD
 
     obj = mmd_tools_peer.import_model(peer)
     song = shared_mmd / "wavefile_short.mp3"
@@ -94,6 +91,18 @@ def test_generate_dance_on_an_mmd_tools_model_keys_its_leg_ik(scene, shared_mmd,
     settings.target = obj
     markers.grid_to_markers(sc, grid, time_zero_frame=1)
     assert bpy.ops.machinedancing.generate_dance() == {"FINISHED"}
+    return obj, song, sc
+
+
+def test_generate_dance_on_an_mmd_tools_model_keys_its_leg_ik(scene, shared_mmd, peer):
+    """Generate Dance onto a model as mmd_tools imports it: its 足ＩＫ / つま先ＩＫ bones keyed and its
+    IK constraints on (mmd_tools' own IK toggle too, which its VMD export reads); the ankles where the
+    planted dance puts them (within the targets' 0.1 u key tolerance in the air)."""
+    from machinedancing.blender import keyframes, markers
+    from machinedancing.core import pipeline
+    from machinedancing.core.motion.skeleton import STANDARD
+
+    obj, song, sc = _generated_on_mmd_tools_model(peer, shared_mmd)
     curves = {(fc.data_path, fc.array_index): fc
               for fc in keyframes.action_fcurves(obj.animation_data.action, obj)}
     first, last = markers.marker_frame_range(sc)
@@ -119,19 +128,9 @@ def test_generate_dance_on_an_mmd_tools_model_keys_its_leg_ik(scene, shared_mmd,
 def test_direct_redo_on_an_mmd_tools_model_keeps_keys_outside(scene, shared_mmd, peer):
     """The panel's Direct part on a model as mmd_tools imports it (issue 22): Redo of bars 9-12 keys only
     the region from bar 8 to bar 13; every F-curve point outside it is the same point."""
-    from machinedancing.blender import directing, keyframes, markers
-    from machinedancing.core import pipeline
+    from machinedancing.blender import directing, keyframes
 
-    obj = mmd_tools_peer.import_model(peer)
-    song = shared_mmd / "wavefile_short.mp3"
-    grid = pipeline.generate_dance(song, beats=ROOT / "training" / "wavefile_short.beats.txt", plant=False).grid
-    sc = bpy.context.scene
-    sc.render.fps = 30
-    settings = sc.machinedancing
-    settings.music_source, settings.audio_file, settings.audio_start_frame = "FILE", str(song), 1
-    settings.target = obj
-    markers.grid_to_markers(sc, grid, time_zero_frame=1)
-    assert bpy.ops.machinedancing.generate_dance() == {"FINISHED"}
+    obj, song, sc = _generated_on_mmd_tools_model(peer, shared_mmd)
 
     def points():
         return {(fc.data_path, fc.array_index): [(tuple(kp.co), tuple(kp.handle_left), tuple(kp.handle_right))

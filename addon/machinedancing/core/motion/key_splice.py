@@ -187,14 +187,14 @@ def _padded(values: np.ndarray, before: int, after: int, rotation: bool) -> np.n
 def reduce_spans(spans: list, *, fps: float, tolerance, preferred: np.ndarray | None = None) -> list:
     """The key reduction of many tracks' spans of frames in one batched ``keyreduce.reduce_tracks``
     call: every span is placed on the frames of all of them, padded either side by a jump no segment
-    can cross and then holding still, so that each keys its own first and last frame; a held location
-    is reduced as ``dance_keys.reduce_held`` does (its runs' inner frames taken out), on its own.
+    can cross and then holding still, so that each keys its own first and last frame; the held
+    locations are made ``dance_keys.HeldSeries`` (their runs' inner frames taken out, as
+    ``dance_keys.reduce_held`` does) and reduced together in one more call (:func:`_reduce_held_spans`).
     ``preferred (F,)`` bool: the song's frames keys prefer (beats, half-beats), or None.
 
     Returns per span ``(frames (J,) song frames, values (J, 3 or 4), curves (J, 4, 4))``, the first
     and last frame of the span among them.
     """
-    from .dance_keys import reduce_held
     from .keyreduce import TrackSamples, reduce_tracks
 
     out: list = [None] * len(spans)
