@@ -86,6 +86,14 @@ class RecordingLayout:
         self.log.append((self.depth, "operator", dict(kwargs, idname=idname)))
         return OperatorPropsStub(rna)
 
+    def operator_menu_enum(self, idname, property, **kwargs):
+        self._check("operator_menu_enum", kwargs)
+        module, _, name = idname.partition(".")
+        rna = getattr(getattr(bpy.ops, module), name).get_rna_type()
+        if property not in rna.properties or rna.properties[property].type != "ENUM":
+            raise TypeError(f"operator_menu_enum: {idname} has no enum property {property!r}")
+        self.log.append((self.depth, "operator", dict(kwargs, idname=idname, property=property)))
+
     # -- queries for tests
     def calls(self, kind: str) -> list[dict]:
         return [kw for _, k, kw in self.log if k == kind]

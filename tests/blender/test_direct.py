@@ -145,3 +145,29 @@ def test_direct_without_a_plan_says_what_to_do(scene, tmp_path, tiny_model):
     scene.machinedancing.target = obj
     with pytest.raises(RuntimeError, match="generate a dance first"):
         bpy.ops.machinedancing.direct_redo()
+
+
+def test_the_panel_shows_the_direct_part_with_its_range_and_locks(scene, tmp_path, tiny_model):
+    from types import SimpleNamespace
+
+    from layout_recorder import RecordingLayout
+
+    _setup(scene, tmp_path, tiny_model[0])
+    obj = create_standard_armature(with_mannequin=False)
+    scene.machinedancing.target = obj
+
+    def draw():
+        layout = RecordingLayout()
+        bpy.types.VIEW3D_PT_machinedancing.draw(SimpleNamespace(layout=layout), bpy.context)
+        return layout
+
+    assert any("Generate a dance" in t for t in draw().texts())
+    assert bpy.ops.machinedancing.generate_dance() == {"FINISHED"}
+    plan = directing.read_direction(obj, motion=False)[1]
+    scene.frame_set(int(_bar_frame(plan, 6)) + 3)
+    assert bpy.ops.machinedancing.direct_lock(lock=True) == {"FINISHED"}
+    main = draw()
+    ops = [c["idname"] for c in main.calls("operator")]
+    assert {"machinedancing.direct_redo", "machinedancing.direct_lock", "machinedancing.direct_copy",
+            "machinedancing.direct_mirror"} <= set(ops)
+    assert "Bar 6 (playhead)" in main.texts() and "Locked: 6" in main.texts()
