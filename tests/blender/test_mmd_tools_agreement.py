@@ -76,13 +76,10 @@ def test_an_ik_legged_generated_vmd_plays_in_mmd_tools_as_our_bake(scene, shared
     assert d.max() <= 0.1 and np.median(d) <= 0.02, (d.max(), np.median(d))
 
 
-def test_generate_dance_on_an_mmd_tools_model_keys_its_leg_ik(scene, shared_mmd, peer):
-    """Generate Dance onto a model as mmd_tools imports it: its 足ＩＫ / つま先ＩＫ bones keyed and its
-    IK constraints on (mmd_tools' own IK toggle too, which its VMD export reads); the ankles where the
-    planted dance puts them (within the targets' 0.1 u key tolerance in the air)."""
-    from machinedancing.blender import keyframes, markers
+def _generated_on_mmd_tools_model(peer, shared_mmd):
+    """(the model as mmd_tools imports it, with a dance generated onto it at 30 fps, the song, the scene)."""
+    from machinedancing.blender import markers
     from machinedancing.core import pipeline
-    from machinedancing.core.motion.skeleton import STANDARD
 
     obj = mmd_tools_peer.import_model(peer)
     song = shared_mmd / "wavefile_short.mp3"
@@ -94,6 +91,18 @@ def test_generate_dance_on_an_mmd_tools_model_keys_its_leg_ik(scene, shared_mmd,
     settings.target = obj
     markers.grid_to_markers(sc, grid, time_zero_frame=1)
     assert bpy.ops.machinedancing.generate_dance() == {"FINISHED"}
+    return obj, song, sc
+
+
+def test_generate_dance_on_an_mmd_tools_model_keys_its_leg_ik(scene, shared_mmd, peer):
+    """Generate Dance onto a model as mmd_tools imports it: its 足ＩＫ / つま先ＩＫ bones keyed and its
+    IK constraints on (mmd_tools' own IK toggle too, which its VMD export reads); the ankles where the
+    planted dance puts them (within the targets' 0.1 u key tolerance in the air)."""
+    from machinedancing.blender import keyframes, markers
+    from machinedancing.core import pipeline
+    from machinedancing.core.motion.skeleton import STANDARD
+
+    obj, song, sc = _generated_on_mmd_tools_model(peer, shared_mmd)
     curves = {(fc.data_path, fc.array_index): fc
               for fc in keyframes.action_fcurves(obj.animation_data.action, obj)}
     first, last = markers.marker_frame_range(sc)
@@ -114,3 +123,34 @@ def test_generate_dance_on_an_mmd_tools_model_keys_its_leg_ik(scene, shared_mmd,
     want = joints[np.array(frames) - 1][:, [STANDARD.index("左足首"), STANDARD.index("右足首")]][..., [0, 2, 1]]
     d = np.linalg.norm(got - want, axis=-1)
     assert d.max() <= 0.11 and np.median(d) <= 0.02, (d.max(), np.median(d))
+
+
+def test_direct_redo_on_an_mmd_tools_model_keeps_keys_outside(scene, shared_mmd, peer):
+    """The panel's Direct part on a model as mmd_tools imports it (issue 22): Redo of bars 9-12 keys only
+    the region from bar 8 to bar 13; every F-curve point outside it is the same point."""
+    from machinedancing.blender import directing, keyframes
+
+    obj, song, sc = _generated_on_mmd_tools_model(peer, shared_mmd)
+
+    def points():
+        return {(fc.data_path, fc.array_index): [(tuple(kp.co), tuple(kp.handle_left), tuple(kp.handle_right))
+                                                 for kp in fc.keyframe_points]
+                for fc in keyframes.action_fcurves(obj.animation_data.action, obj)}
+
+    _, plan, _, zero = directing.read_direction(obj, motion=False)
+    marked = plan.grid()                                  # the beat markers' grid (frames), as the plan keeps it
+    start = [1.0 + float(marked.position_to_time(float(n + plan.first_bar - 1))) * 30.0 for n in (8, 9, 13, 14)]
+    before = points()
+    sc.use_preview_range = True
+    sc.frame_preview_start, sc.frame_preview_end = int(start[1]) + 1, int(start[2]) - 1
+    assert bpy.ops.machinedancing.direct_redo() == {"FINISHED"}
+    after = points()
+    lo, hi = np.ceil(start[0] - 1e-6), np.floor(start[3] + 1e-6)
+
+    def outside(p):
+        return {k: [q for q in v if not lo <= q[0][0] <= hi] for k, v in p.items()}
+    assert outside(after) == outside(before)
+    assert after != before
+    new = directing.read_direction(obj, motion=False)[1]
+    idx = [plan.index_of(n) for n in range(9, 13)]
+    assert np.all(new.rendering.vocab[idx] != plan.rendering.vocab[idx])
