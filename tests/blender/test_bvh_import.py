@@ -104,6 +104,9 @@ def test_bad_input_leaves_the_scene_as_it_was(scene, tmp_path, snapshot, capture
     _fails(r"robot\.bvh: required bone\(s\) not found: .*Joint map", snapshot, filepath=str(robot))
     _fails(r"joint map file not found", snapshot, filepath=str(capture_file), joint_map=str(tmp_path / "none.toml"))
     _fails(r"is a folder", snapshot, filepath=str(tmp_path))
+    tiny_step = _write(tmp_path / "tiny step.bvh", re.sub(r"Frame Time:.*", "Frame Time: 1e-320", small_bvh(3)))
+    _fails(r"tiny step\.bvh, line \d+: 'Frame Time:' must be seconds per frame from 0\.0001 to 10", snapshot,
+           filepath=str(tiny_step))      # was "MachineDancing failed (OverflowError ...); this is a bug"
     # an armature whose bones do not map
     bpy.ops.object.select_all(action="DESELECT")
     bpy.ops.object.armature_add()

@@ -45,6 +45,10 @@ _AXIS = {"X": 0, "Y": 1, "Z": 2}
 _FIX = "export the capture again as BVH, or repair the file in a text editor"
 #: Largest magnitude accepted for an offset or a channel value (file units, degrees).
 MAX_VALUE = 1e9
+#: The seconds per frame a capture may have: 10,000 frames a second to one frame every 10 s.
+FRAME_TIME_RANGE = (1e-4, 10.0)
+#: Most joints a hierarchy may have (captures have 20-100; a file with more is damaged or not a capture).
+MAX_JOINTS = 2000
 
 
 @dataclass(frozen=True)
@@ -196,6 +200,12 @@ def read_bvh(path) -> BvhMotion:
 def _decode(data) -> str:
     if isinstance(data, str):
         return data
+    if data[:2] in (b"\xff\xfe", b"\xfe\xff") or (len(data) >= 2 and b"\x00" in data[:2]):
+        try:       # UTF-16 (a byte-order mark, or NULs between ASCII letters): the text some editors save
+            return data.decode("utf-16" if data[:2] in (b"\xff\xfe", b"\xfe\xff")
+                               else ("utf-16-le" if data[1:2] == b"\x00" else "utf-16-be"))
+        except UnicodeDecodeError:
+            pass
     for encoding in ("utf-8-sig", "cp932"):
         try:
             return data.decode(encoding)
@@ -226,6 +236,7 @@ class _Hierarchy:
         self.offsets: list[np.ndarray | None] = []
         self.channels: list[tuple[str, ...] | None] = []
         self.end_sites: list[np.ndarray | None] = []
+        self.taken: dict[str, int] = {}    # name -> the last suffix tried for it (linear-time unique names)
         self.open: list[tuple[str, int, int]] = []   # (kind "joint" | "end", joint index, line)
         self.pending: tuple[str, int, int] | None = None   # declared, waiting for its "{"
 
@@ -243,16 +254,32 @@ class _Hierarchy:
             self.error(f"ROOT {name} inside another joint's block (a '}}' is missing before it); {_FIX}", line)
         if self.open and self.open[-1][0] == "end":
             self.error(f"JOINT {name} inside an End Site block; {_FIX}", line)
-        unique, n = name, 0
-        while unique in self.names:
-            n += 1
-            unique = f"{name}.{n:03d}"
-        self.names.append(unique)
+        if len(self.names) >= MAX_JOINTS:
+            self.error(f"more than {MAX_JOINTS} joints: this is not a motion capture skeleton (the file is "
+                       f"damaged or generated); {_FIX}", line)
+        self.names.append(self._unique(name))
         self.parents.append(self.open[-1][1] if self.open else -1)
         self.offsets.append(None)
         self.channels.append(None)
         self.end_sites.append(None)
         self.pending = ("joint", len(self.names) - 1, line)
+
+    def _unique(self, name: str) -> str:
+        """``name``, or ``name.001``, ``name.002``... if taken (as Blender's importer names them).
+
+        Each name remembers the last suffix it was given, so N equal names cost O(N), not O(N²).
+        """
+        if name not in self.taken:
+            self.taken[name] = 0
+            return name
+        n = self.taken[name]
+        while True:
+            n += 1
+            unique = f"{name}.{n:03d}"
+            if unique not in self.taken:
+                self.taken[name] = n
+                self.taken[unique] = 0
+                return unique
 
     def declare_end_site(self, line: int) -> None:
         if self.pending is not None:
@@ -311,7 +338,7 @@ class _Hierarchy:
             self.error(f"CHANNELS inside an End Site block (an End Site does not move); {_FIX}", line)
         if self.channels[j] is not None:
             self.error(f"a second CHANNELS line for joint {self.names[j]}; {_FIX}", line)
-        if not tokens or not tokens[0].isdigit():
+        if not tokens or not _is_count(tokens[0]):
             self.error(f"CHANNELS must start with the number of channels (0 to 6), got "
                        f"{' '.join(tokens)!r}; {_FIX}", line)
         count = int(tokens[0])
@@ -331,6 +358,11 @@ class _Hierarchy:
         self.channels[j] = tuple(canonical)
 
 
+def _is_count(token: str) -> bool:
+    """Whether ``token`` is a whole number in ASCII digits (``str.isdigit`` also takes ``²``, which int() refuses)."""
+    return token.isascii() and token.isdigit() and len(token) <= 18
+
+
 def _parse_hierarchy(lines: list[str], path) -> tuple[_Hierarchy, int]:
     """Parse up to the MOTION line; returns the hierarchy and the index of the line after MOTION."""
     h = _Hierarchy(path)
@@ -338,6 +370,10 @@ def _parse_hierarchy(lines: list[str], path) -> tuple[_Hierarchy, int]:
     if first is None:
         raise BvhFormatError(f"the file is empty; {_FIX}", path=path)
     if lines[first].split()[0].upper() != "HIERARCHY":
+        if any(ord(c) < 9 for c in lines[first][:200]):
+            raise BvhFormatError("the file holds control characters (NULs): a binary file, or text in an encoding "
+                                 "other than UTF-8, UTF-16 or Shift-JIS; save the BVH as UTF-8 text",
+                                 path=path, line=first + 1)
         raise BvhFormatError("not a BVH file (it does not start with HIERARCHY); choose a .bvh motion "
                              "capture file", path=path, line=first + 1)
     for i in range(first + 1, len(lines)):
@@ -417,7 +453,7 @@ def parse_bvh(data, path=None) -> BvhMotion:
     lines = text.splitlines()
     h, i = _parse_hierarchy(lines, path)
     value, i = _header_value(lines, i, "Frames:", path)
-    if not value.isdigit():
+    if not _is_count(value):
         raise BvhFormatError(f"'Frames:' must be a whole number of frames, got {value[:30]!r}; {_FIX}",
                              path=path, line=i)
     n_frames = int(value)
@@ -429,9 +465,10 @@ def parse_bvh(data, path=None) -> BvhMotion:
         frame_time = float(value)
     except ValueError:
         frame_time = float("nan")
-    if not (np.isfinite(frame_time) and frame_time > 0.0):
-        raise BvhFormatError(f"'Frame Time:' must be a positive number of seconds, got {value[:30]!r}; {_FIX}",
-                             path=path, line=i)
+    low, high = FRAME_TIME_RANGE
+    if not low <= frame_time <= high:          # also NaN
+        raise BvhFormatError(f"'Frame Time:' must be seconds per frame from {low:g} to {high:g} (e.g. 0.0083333 "
+                             f"for 120 fps), got {value[:30]!r}; {_FIX}", path=path, line=i)
     counts = [len(c) for c in h.channels]
     n_channels = int(sum(counts))
     tokens = "\n".join(lines[i:]).split()
