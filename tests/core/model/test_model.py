@@ -1,5 +1,6 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """The model: standardisation, generation, the model file and its checks."""
+import io
 import json
 import zipfile
 
@@ -231,6 +232,13 @@ def _set(key, value):
     (_set("vocab_mean_window", lambda a: np.full_like(a, 3e38)), "implausibly large"),
     (_set("vocab_generated", lambda a: a + 5), "vocab_generated"),
     (_set("speed_target", np.array([1.5, -1.0])), "speed target"),
+    # issue 23: damaged numbers that were danced (a dancer standing still; one vocabulary for the song)
+    (_set("pose_std", lambda a: np.full_like(a, 1e-300)), "pose_std holds spreads below the floor"),
+    (_set("music_std", lambda a: np.full_like(a, 1e-300)), "music_std holds spreads below the floor"),
+    (_set("quat_reference", lambda a: np.zeros_like(a)), "unit quaternions"),
+    (_set("quat_reference", lambda a: a * 3.0), "unit quaternions"),
+    (_set("transition_counts", lambda a: np.zeros_like(a)), "transition_counts are all zero"),
+    (_set("cooccurrence_counts", lambda a: np.zeros_like(a)), "cooccurrence_counts are all zero"),
 ])
 def test_tampered_model_files_are_refused_clearly(saved, tmp_path, change, words):
     bad = _rewrite(saved, tmp_path / "bad.npz", change)
@@ -290,6 +298,57 @@ def test_non_model_files_are_refused(saved, tmp_path):
         np.savez(f, format=np.array("machinedancing-model"), evil=np.array([{"a": 1}], dtype=object))
     with pytest.raises(ModelFileError, match="objects"):
         model_file.load_model(pickled)
+
+
+def _member_data_span(data: bytes, name: str) -> tuple[int, int]:
+    """(start, end) of a zip member's compressed bytes in ``data``."""
+    with zipfile.ZipFile(io.BytesIO(data)) as zf:
+        info = zf.getinfo(name)
+    header = info.header_offset
+    name_len, extra_len = int.from_bytes(data[header + 26:header + 28], "little"), \
+        int.from_bytes(data[header + 28:header + 30], "little")
+    start = header + 30 + name_len + extra_len
+    return start, start + info.compress_size
+
+
+def test_flipped_bytes_in_compressed_data_are_refused_in_one_line(saved, tmp_path):
+    """zlib.error (inflating the damaged bytes fails before the CRC is checked) was a traceback."""
+    data = saved.read_bytes()
+    start, end = _member_data_span(data, "vocab_mean_window.npy")
+    bad = bytearray(data)
+    for k in range(start + 2, start + 12):
+        bad[k] ^= 0xFF
+    (tmp_path / "flipped.npz").write_bytes(bytes(bad))
+    with pytest.raises(ModelFileError, match=r"not a readable model file") as err:
+        model_file.load_model(tmp_path / "flipped.npz")
+    assert "\n" not in str(err.value)
+
+
+def test_fifty_damaged_models_load_or_are_refused_in_one_line(saved, tmp_path):
+    """Bytes flipped inside the members' data, the directory or the headers: a ModelFileError or a model."""
+    data = saved.read_bytes()
+    with zipfile.ZipFile(saved) as zf:
+        names = zf.namelist()
+    rng = np.random.default_rng(23)
+    outcomes = {"refused": 0, "loaded": 0}
+    for k in range(50):
+        bad = bytearray(data)
+        if k % 3 == 0:
+            lo, hi = 0, len(data)
+        else:
+            lo, hi = _member_data_span(data, names[int(rng.integers(len(names)))])
+        for i in rng.integers(lo, max(lo + 1, hi), int(rng.integers(1, 8))):
+            bad[int(i)] ^= int(rng.integers(1, 256))
+        path = tmp_path / f"damaged{k}.npz"
+        path.write_bytes(bytes(bad))
+        try:
+            model_file.load_model(path)
+        except ModelFileError as exc:
+            assert "\n" not in str(exc) and str(path) in str(exc)
+            outcomes["refused"] += 1
+        else:
+            outcomes["loaded"] += 1
+    assert outcomes["refused"] >= 40, outcomes
 
 
 def test_a_header_claiming_a_huge_array_is_refused_before_allocating(saved, tmp_path):

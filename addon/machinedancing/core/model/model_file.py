@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import json
 import math
+import struct
 import zipfile
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -19,7 +21,7 @@ from ..errors import ModelFileError
 from ..motion.skeleton import POSE_BONES, POSE_DIM, POSE_ROTATION_BONES
 from .generation import ARRAY_SPEC, FORMAT_NAME, FORMAT_VERSION, MUSIC_DIM, Model
 from .gp_clusters import GpClusters
-from .standardization import MUSIC_NORMALISATIONS, Standardizer
+from .standardization import MUSIC_NORMALISATIONS, STD_FLOOR_MUSIC, Standardizer, pose_std_floor
 
 __all__ = ["load_model"]
 
@@ -35,6 +37,14 @@ def _current_feature_settings() -> dict:
 #: make us allocate gigabytes.
 _MAX_MEMBER_BYTES = 256 * 1024 * 1024
 
+
+#: What a damaged archive raises while it is read: a bad zip directory, flipped bytes in a member's compressed
+#: data (zlib.error), an unknown compression method, an encrypted member, a cut-short member...
+_UNREADABLE = (zipfile.BadZipFile, zlib.error, ValueError, OSError, EOFError, NotImplementedError, RuntimeError,
+               KeyError, struct.error, IndexError, OverflowError)
+
+#: How far a unit quaternion's norm may stray from 1 (float32 rounding is 1e-7).
+_UNIT_TOLERANCE = 1e-3
 
 #: Largest |value| a stored mean window of standardised data may hold.
 _MAX_STANDARDISED = 1e6
@@ -70,12 +80,16 @@ def _check_members(path: Path) -> None:
                                           f"holds fewer bytes (truncated or tampered)")
     except ModelFileError:
         raise
-    except (zipfile.BadZipFile, ValueError, OSError, EOFError) as exc:
+    except _UNREADABLE as exc:
         if isinstance(exc, FileNotFoundError):
             raise ModelFileError(f"{path}: no such model file; give a model trained with "
                                  f"`python -m machinedancing train` (or omit -m for the bundled one)") from None
-        raise _fail(path, f"not a MachineDancing model file ({type(exc).__name__}: "
-                          f"{str(exc).splitlines()[0] if str(exc) else 'unreadable'})") from None
+        raise _unreadable(path, exc) from None
+
+
+def _unreadable(path, exc: BaseException) -> ModelFileError:
+    first = str(exc).splitlines()[0][:120] if str(exc) else "damaged"
+    return _fail(path, f"not a readable model file ({type(exc).__name__}: {first})")
 
 
 def load_model(path) -> Model:
@@ -95,8 +109,8 @@ def load_model(path) -> Model:
     try:
         with np.load(path, allow_pickle=False) as npz:
             arrays = {k: npz[k] for k in npz.files}
-    except (ValueError, OSError, EOFError, zipfile.BadZipFile) as exc:
-        raise _fail(path, f"not a readable model file ({str(exc).splitlines()[0] if str(exc) else exc})") from None
+    except _UNREADABLE as exc:
+        raise _unreadable(path, exc) from None
     if "format" not in arrays or arrays["format"].shape != () or str(arrays["format"]) != FORMAT_NAME:
         raise _fail(path, "not a MachineDancing model file (no 'format' marker)")
     version = arrays.get("format_version")
@@ -131,9 +145,14 @@ def load_model(path) -> Model:
         raise _fail(path, "its window grid differs from this add-on's (windows.GRID_T)")
     if tuple(str(b) for b in arrays["pose_bones"]) != tuple(POSE_BONES):
         raise _fail(path, "its pose layout (bones) differs from this add-on's skeleton")
-    for name in ("pose_std", "music_std"):
-        if np.any(arrays[name] <= 0):
-            raise _fail(path, f"{name} must be positive")
+    for name, floor in (("pose_std", pose_std_floor()), ("music_std", STD_FLOOR_MUSIC)):
+        # every fit floors its spreads (standardization.STD_FLOOR_*); far below is damage: a pose_std of
+        # 1e-300 danced a dancer standing still, a music_std of 1e-300 one vocabulary for the whole song
+        if np.any(arrays[name] < 0.5 * floor):
+            raise _fail(path, f"{name} holds spreads below the floor every fit keeps (standardization.STD_FLOOR_*)")
+    norms = np.linalg.norm(arrays["quat_reference"], axis=-1)
+    if np.any(np.abs(norms - 1.0) > _UNIT_TOLERANCE):
+        raise _fail(path, "quat_reference must hold unit quaternions")
     from .gp import NOISE_VAR_MAX_FORMAT_2, THETA_BOUNDS
     lo, hi = np.array(THETA_BOUNDS).T
     hi[0] = max(hi[0], math.log(NOISE_VAR_MAX_FORMAT_2))       # models trained before the bound tightened
@@ -152,6 +171,8 @@ def load_model(path) -> Model:
     for name in ("occurrence_counts", "transition_counts", "cooccurrence_counts"):
         if np.any(arrays[name] < 0):
             raise _fail(path, f"{name} must not be negative")
+        if not np.any(arrays[name] > 0):
+            raise _fail(path, f"{name} are all zero (the model learnt nothing)")
     if np.any(arrays["smoothing"] <= 0):
         raise _fail(path, "the smoothing constants must be positive")
     if not 0.0 <= arrays["speed_target"][1] < 5.0 or abs(arrays["speed_target"][0]) > 10.0:
