@@ -332,6 +332,12 @@ def staged_outputs(out_dir: Path):
         yield stage
         mask = os.umask(0)
         os.umask(mask)
+        files = [entry for entry in sorted(stage.iterdir()) if not entry.is_dir()]
+        fileio = load_addon().module("core.fileio")
+        with fileio.all_or_none():          # files: the one writer's rules (modes kept, symlinks followed)
+            for entry in files:
+                with fileio.atomic_output(out_dir / entry.name) as tmp:
+                    shutil.copyfile(entry, tmp)
         for entry in sorted(stage.iterdir()):
             target = out_dir / entry.name
             if entry.is_dir():
@@ -344,9 +350,6 @@ def staged_outputs(out_dir: Path):
                 os.replace(entry, target)
                 if old is not None:
                     shutil.rmtree(old, ignore_errors=True)
-            else:
-                os.chmod(entry, 0o666 & ~mask)
-                os.replace(entry, target)
     finally:
         shutil.rmtree(stage, ignore_errors=True)
 

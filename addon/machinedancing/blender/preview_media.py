@@ -8,16 +8,15 @@
 """
 from __future__ import annotations
 
-import contextlib
 import math
 import os
-import tempfile
 from pathlib import Path
 
 import bpy
 import numpy as np
 
 from ..core.errors import AudioError
+from ..core.fileio import atomic_output
 
 
 def _set_image_format(image_settings, file_format: str) -> None:
@@ -49,64 +48,60 @@ def encode_mp4(frame_paths: list[Path], mp4_path: Path, *, fps: float, resolutio
     loaded_images_before = set(bpy.data.images)
     loaded_sounds_before = set(bpy.data.sounds)
     with_audio = False
-    fd, tmp = tempfile.mkstemp(prefix=f".{mp4_path.name}.", suffix=".mp4", dir=mp4_path.parent)
-    os.close(fd)
     try:
-        render = scene.render
-        render.resolution_x, render.resolution_y = resolution
-        render.resolution_percentage = 100
-        fps_int, fps_base = _fps_fraction(fps)
-        render.fps, render.fps_base = fps_int, fps_base
-        editor = scene.sequence_editor_create()
-        strips = editor.strips if hasattr(editor, "strips") else editor.sequences
-        first = Path(frame_paths[0])
-        image = strips.new_image("frames", str(first), 2, 1)
-        image.directory = str(first.parent) + os.sep
-        for p in frame_paths[1:]:
-            if Path(p).parent != first.parent:
-                raise ValueError("encode_mp4 needs all frames in one folder")
-            image.elements.append(Path(p).name)
-        scene.frame_start, scene.frame_end = 1, len(frame_paths)
-        if audio_path is not None and audio_supported():
-            start = 1 - audio_offset_seconds * fps
-            try:
-                sound = strips.new_sound("song", str(audio_path), 1, 1)
-            except RuntimeError as exc:
-                raise AudioError(f"{audio_path}: Blender cannot read this song "
-                                 f"({str(exc).strip().splitlines()[0]}); give a wav, flac, ogg or mp3") from None
-            if sound.sound is None or int(getattr(sound.sound, "samplerate", 1) or 0) <= 0:
-                raise AudioError(f"{audio_path}: Blender cannot read this song (no audio stream found); "
-                                 "give a wav, flac, ogg or mp3")
-            sound.frame_start = start
-            sound.sound.use_memory_cache = True   # decoded once, not re-read for every frame
-            source_rate = int(getattr(sound.sound, "samplerate", 0) or 44100)
-            with_audio = True
-        render.use_sequencer = True
-        render.use_compositing = False
-        _set_image_format(render.image_settings, "FFMPEG")
-        ffmpeg = render.ffmpeg
-        ffmpeg.format = "MPEG4"
-        ffmpeg.codec = "H264"
-        ffmpeg.constant_rate_factor = "MEDIUM"
-        ffmpeg.ffmpeg_preset = "GOOD"
-        ffmpeg.gopsize = max(1, int(round(fps)))
-        if with_audio:
-            ffmpeg.audio_codec = "AAC"
-            ffmpeg.audio_bitrate = 128
-            # The song's own rate: no resampling while muxing (AAC takes 8-96 kHz).
-            ffmpeg.audio_mixrate = min(max(source_rate, 8000), 96000)
-            ffmpeg.audio_channels = "STEREO"
-        else:
-            ffmpeg.audio_codec = "NONE"
-        render.use_file_extension = False
-        render.filepath = tmp
-        bpy.ops.render.render(animation=True, scene=scene.name)
-        if os.path.getsize(tmp) == 0:
-            raise RuntimeError(f"Blender's FFmpeg output wrote nothing for {mp4_path}")
-        _publish(tmp, mp4_path)
+        with atomic_output(mp4_path, suffix=".mp4") as tmp:
+            render = scene.render
+            render.resolution_x, render.resolution_y = resolution
+            render.resolution_percentage = 100
+            fps_int, fps_base = _fps_fraction(fps)
+            render.fps, render.fps_base = fps_int, fps_base
+            editor = scene.sequence_editor_create()
+            strips = editor.strips if hasattr(editor, "strips") else editor.sequences
+            first = Path(frame_paths[0])
+            image = strips.new_image("frames", str(first), 2, 1)
+            image.directory = str(first.parent) + os.sep
+            for p in frame_paths[1:]:
+                if Path(p).parent != first.parent:
+                    raise ValueError("encode_mp4 needs all frames in one folder")
+                image.elements.append(Path(p).name)
+            scene.frame_start, scene.frame_end = 1, len(frame_paths)
+            if audio_path is not None and audio_supported():
+                start = 1 - audio_offset_seconds * fps
+                try:
+                    sound = strips.new_sound("song", str(audio_path), 1, 1)
+                except RuntimeError as exc:
+                    raise AudioError(f"{audio_path}: Blender cannot read this song "
+                                     f"({str(exc).strip().splitlines()[0]}); give a wav, flac, ogg or mp3") from None
+                if sound.sound is None or int(getattr(sound.sound, "samplerate", 1) or 0) <= 0:
+                    raise AudioError(f"{audio_path}: Blender cannot read this song (no audio stream found); "
+                                     "give a wav, flac, ogg or mp3")
+                sound.frame_start = start
+                sound.sound.use_memory_cache = True   # decoded once, not re-read for every frame
+                source_rate = int(getattr(sound.sound, "samplerate", 0) or 44100)
+                with_audio = True
+            render.use_sequencer = True
+            render.use_compositing = False
+            _set_image_format(render.image_settings, "FFMPEG")
+            ffmpeg = render.ffmpeg
+            ffmpeg.format = "MPEG4"
+            ffmpeg.codec = "H264"
+            ffmpeg.constant_rate_factor = "MEDIUM"
+            ffmpeg.ffmpeg_preset = "GOOD"
+            ffmpeg.gopsize = max(1, int(round(fps)))
+            if with_audio:
+                ffmpeg.audio_codec = "AAC"
+                ffmpeg.audio_bitrate = 128
+                # The song's own rate: no resampling while muxing (AAC takes 8-96 kHz).
+                ffmpeg.audio_mixrate = min(max(source_rate, 8000), 96000)
+                ffmpeg.audio_channels = "STEREO"
+            else:
+                ffmpeg.audio_codec = "NONE"
+            render.use_file_extension = False
+            render.filepath = str(tmp)
+            bpy.ops.render.render(animation=True, scene=scene.name)
+            if tmp.is_file() and tmp.stat().st_size == 0:
+                raise RuntimeError(f"Blender's FFmpeg output wrote nothing for {mp4_path}")
     finally:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
         bpy.data.scenes.remove(scene)
         for img in set(bpy.data.images) - loaded_images_before:
             bpy.data.images.remove(img)
@@ -146,17 +141,13 @@ def write_png(path, pixels: np.ndarray) -> None:
     if channels == 3:
         pixels = np.concatenate([pixels, np.ones((height, width, 1), np.float32)], axis=2)
     image = bpy.data.images.new("MachineDancing PNG", width, height, alpha=False)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".png", dir=path.parent)
-    os.close(fd)
     try:
-        image.pixels.foreach_set(np.ascontiguousarray(pixels[::-1]).ravel())
-        image.filepath_raw = tmp
-        image.file_format = "PNG"
-        image.save()
-        _publish(tmp, path)
+        with atomic_output(path, suffix=".png") as tmp:
+            image.pixels.foreach_set(np.ascontiguousarray(pixels[::-1]).ravel())
+            image.filepath_raw = str(tmp)
+            image.file_format = "PNG"
+            image.save()
     finally:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
         bpy.data.images.remove(image)
 
 
@@ -194,15 +185,3 @@ def _downscale(pixels: np.ndarray, scale: float) -> np.ndarray:
     h, w = (pixels.shape[0] // factor) * factor, (pixels.shape[1] // factor) * factor
     blocks = pixels[:h, :w].reshape(h // factor, factor, w // factor, factor, -1)
     return blocks.mean(axis=(1, 3))
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-def _publish(tmp, path) -> None:
-    """Rename a finished temporary file onto ``path`` with ordinary permissions (mkstemp makes 0600)."""
-    os.chmod(tmp, 0o666 & ~_umask())
-    os.replace(tmp, path)

@@ -33,7 +33,7 @@ from .model.song_plan import Direction
 from .model.training_data import prepare_dance
 from .motion.vmd_layout import VMD_FPS
 
-__all__ = ["BUNDLED_MODEL", "GeneratedDance", "resolve_model", "song_beat_grid",
+__all__ = ["BUNDLED_MODEL", "GeneratedDance", "resolve_model", "song_beats", "song_beat_grid",
            "generate_dance", "dance_for_samples", "plant_dance", "dance_to_vmd", "write_dance_vmd", "write_dance_npz",
            "capture_dance", "train"]
 
@@ -81,9 +81,10 @@ def resolve_model(model=None) -> Model:
     return loaded
 
 
-def song_beat_grid(y: np.ndarray, sr: int, *, beats=None, bpm: float | None = None,
+def song_beats(y: np.ndarray, sr: int, *, beats=None, bpm: float | None = None,
                    downbeat: float | None = None, mel_power: np.ndarray | None = None):
-    """The song's beat grid: given, from a beats file, from BPM + downbeat, or detected.
+    """The song's beat grid (given, from a beats file, from BPM + downbeat, or detected), and the
+    (first, last) seconds of each stretch of detected beats of low confidence (empty unless detected).
 
     Args:
         y: (n,) mono samples; sr their rate.
@@ -103,17 +104,24 @@ def song_beat_grid(y: np.ndarray, sr: int, *, beats=None, bpm: float | None = No
     if beats is not None and bpm is not None:
         raise BeatGridError("give either a beats file or --bpm/--downbeat, not both")
     if isinstance(beats, beats_mod.BeatGrid):
-        return beats
+        return beats, []
     if beats is not None:
-        return beats_mod.read_beats_file(beats)
+        return beats_mod.read_beats_file(beats), []
     if bpm is not None:
         bpm = beats_mod.check_bpm(bpm)
         if not np.isfinite(downbeat):
             raise BeatGridError("the downbeat time must be a number of seconds")
         # cover at least three bars, so that a song too short for two bars is reported as such
         span = max(duration, 3 * 4 * 60.0 / bpm + max(float(downbeat), 0.0))
-        return beats_mod.BeatGrid.from_bpm(float(bpm), float(downbeat), span, source="--bpm/--downbeat")
-    return beats_mod.detect_beats(y, sr, mel_power=mel_power)
+        return beats_mod.BeatGrid.from_bpm(float(bpm), float(downbeat), span, source="--bpm/--downbeat"), []
+    tracking = beats_mod.track_beats(y, sr, mel_power=mel_power)
+    return tracking.grid, tracking.unsure_spans()
+
+
+def song_beat_grid(y: np.ndarray, sr: int, *, beats=None, bpm: float | None = None,
+                   downbeat: float | None = None, mel_power: np.ndarray | None = None):
+    """The song's beat grid (:func:`song_beats` without the confidence report)."""
+    return song_beats(y, sr, beats=beats, bpm=bpm, downbeat=downbeat, mel_power=mel_power)[0]
 
 
 def generate_dance(audio_path, *, beats=None, bpm: float | None = None, downbeat: float | None = None,
@@ -233,6 +241,7 @@ def _dance_for_samples(y, sr, name, *, beats, bpm, downbeat, model, fps, seed, v
                        direction, progress, lap, timings):
     from .model.generation import song_bars
     from .music import audio, bar_features
+    from .music.beats import check_beats_overlap_song
 
     duration = len(y) / sr
     progress(0.2, "audio features")
@@ -241,18 +250,21 @@ def _dance_for_samples(y, sr, name, *, beats, bpm, downbeat, model, fps, seed, v
     lap("features")
     progress(0.35, "beats" if beats is None and bpm is None else "beat grid")
     try:
-        grid = song_beat_grid(y, sr, beats=beats, bpm=bpm, downbeat=downbeat, mel_power=mel)
+        grid, unsure = song_beats(y, sr, beats=beats, bpm=bpm, downbeat=downbeat, mel_power=mel)
     except AudioError as exc:
         if str(name) in str(exc):
             raise
         raise AudioError(f"{name}: {exc}") from None
+    check_beats_overlap_song(grid, duration, source=grid.source or "the beats")
     audio.check_covers_two_bars(duration, grid, path=name)
     lap("beats")
     music = bar_features.bar_music(mel, chroma, grid, song_bars(grid, duration))
     lap("bar music")
-    return model.generate(features, grid, duration, fps=fps, seed=seed, variation=variation,
-                          beat_accent=beat_accent, bar_music=music, direction=direction,
-                          progress=_sub(progress, 0.5, 1.0), timings=timings)
+    dance = model.generate(features, grid, duration, fps=fps, seed=seed, variation=variation,
+                           beat_accent=beat_accent, bar_music=music, direction=direction,
+                           progress=_sub(progress, 0.5, 1.0), timings=timings)
+    dance.unsure_beats = unsure
+    return dance
 
 
 def _resample_to_vmd_frames(dance: GeneratedDance, pose=None) -> np.ndarray:
@@ -336,18 +348,20 @@ def dance_to_vmd(dance: GeneratedDance, *, model_name: str = "MachineDancing", e
 
 
 def write_dance_vmd(dance: GeneratedDance, path, *, model_name: str = "MachineDancing", every_frame: bool = False,
-                    tolerance=None, ik_legs: bool = True) -> None:
-    """Write the dance as a VMD (see :func:`dance_to_vmd`), atomically."""
+                    tolerance=None, ik_legs: bool = True):
+    """Write the dance as a VMD (see :func:`dance_to_vmd`), atomically; returns the VmdMotion written."""
     from .motion.vmd_file import write_vmd
 
-    write_vmd(dance_to_vmd(dance, model_name=model_name, every_frame=every_frame, tolerance=tolerance,
-                           ik_legs=ik_legs), path)
+    motion = dance_to_vmd(dance, model_name=model_name, every_frame=every_frame, tolerance=tolerance,
+                          ik_legs=ik_legs)
+    write_vmd(motion, path)
+    return motion
 
 
 def write_dance_npz(dance: GeneratedDance, path) -> None:
     """Write the dance's arrays (``pose (T,79)``, ``times (T,)``, ``fps``, ``bars (N,)``,
     ``vocab (N,)``, ``beat_times (B,)``, ``beat_positions (B,)``, ``pose_bones (20,)``) atomically."""
-    from .fileio import atomic_output
+    from .fileio import savez_atomic
     from .motion.skeleton import POSE_BONES
 
     arrays = {"pose": np.asarray(dance.pose, dtype=np.float32), "times": np.asarray(dance.times, dtype=float),
@@ -356,9 +370,7 @@ def write_dance_npz(dance: GeneratedDance, path) -> None:
               "beat_times": np.asarray(dance.grid.times, dtype=float),
               "beat_positions": np.asarray(dance.grid.positions, dtype=float),
               "pose_bones": np.array(POSE_BONES)}
-    with atomic_output(path, suffix=".npz") as tmp:
-        with open(tmp, "wb") as f:
-            np.savez(f, **arrays)
+    savez_atomic(path, arrays, compress=False)
 
 
 def capture_dance(bvh_path, *, fps: float = VMD_FPS, joint_map=None) -> GeneratedDance:

@@ -51,6 +51,8 @@ def files(tmp_path_factory):
     (d / "garbage.txt").write_text("0.5 bar\nlorem ipsum\n")
     (d / "microseconds.txt").write_text("".join(f"{i * 1e-6:.6f}{' bar' if i % 4 == 0 else ''}\n"
                                                 for i in range(12)))
+    for name, start in (("after_the_song.txt", 60.0), ("before_the_song.txt", -100.0), ("far_away.txt", 1e12)):
+        (d / name).write_text("".join(f"{start + 0.5 * i:.4f}{' bar' if i % 4 == 0 else ''}\n" for i in range(60)))
     with np.load(d / "model.npz", allow_pickle=False) as npz:
         arrays = {k: npz[k] for k in npz.files}
     with open(d / "v99.npz", "wb") as f:
@@ -161,9 +163,13 @@ def test_info(files):
     ("beats not increasing", ["song.wav", "--beats", "backwards.txt"], ["increase"]),
     ("garbage beats", ["song.wav", "--beats", "garbage.txt"], ["line 2"]),
     ("beats far too close", ["song.wav", "--beats", "microseconds.txt"], ["microseconds.txt", "in seconds"]),
+    # issue 23: beats that do not touch the song were danced on a grid extrapolated into it
+    ("beats after the song", ["song.wav", "--beats", "after_the_song.txt"], ["after_the_song.txt", "song plays from 0"]),
+    ("beats before the song", ["song.wav", "--beats", "before_the_song.txt"], ["the beats run from -100 s"]),
+    ("beats at 10^12 s", ["song.wav", "--beats", "far_away.txt"], ["1e+12 s", "give this song's beats"]),
     ("model of another version", ["song.wav", "-m", "v99.npz"], ["version 99", "retrain"]),
     ("model with tampered shapes", ["song.wav", "-m", "tampered.npz"], ["vocab_theta"]),
-    ("not a model", ["song.wav", "-m", "garbage.txt"], ["not a MachineDancing model"]),
+    ("not a model", ["song.wav", "-m", "garbage.txt"], ["not a readable model file"]),
     ("bpm without downbeat", ["song.wav", "--bpm", "120"], ["--downbeat"]),
     ("beat accent out of range", ["song.wav", "--beat-accent", "1.5"], ["beat accent", "from 0", "to 1"]),
 ])
@@ -262,3 +268,98 @@ def test_progress_bar_stays_on_success_and_is_wiped_on_failure():
     last = failed.text.rsplit("\r", 2)
     assert failed.text.endswith("\r") and last[-2].strip() == ""   # the bar's line is blanked, no newline
     assert "\n" not in failed.text
+
+
+def _generate(d, *args):
+    return run("generate", d / "song.wav", "-m", d / "model.npz", "--beats", d / "song.beats.txt", "-q", *args)
+
+
+def test_a_failure_writing_the_npz_leaves_the_old_vmd(files, tmp_path):
+    """-o A --npz B commits both or neither: B under a parent that is a file fails, A stays as it was."""
+    d, _ = files
+    old = tmp_path / "dance.vmd"
+    old.write_bytes(b"the old dance")
+    (tmp_path / "plain").write_text("a file, not a folder")
+    proc = _generate(d, "-o", old, "--npz", tmp_path / "plain" / "dance.npz")
+    assert_clear_failure(proc, "dance.npz", "could not write")
+    assert old.read_bytes() == b"the old dance"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["dance.vmd", "plain"]
+
+
+def test_a_full_disk_writing_the_npz_is_one_line_naming_it_and_leaves_the_old_vmd(files, tmp_path):
+    import resource
+
+    d, _ = files
+    old = tmp_path / "dance.vmd"
+    old.write_bytes(b"the old dance")
+    env = dict(os.environ, PYTHONPATH=str(ROOT / "addon"))
+    env.setdefault("NUMBA_CACHE_DIR", str(ROOT / ".cache" / "numba"))
+    limit = 180_000              # the VMD (161 kB) fits under it, the npz (203 kB) does not
+    proc = subprocess.run([sys.executable, "-m", "machinedancing", "generate", str(d / "song.wav"), "-m",
+                           str(d / "model.npz"), "--beats", str(d / "song.beats.txt"), "-q", "-o", str(old),
+                           "--npz", str(tmp_path / "dance.npz")],
+                          capture_output=True, text=True, env=env, timeout=600,
+                          preexec_fn=lambda: resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit)))
+    assert_clear_failure(proc, "dance.npz", "could not write", "File too large")
+    assert "ZipFile" not in proc.stderr and "Exception ignored" not in proc.stderr
+    assert old.read_bytes() == b"the old dance"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["dance.vmd"]
+
+
+def test_outputs_keep_their_mode_follow_symlinks_and_write_into_devices(files, tmp_path):
+    d, _ = files
+    target = tmp_path / "real" / "dance.vmd"
+    target.parent.mkdir()
+    target.write_bytes(b"old")
+    os.chmod(target, 0o600)
+    link = tmp_path / "link.vmd"
+    link.symlink_to(target)
+    npz = tmp_path / "dance.npz"
+    npz.write_bytes(b"old")
+    os.chmod(npz, 0o640)
+    proc = _generate(d, "-o", link, "--npz", npz)
+    assert proc.returncode == 0, proc.stderr
+    assert link.is_symlink() and os.readlink(link) == str(target)          # the link stays a link
+    assert vmd_file.read_vmd(target).bones.shape[0] > 0                    # its target is the new dance
+    assert oct(target.stat().st_mode & 0o777) == oct(0o600) and oct(npz.stat().st_mode & 0o777) == oct(0o640)
+    null = tmp_path / "null"
+    try:
+        os.mknod(null, 0o666 | __import__("stat").S_IFCHR, os.makedev(1, 3))
+    except PermissionError:
+        pytest.skip("making a device node needs root")
+    proc = _generate(d, "-o", null, "--npz", null)
+    assert proc.returncode == 0, proc.stderr
+    assert __import__("stat").S_ISCHR(null.stat().st_mode)                 # still a device, not a file
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["dance.npz", "link.vmd", "null", "real"]
+
+
+@pytest.mark.parametrize("delay", [0.0, 0.15, 0.4, 1.0, 2.5])
+def test_ctrl_c_at_any_moment_is_one_line_and_exit_130(files, tmp_path, delay):
+    import signal
+    import time
+
+    d, _ = files
+    env = dict(os.environ, PYTHONPATH=str(ROOT / "addon"))
+    env.setdefault("NUMBA_CACHE_DIR", str(ROOT / ".cache" / "numba"))
+    (tmp_path / "dance.vmd").write_bytes(b"old")
+    proc = subprocess.Popen([sys.executable, "-m", "machinedancing", "generate", str(d / "song.wav"), "-m",
+                             str(d / "model.npz"), "--beats", str(d / "song.beats.txt"), "-q", "-o",
+                             str(tmp_path / "dance.vmd"), "--npz", str(tmp_path / "dance.npz")],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    time.sleep(delay)
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=600)
+    if proc.returncode == 0:                # finished before the signal: both new
+        assert sorted(p.name for p in tmp_path.iterdir()) == ["dance.npz", "dance.vmd"]
+        return
+    # At 0 s the interpreter has not set its handlers: killed, silent (a shell says 130).  The ~20 ms of
+    # Python's own start-up after that (importing runpy) are Python's, before any code of ours runs.
+    if proc.returncode == -signal.SIGINT:
+        assert err == "" and delay < 0.05, err
+    else:
+        assert proc.returncode == 130, (proc.returncode, err)
+        assert err == "machinedancing: interrupted\n", err
+    names = sorted(p.name for p in tmp_path.iterdir())
+    assert names in (["dance.vmd"], ["dance.npz", "dance.vmd"]), names        # no temporary left
+    if names == ["dance.vmd"]:
+        assert (tmp_path / "dance.vmd").read_bytes() == b"old"

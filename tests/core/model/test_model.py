@@ -380,7 +380,7 @@ def test_save_is_atomic(trained, saved, tmp_path, monkeypatch):
 
     def boom(*args, **kwargs):
         raise RuntimeError("disk full")
-    monkeypatch.setattr(np, "savez_compressed", boom)
+    monkeypatch.setattr(np.lib.format, "write_array", boom)
     with pytest.raises(RuntimeError):
         trained[0].save(target)
     assert target.read_bytes() == before

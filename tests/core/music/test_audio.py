@@ -157,3 +157,14 @@ def test_load_shared_song(shared_mmd):
     assert sr == 22050 and 89.0 < len(y) / sr < 91.0
     f = audio.compute_features(y, sr)
     assert np.isfinite(f.values).all()
+
+
+def test_a_song_longer_than_twenty_minutes_is_refused_in_one_line(tmp_path):
+    """45 minutes of white noise were danced (1,109 bars, 31 s, 1.7 GB); memory grows with the length."""
+    path = tmp_path / "mix.wav"
+    rate = 1000                                                  # a small file of 21 minutes
+    soundfile.write(path, np.random.default_rng(0).uniform(-0.5, 0.5, 21 * 60 * rate).astype(np.float32), rate)
+    with pytest.raises(AudioError, match=r"mix\.wav: the song is 21\.0 minutes long; MachineDancing dances songs "
+                                         r"of up to 20 minutes") as info:
+        audio.load_audio(path)
+    assert "\n" not in str(info.value)

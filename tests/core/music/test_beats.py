@@ -226,3 +226,67 @@ def test_detect_beats_on_shared_song_agrees_with_librosa(shared_mmd):
     theirs = librosa.frames_to_time(frames, sr=sr)
     errors = nearest_errors(theirs, tracking.beat_times) - 512 / sr
     assert np.mean(np.abs(errors) < 0.035) > 0.95
+
+
+# ---- issue 23: no writer makes a file its reader refuses; beats must overlap the song
+
+def test_a_beats_file_over_the_readers_limit_is_not_written(tmp_path, monkeypatch):
+    grid = BeatGrid.from_bpm(120.0, 0.5, duration=600.0)
+    path = tmp_path / "song.beats.txt"
+    path.write_text("old\n")
+    size = len(beats.format_beats_text(grid).encode())
+    monkeypatch.setattr(beats, "_MAX_BEATS_FILE_BYTES", size - 1)    # `beats --double` of a huge grid
+    with pytest.raises(BeatGridError, match=r"song\.beats\.txt: 1201 beats would make a 0 MB beats file, over"):
+        beats.write_beats_file(path, grid)
+    assert path.read_text() == "old\n" and sorted(p.name for p in tmp_path.iterdir()) == ["song.beats.txt"]
+    monkeypatch.setattr(beats, "_MAX_BEATS_FILE_BYTES", size)
+    beats.write_beats_file(path, grid)
+    assert beats.read_beats_file(path).num_beats == grid.num_beats
+
+
+@pytest.mark.parametrize("start", [60.0, -100.0, 1e12])
+def test_beats_that_do_not_overlap_the_song_are_refused(start):
+    grid = BeatGrid.from_beats(start + 0.5 * np.arange(60), np.arange(60) % 4 == 0, source="song.beats.txt")
+    with pytest.raises(BeatGridError, match=r"song\.beats\.txt: the beats run from .* but the song plays from 0 to "
+                                            r"30\.0 s") as info:
+        beats.check_beats_overlap_song(grid, 30.0, source=grid.source)
+    assert "\n" not in str(info.value)
+    beats.check_beats_overlap_song(grid.shifted(-start - 10.0), 30.0)           # beats from -10 s: overlap
+
+
+def test_fifty_bad_beats_files_are_refused_in_one_line_or_read(tmp_path):
+    """Mutated beats files (flipped bytes, odd numbers, lines repeated or dropped): a BeatGridError or a grid."""
+    good = beats.format_beats_text(BeatGrid.from_bpm(126.0, 0.5, duration=30.0))
+    lines = good.splitlines()
+    rng = np.random.default_rng(23)
+    odd = ["nan", "inf", "-1e308", "1e308", "²", "0x10", "", "bar", "1 bar bar", "\x00", "1e-320", "é"]
+    outcomes = {"refused": 0, "read": 0}
+    for k in range(50):
+        mutated = list(lines)
+        kind = k % 4
+        if kind == 0:
+            data = bytearray(good.encode())
+            for i in rng.integers(0, len(data), 4):
+                data[int(i)] ^= int(rng.integers(1, 256))
+            text = bytes(data)
+        else:
+            i = int(rng.integers(1, len(mutated)))
+            if kind == 1:
+                mutated[i] = str(rng.choice(odd)) + (" bar" if rng.random() < 0.3 else "")
+            elif kind == 2:
+                mutated.insert(i, mutated[i]) if rng.random() < 0.5 else mutated.pop(i)
+            else:
+                mutated = [f"{float(ln.split()[0]) * 1e6:.4f}" + (" bar" if "bar" in ln else "")
+                           for ln in mutated if ln and not ln.startswith("#")]
+            text = "\n".join(mutated).encode()
+        path = tmp_path / f"bad{k}.beats.txt"
+        path.write_bytes(text)
+        try:
+            grid = beats.read_beats_file(path)
+            beats.check_beats_overlap_song(grid, 30.0, source=str(path))
+        except BeatGridError as exc:
+            assert "\n" not in str(exc) and str(path) in str(exc)
+            outcomes["refused"] += 1
+        else:
+            outcomes["read"] += 1
+    assert outcomes["refused"] >= 25 and outcomes["read"] >= 5, outcomes

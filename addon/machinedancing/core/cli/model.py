@@ -162,7 +162,7 @@ def direction_of(args):
 
 
 def run_generate(args) -> int:
-    from ..fileio import check_output_path
+    from ..fileio import all_or_none, check_output_path
     from ..pipeline import generate_dance, write_dance_npz, write_dance_vmd
 
     # both checked first, so that a bad --npz does not fail after the VMD is written
@@ -176,14 +176,12 @@ def run_generate(args) -> int:
                                beat_accent=args.beat_accent, direction=direction_of(args),
                                progress=lambda f, m="": bar(0.9 * f, m))
         bar(0.9, "every frame's keys" if args.every_frame else "reducing keys")
-        write_dance_vmd(dance, args.output, every_frame=args.every_frame, tolerance=tolerance,
-                        ik_legs=not args.fk_legs)
-        if args.npz:
-            write_dance_npz(dance, args.npz)
+        with all_or_none():                    # -o and --npz: both new, or both as they were
+            written = write_dance_vmd(dance, args.output, every_frame=args.every_frame, tolerance=tolerance,
+                                      ik_legs=not args.fk_legs)
+            if args.npz:
+                write_dance_npz(dance, args.npz)
         bar(1.0, "done")
-    from ..motion.vmd_file import read_vmd
-
-    written = read_vmd(args.output)
     keys = written.bones.shape[0]
     bones = len(written.bone_tracks())
     legs = "FK legs, IK off" if args.fk_legs else "legs through 足ＩＫ / つま先ＩＫ, IK on"
@@ -193,6 +191,14 @@ def run_generate(args) -> int:
           f"({keys / bones / max(dance.duration, 1e-9):.1f} per bone per second"
           + (", every frame)" if args.every_frame else
              f", within {tolerance.rotation_deg:g}° and {tolerance.position:g} units)"))
+    if dance.unsure_beats:
+        from ..music.beats import format_spans
+
+        share = sum(b - a for a, b in dance.unsure_beats) / max(dance.duration, 1e-9)
+        print(f"machinedancing: warning: the detected beats are of low confidence at "
+              f"{format_spans(dance.unsure_beats, 6)} ({share:.0%} of the song; music without a steady beat "
+              f"is danced on a guessed grid): listen there, and correct them with `python -m machinedancing "
+              f"beats {args.audio} -o beats.txt` and --beats beats.txt", file=sys.stderr)
     structure = dance.plan.structure if dance.plan is not None else None
     if structure is not None:
         first_bar = dance.grid.first_bar_from(0.0)

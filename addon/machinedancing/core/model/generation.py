@@ -31,7 +31,7 @@ from __future__ import annotations
 import json
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
@@ -41,7 +41,7 @@ from . import beat_accent as beat_accent_mod, blend, hmm, music_link
 from .song_plan import VARY_VARIATION, Direction, SongPlan, plan_song
 from ..motion import quat
 from ..errors import ModelFileError
-from ..fileio import atomic_output
+from ..fileio import savez_atomic
 from ..motion.skeleton import POSE_BONES, POSE_ROTATION_BONES, mirrored_pose
 from .gp_clusters import GpClusters
 from .standardization import Standardizer, normalise_music
@@ -133,6 +133,8 @@ class GeneratedDance:
         plan: the :class:`.song_plan.SongPlan` the dance followed (None where not recorded).
         feet: the planted feet (``motion.foot_planting.PlantedFeet``: contacts, where the IK bones
             go) when ``pose`` was planted (``pipeline.generate_dance``), else None.
+        unsure_beats: (first, last) seconds of each stretch of detected beats of low confidence
+            (``beats.BeatTracking.unsure_spans``); empty when the beats were given or all sure.
     """
 
     pose: np.ndarray
@@ -145,6 +147,7 @@ class GeneratedDance:
     emission: np.ndarray | None = None
     plan: SongPlan | None = None
     feet: object = None
+    unsure_beats: list = field(default_factory=list)
 
 
 def single_threaded_blas():
@@ -558,10 +561,7 @@ class Model:
 
     def save(self, path) -> None:
         """Write the model to ``path`` (a ``.npz``) atomically."""
-        arrays = self.to_arrays()
-        with atomic_output(path, suffix=".npz") as tmp:
-            with open(tmp, "wb") as f:
-                np.savez_compressed(f, **arrays)
+        savez_atomic(path, self.to_arrays(), compress=True)
 
 
 def _json_default(obj):

@@ -51,7 +51,7 @@ import numpy as np
 
 from . import ik, quat
 from ..errors import UserInputError, VmdFormatError
-from ..fileio import atomic_output
+from ..fileio import savez_atomic
 from .skeleton import POSE_DIM, POSE_POSITION_BONE, POSE_ROTATION_BONES, STANDARD, Skeleton
 from .source_rig import SourceRig, _rig_for
 
@@ -494,10 +494,7 @@ def save_baked(path, baked: BakedMotion) -> None:
     Arrays: ``pose`` (T, 79) float32, ``joints`` (T, J, 3) float32, ``joint_names``
     (J,) unicode, ``fps`` () float64, ``frames`` (T,) float64 VMD frame numbers.
     """
-    with atomic_output(path, suffix=".npz") as tmp:
-        with open(tmp, "wb") as fh:
-            np.savez_compressed(
-                fh, pose=np.asarray(baked.pose, dtype=np.float32),
-                joints=np.asarray(baked.joints, dtype=np.float32),
-                joint_names=np.array(baked.joint_names, dtype=str),
-                fps=np.float64(baked.fps), frames=np.asarray(baked.frames, dtype=np.float64))
+    savez_atomic(path, {"pose": np.asarray(baked.pose, dtype=np.float32),
+                        "joints": np.asarray(baked.joints, dtype=np.float32),
+                        "joint_names": np.array(baked.joint_names, dtype=str), "fps": np.float64(baked.fps),
+                        "frames": np.asarray(baked.frames, dtype=np.float64)}, compress=True)

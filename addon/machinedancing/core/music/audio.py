@@ -136,6 +136,11 @@ def _read_with_librosa(path: Path):
     return data, int(sr)
 
 
+#: Longest song danced (minutes).  Time and memory grow linearly with the length: 45 minutes took
+#: 31 s and 1.7 GB at its peak; a longer file is a DJ mix or a recording left running, not a song.
+MAX_SONG_MINUTES = 20
+
+
 def load_audio(path, sr: int = SAMPLE_RATE, *, require_sound: bool = True) -> tuple[np.ndarray, int]:
     """Read an audio file as mono float32 at ``sr`` Hz.
 
@@ -180,6 +185,10 @@ def load_audio(path, sr: int = SAMPLE_RATE, *, require_sound: bool = True) -> tu
         raise AudioError(f"{path}: contains no audio samples; give a song with sound")
     if not np.isfinite(data).all():
         raise AudioError(f"{path}: contains invalid (NaN or infinite) samples; re-export the song")
+    minutes = data.shape[0] / file_sr / 60.0
+    if minutes > MAX_SONG_MINUTES:
+        raise AudioError(f"{path}: the song is {minutes:.1f} minutes long; MachineDancing dances songs of up to "
+                         f"{MAX_SONG_MINUTES} minutes (time and memory grow with the length); cut it into songs")
     y = np.array(data[:, 0], dtype=np.float32)  # channel mean, without numpy's slow strided reduce
     for c in range(1, data.shape[1]):
         y += data[:, c]

@@ -310,10 +310,34 @@ def format_beats_text(grid: BeatGrid, *, header: str | None = None, unsure=None)
 
 
 def write_beats_file(path, grid: BeatGrid, *, header: str | None = None, unsure=None) -> None:
-    """Write ``grid`` as a beats file atomically (``unsure``: see :func:`format_beats_text`)."""
+    """Write ``grid`` as a beats file atomically (``unsure``: see :func:`format_beats_text`).
+
+    Never a file :func:`read_beats_file` would refuse: one over its size limit raises
+    :class:`BeatGridError` (e.g. ``beats --double`` of a huge grid), and the text is read back first.
+    """
     from ..fileio import write_bytes_atomic
 
-    write_bytes_atomic(path, format_beats_text(grid, header=header, unsure=unsure).encode("utf-8"))
+    text = format_beats_text(grid, header=header, unsure=unsure)
+    data = text.encode("utf-8")
+    if len(data) > _MAX_BEATS_FILE_BYTES:
+        raise BeatGridError(f"{path}: {grid.num_beats} beats would make a {len(data) / 2 ** 20:.0f} MB beats file, "
+                            f"over the {_MAX_BEATS_FILE_BYTES // 2 ** 20} MB a beats file may hold; this is not "
+                            "one song's grid (check the input beats, or do not double them)")
+    parse_beats_text(text, source=str(path))       # what the reader would say, before anything is written
+    write_bytes_atomic(path, data)
+
+
+def check_beats_overlap_song(grid: BeatGrid, duration: float, *, source: str = "beats") -> None:
+    """Refuse beats that do not overlap the song (``duration`` s): fewer than two of them within it.
+
+    Beats all after the song's end, before its start or at 10¹² s were danced on a grid extrapolated
+    into the song; the CLI and Blender's markers share this check (``pipeline``).
+    """
+    inside = int(np.count_nonzero((grid.times >= 0.0) & (grid.times <= duration)))
+    if inside < 2:
+        raise BeatGridError(f"{source}: the beats run from {grid.times[0]:.4g} s to {grid.times[-1]:.4g} s, but the "
+                            f"song plays from 0 to {duration:.1f} s; give this song's beats (times in seconds from "
+                            "its start), or let them be detected")
 
 
 # ----------------------------------------------------------------------------- tracking
