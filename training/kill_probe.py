@@ -78,7 +78,8 @@ def _one(cmd: list[str], outputs: list[Path], sig: int, delay: float) -> str:
     state = ["old" if p.read_bytes() == OLD else ("new" if _complete(p) else "broken") for p in outputs]
     if len(set(state)) > 1 or "broken" in state:
         return f"MIX {state}"
-    if sig == signal.SIGINT and proc.returncode == 1 and "machinedancing" not in err.split("KeyboardInterrupt")[0]:
+    if (sig == signal.SIGINT and proc.returncode in (1, -signal.SIGINT) and "Traceback" in err
+            and str(ROOT / "addon") not in err):
         return "python start-up traceback"       # Python's own start-up (site, runpy), before our first line
     if sig == signal.SIGINT and proc.returncode not in (0, 130, -signal.SIGINT):
         return f"EXIT {proc.returncode}: {err[-300:]!r}"

@@ -164,9 +164,9 @@ def test_info(files):
     ("garbage beats", ["song.wav", "--beats", "garbage.txt"], ["line 2"]),
     ("beats far too close", ["song.wav", "--beats", "microseconds.txt"], ["microseconds.txt", "in seconds"]),
     # issue 23: beats that do not touch the song were danced on a grid extrapolated into it
-    ("beats after the song", ["song.wav", "--beats", "after_the_song.txt"], ["after_the_song.txt", "song plays from 0"]),
+    ("beats after the song", ["song.wav", "--beats", "after_the_song.txt"], ["after_the_song.txt", "outside the song"]),
     ("beats before the song", ["song.wav", "--beats", "before_the_song.txt"], ["the beats run from -100 s"]),
-    ("beats at 10^12 s", ["song.wav", "--beats", "far_away.txt"], ["1e+12 s", "give this song's beats"]),
+    ("beats at 10^12 s", ["song.wav", "--beats", "far_away.txt"], ["1e+12 s", "give this song's beats", "or detect them"]),
     ("model of another version", ["song.wav", "-m", "v99.npz"], ["version 99", "retrain"]),
     ("model with tampered shapes", ["song.wav", "-m", "tampered.npz"], ["vocab_theta"]),
     ("not a model", ["song.wav", "-m", "garbage.txt"], ["not a readable model file"]),

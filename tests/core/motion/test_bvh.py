@@ -81,7 +81,7 @@ def test_exporter_variants_read():
     ("bad frame count", small_bvh(2).replace("Frames: 2", "Frames: two"), r"'Frames:' must be a whole number"),
     ("zero frames", small_bvh(2).replace("Frames: 2", "Frames: 0"), r"the capture has no frames"),
     ("bad frame time", small_bvh(2).replace("Frame Time: 0.03333333", "Frame Time: -1"),
-     r"'Frame Time:' must be a positive number"),
+     r"'Frame Time:' must be seconds per frame from 0.0001 to 10"),
     ("no motion", small_bvh(2).split("MOTION")[0], r"the file ends before its MOTION block"),
     ("unclosed", small_bvh(2).replace("\t}\n}\nMOTION", "\t}\nMOTION"), r"MOTION before the hierarchy is closed"),
     ("unknown channel", small_bvh(2).replace("Zrotation Xrotation Yrotation", "Zrotation Xrotation Wrotation"),

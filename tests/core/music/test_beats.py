@@ -247,8 +247,8 @@ def test_a_beats_file_over_the_readers_limit_is_not_written(tmp_path, monkeypatc
 @pytest.mark.parametrize("start", [60.0, -100.0, 1e12])
 def test_beats_that_do_not_overlap_the_song_are_refused(start):
     grid = BeatGrid.from_beats(start + 0.5 * np.arange(60), np.arange(60) % 4 == 0, source="song.beats.txt")
-    with pytest.raises(BeatGridError, match=r"song\.beats\.txt: the beats run from .* but the song plays from 0 to "
-                                            r"30\.0 s") as info:
+    with pytest.raises(BeatGridError, match=r"song\.beats\.txt: the beats run from .* outside the song \(it plays "
+                                            r"from 0 to 30\.0 s\)") as info:
         beats.check_beats_overlap_song(grid, 30.0, source=grid.source)
     assert "\n" not in str(info.value)
     beats.check_beats_overlap_song(grid.shifted(-start - 10.0), 30.0)           # beats from -10 s: overlap

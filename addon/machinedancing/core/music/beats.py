@@ -335,9 +335,9 @@ def check_beats_overlap_song(grid: BeatGrid, duration: float, *, source: str = "
     """
     inside = int(np.count_nonzero((grid.times >= 0.0) & (grid.times <= duration)))
     if inside < 2:
-        raise BeatGridError(f"{source}: the beats run from {grid.times[0]:.4g} s to {grid.times[-1]:.4g} s, but the "
-                            f"song plays from 0 to {duration:.1f} s; give this song's beats (times in seconds from "
-                            "its start), or let them be detected")
+        raise BeatGridError(f"{source}: the beats run from {grid.times[0]:.4g} s to {grid.times[-1]:.4g} s, outside "
+                            f"the song (it plays from 0 to {duration:.1f} s); give this song's beats (seconds from "
+                            "its start), or detect them")
 
 
 # ----------------------------------------------------------------------------- tracking
