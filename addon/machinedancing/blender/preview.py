@@ -33,7 +33,7 @@ import numpy as np
 
 from .preview_framing import (action_frame_range, animated_points, ensure_stick_figure, first_sound_strip,
                               frame_camera, sample_frames)
-from .preview_media import _set_image_format, _umask, audio_supported, encode_mp4, write_contact_sheet
+from .preview_media import _set_image_format, audio_supported, encode_mp4, write_contact_sheet
 
 FLOOR_NAME = "MachineDancing Preview Floor"
 
@@ -279,9 +279,15 @@ def render_preview(scene, armature, out_dir, *, stem: str = "preview", settings:
     return result
 
 
+def _current_umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 def _replace_directory(new: Path, target: Path) -> None:
     """Move ``new`` onto ``target``, replacing an older ``target`` only once ``new`` is complete."""
-    os.chmod(new, 0o777 & ~_umask())
+    os.chmod(new, 0o777 & ~_current_umask())
     old = None
     if target.exists():
         old = target.with_name(f".{target.name}.old-{os.getpid()}")

@@ -149,8 +149,9 @@ def atomic_output(path, suffix: str | None = None):
             _commit([staged])
     except BaseException as exc:
         staged.discard()
-        if isinstance(exc, OSError):
-            raise _write_error(path, exc) from None
+        if isinstance(exc, OSError) and (exc.filename is None
+                                         or os.fspath(exc.filename) in (str(staged.tmp), str(staged.real))):
+            raise _write_error(path, exc) from None     # writing failed (not reading some other file)
         raise
     else:
         if group is not None:
