@@ -64,7 +64,7 @@ def check_output_path(path, *, option: str = "", example: str = "") -> None:
 def _write_error(path, exc: OSError) -> UserInputError:
     reason = exc.strerror or str(exc) or type(exc).__name__
     return UserInputError(f"{path}: could not write it ({reason}); free some disk space, check the folder "
-                          f"exists and is writable, or choose another output file")
+                          f"exists and is writable, or choose another file")
 
 
 class _Staged:
