@@ -93,6 +93,22 @@ def test_operations_from_the_command_line(small, tmp_path):
     assert_clear_failure(proc, "bar 1 is locked", "--unlock 1")
 
 
+def test_an_operation_writes_the_dance_and_its_plan_or_neither(small, tmp_path):
+    """The edited VMD and its plan are a pair (issue 23's rule): when the plan cannot be written, the
+    old VMD stays, so the next operation still splices the dance its plan describes."""
+    d = small
+    (tmp_path / "dance.vmd").write_bytes((d / "dance.vmd").read_bytes())
+    (tmp_path / "file").write_text("not a folder")
+    proc = run("generate", d / "song.wav", "-m", d / "model.npz", "--plan", d / "plan.json", "-o",
+               tmp_path / "dance.vmd", "--plan-out", tmp_path / "file" / "plan.json", "--mirror", "5-6")
+    assert_clear_failure(proc, "plan.json")
+    assert (tmp_path / "dance.vmd").read_bytes() == (d / "dance.vmd").read_bytes()
+    proc = run("generate", d / "song.wav", "--beats", d / "song.beats.txt", "-m", d / "model.npz", "-o",
+               tmp_path / "new.vmd", "--plan-out", tmp_path / "file" / "plan.json")
+    assert_clear_failure(proc, "plan.json")
+    assert not (tmp_path / "new.vmd").exists()
+
+
 @pytest.mark.parametrize("name", SONGS)
 def test_real_songs_plan_redo_and_lock(shared_data, tmp_path, name):
     music = shared_data / "music"

@@ -75,7 +75,7 @@ def _checked_plan(args, model):
 def run_planned(args, key_tolerance, direction) -> int:
     """``generate`` with ``--plan`` or ``--plan-out`` (the module doc)."""
     from .. import directing
-    from ..fileio import check_output_path
+    from ..fileio import all_or_none, check_output_path
     from ..model.dance_plan import file_digest, write_plan
     from ..pipeline import generate_dance, resolve_model, write_dance_vmd
 
@@ -97,19 +97,21 @@ def run_planned(args, key_tolerance, direction) -> int:
                                          tolerance=tolerance, ik_legs=not args.fk_legs, every_frame=args.every_frame,
                                          direction=direction)
         plan = directing.plan_of_dance(dance, model, file_digest(args.audio), settings)
-        write_dance_vmd(dance, args.output, every_frame=args.every_frame, tolerance=tolerance,
-                        ik_legs=not args.fk_legs)
-        write_plan(plan, args.plan_out)
+        with all_or_none():                                   # the dance and its plan, or neither
+            write_dance_vmd(dance, args.output, every_frame=args.every_frame, tolerance=tolerance,
+                            ik_legs=not args.fk_legs)
+            write_plan(plan, args.plan_out)
         print(f"{args.output}: {plan.num_bars} bars; plan {args.plan_out}")
         return 0
     plan = _checked_plan(args, model)
     if op is None:                                            # the plan danced again
         dance = directing.dance_of_plan(args.audio, plan, model)
         s = plan.settings
-        write_dance_vmd(dance, args.output, every_frame=s["every_frame"],
-                        tolerance=directing.tolerance_of_settings(s), ik_legs=s["ik_legs"])
-        if args.plan_out is not None:
-            write_plan(plan, args.plan_out)
+        with all_or_none():
+            write_dance_vmd(dance, args.output, every_frame=s["every_frame"],
+                            tolerance=directing.tolerance_of_settings(s), ik_legs=s["ik_legs"])
+            if args.plan_out is not None:
+                write_plan(plan, args.plan_out)
         print(f"{args.output}: {plan.num_bars} bars danced from {args.plan}")
         return 0
     if op == "candidates":
@@ -139,6 +141,7 @@ def _print_candidates(args, plan, model) -> int:
 
 def _run_operation(args, op: str, plan, model) -> int:
     from .. import directing
+    from ..fileio import all_or_none
     from ..model.dance_plan import write_plan
     from ..motion.vmd_file import read_vmd, write_vmd
 
@@ -178,9 +181,10 @@ def _run_operation(args, op: str, plan, model) -> int:
         new_plan = directing.mirror_bars(plan, lo, hi)
         what = f"bars {args.mirror} mirrored"
     motion = directing.splice(old_vmd, plan, new_plan, model)
-    write_vmd(motion, args.output)
     out_plan = args.plan_out if args.plan_out is not None else args.plan
-    write_plan(new_plan, out_plan)
+    with all_or_none():                                       # the edited dance and its plan, or neither
+        write_vmd(motion, args.output)
+        write_plan(new_plan, out_plan)
     runs = directing.changed_runs(plan.rendering, new_plan.rendering)
     numbers = plan.numbers()
     changed = ", ".join(f"{numbers[a]}–{numbers[b]}" if b > a else f"{numbers[a]}" for a, b in runs) or "none"

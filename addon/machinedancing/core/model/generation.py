@@ -31,7 +31,7 @@ from __future__ import annotations
 import json
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
@@ -42,7 +42,7 @@ from .bar_rendering import BarRendering, frame_positions, render_windows
 from .song_plan import Direction, SongPlan, plan_song
 from ..motion import quat
 from ..errors import ModelFileError
-from ..fileio import atomic_output
+from ..fileio import savez_atomic
 from ..motion.skeleton import POSE_BONES, POSE_ROTATION_BONES
 from .gp_clusters import GpClusters
 from .standardization import Standardizer, normalise_music
@@ -137,6 +137,8 @@ class GeneratedDance:
         beat_accent: the beat accent α it was rendered with (None where not recorded).
         feet: the planted feet (``motion.foot_planting.PlantedFeet``: contacts, where the IK bones
             go) when ``pose`` was planted (``pipeline.generate_dance``), else None.
+        unsure_beats: (first, last) seconds of each stretch of detected beats of low confidence
+            (``beats.BeatTracking.unsure_spans``); empty when the beats were given or all sure.
     """
 
     pose: np.ndarray
@@ -151,6 +153,7 @@ class GeneratedDance:
     feet: object = None
     rendering: object = None
     beat_accent: float | None = None
+    unsure_beats: list = field(default_factory=list)
 
 
 def single_threaded_blas():
@@ -567,10 +570,7 @@ class Model:
 
     def save(self, path) -> None:
         """Write the model to ``path`` (a ``.npz``) atomically."""
-        arrays = self.to_arrays()
-        with atomic_output(path, suffix=".npz") as tmp:
-            with open(tmp, "wb") as f:
-                np.savez_compressed(f, **arrays)
+        savez_atomic(path, self.to_arrays(), compress=True)
 
 
 def _json_default(obj):
