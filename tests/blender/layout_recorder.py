@@ -94,6 +94,19 @@ class RecordingLayout:
             raise TypeError(f"operator_menu_enum: {idname} has no enum property {property!r}")
         self.log.append((self.depth, "operator", dict(kwargs, idname=idname, property=property)))
 
+    def menu(self, menu, **kwargs):
+        self._check("menu", kwargs)
+        cls = getattr(bpy.types, menu, None)
+        if cls is None or not issubclass(cls, bpy.types.Menu):
+            raise TypeError(f"UILayout.menu(): unknown menu type {menu!r}")
+        self.log.append((self.depth, "menu", dict(kwargs, menu=menu)))
+
+    def template_icon(self, **kwargs):
+        self._check("template_icon", kwargs)
+        if not isinstance(kwargs.get("icon_value"), int):
+            raise TypeError("UILayout.template_icon(): icon_value must be an int")
+        self.log.append((self.depth, "template_icon", kwargs))
+
     # -- queries for tests
     def calls(self, kind: str) -> list[dict]:
         return [kw for _, k, kw in self.log if k == kind]

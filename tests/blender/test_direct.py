@@ -171,3 +171,50 @@ def test_the_panel_shows_the_direct_part_with_its_range_and_locks(scene, tmp_pat
     assert {"machinedancing.direct_redo", "machinedancing.direct_lock", "machinedancing.direct_copy",
             "machinedancing.direct_mirror"} <= set(ops)
     assert "Bar 6 (playhead)" in main.texts() and "Locked: 6" in main.texts()
+    assert [c["menu"] for c in main.calls("menu")] == ["MACHINEDANCING_MT_direct_alternatives"]
+
+
+def test_the_alternatives_menu_shows_a_thumbnail_of_each_move(scene, tmp_path, tiny_model):
+    from types import SimpleNamespace
+
+    from layout_recorder import RecordingLayout
+    from machinedancing.blender import direct_previews
+    from machinedancing.blender.direct_operators import _candidate_items, ranked_alternatives
+    from machinedancing.core.directing import move_picture
+    from machinedancing.core.pipeline import resolve_model
+
+    _setup(scene, tmp_path, tiny_model[0])
+    obj = create_standard_armature(with_mannequin=False)
+    scene.machinedancing.target = obj
+    assert bpy.ops.machinedancing.generate_dance() == {"FINISHED"}
+    plan = directing.read_direction(obj, motion=False)[1]
+    scene.frame_set(int(_bar_frame(plan, 9)) + 3)
+    layout = RecordingLayout()
+    bpy.types.MACHINEDANCING_MT_direct_alternatives.draw(SimpleNamespace(layout=layout), bpy.context)
+    number, now, model, ranked = ranked_alternatives(bpy.context)
+    assert number == 9 and now == plan.rendering.vocab[plan.index_of(9)] and len(ranked) >= 2
+    icons = layout.calls("template_icon")
+    buttons = [c for c in layout.calls("operator") if c["idname"] == "machinedancing.direct_choose"]
+    assert len(icons) == len(buttons) == len(ranked)                           # a thumbnail above each move
+    assert [b["depress"] for b in buttons] == [c.vocab == now for c in ranked]
+    model = resolve_model(tiny_model[0])
+    for c, icon in zip(ranked, icons):
+        preview = direct_previews.move_preview(model, c.vocab)
+        assert icon["icon_value"] == preview.icon_id and icon["scale"] > 1
+        assert tuple(preview.image_size) == (96, 96)
+        pixels = np.array(preview.image_pixels_float[:], dtype=np.float32).reshape(96, 96, 4)[::-1]
+        np.testing.assert_allclose(pixels, move_picture(model, c.vocab), atol=0.5 / 255 + 1e-6)   # bytes; upright
+    first, second = (np.array(direct_previews.move_preview(model, c.vocab).image_pixels_float[:]) for c in ranked[:2])
+    assert np.abs(first - second).mean() > 1e-3
+    # the search list of the choose operator carries the same icons; choosing from the menu dances it
+    items = _candidate_items(None, bpy.context)
+    assert [(int(i[0]), i[3]) for i in items] == [(c.vocab, direct_previews.move_icon(model, c.vocab)) for c in ranked]
+    pick = next(c.vocab for c in ranked if c.vocab != now)
+    assert bpy.ops.machinedancing.direct_choose(vocab=str(pick)) == {"FINISHED"}
+    assert directing.read_direction(obj, motion=False)[1].rendering.vocab[plan.index_of(9)] == pick
+    # drawn once per model and vocabulary, freed on unregister
+    names = set(direct_previews._collection().keys())
+    assert {direct_previews.preview_name(model, c.vocab) for c in ranked} <= names
+    direct_previews.free()
+    assert direct_previews._COLLECTION is None
+    assert direct_previews.move_preview(model, pick).image_size[0] == 96

@@ -163,6 +163,18 @@ def test_alternatives_differ_and_set_dances_the_chosen_one(song, tmp_path):
         directing.set_vocabulary(plan, index, 10 ** 6, model)
 
 
+def test_each_alternative_has_a_thumbnail_of_its_mean_pose(song):
+    from machinedancing.core.motion import pose_picture
+
+    _, model, plan, _, music = song
+    ranked = directing.candidates(plan, music, directing.parse_range("12", plan)[0])
+    pictures = [directing.move_picture(model, c.vocab) for c in ranked[:3]]
+    t = model.grid_t[0] + np.asarray(directing.PICTURE_TIMES) * (model.grid_t[-1] - model.grid_t[0])
+    np.testing.assert_array_equal(pictures[0], pose_picture.stick_figure(model.window_poses(ranked[0].vocab, t)))
+    assert all((p[..., 3] > 0.5).mean() > 0.02 for p in pictures)
+    assert np.abs(pictures[0][..., 3] - pictures[1][..., 3]).mean() > 0.005    # different moves, different pictures
+
+
 def test_a_users_edit_outside_the_range_survives(song, tmp_path):
     _, model, plan, data, music = song
     old = _vmd(data, tmp_path)

@@ -6,7 +6,7 @@ rest-orientation conversion), ``keyframes`` (bulk keys, actions on 4.2 and
 4.4+), ``mmd_fcurves`` (VMD keys as F-curves), ``pose_keyframes`` (a pose sequence as keys),
 ``vmd_import`` / ``vmd_export``,
 ``bvh_io`` (BVH import), ``markers`` (beat markers <-> BeatGrid), ``properties``,
-``operators`` (with ``operator_support``), ``directing`` + ``direct_operators`` (the panel's Direct part),
+``operators`` (with ``operator_support``), ``directing`` + ``direct_operators`` + ``direct_previews`` (the panel's Direct part, its thumbnails),
 ``panel``, ``preview`` (Workbench previews;
 ``preview_framing``: meshes and camera, ``preview_media``: MP4 and contact sheet).
 """
@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import bpy
 
-from . import direct_operators, operators, panel, properties
+from . import direct_operators, direct_previews, operators, panel, properties
 
 _classes = properties.classes + operators.classes + direct_operators.classes + panel.classes
 _register_classes, _unregister_classes = bpy.utils.register_classes_factory(_classes)
@@ -30,3 +30,4 @@ def unregister() -> None:
     operators.unregister_menus()
     properties.unregister_properties()
     _unregister_classes()
+    direct_previews.free()

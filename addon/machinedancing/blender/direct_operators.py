@@ -3,7 +3,8 @@
 
 ``machinedancing.direct_redo``       new moves for the range's bars (again: the next alternative)
 ``machinedancing.direct_choose``     vocab: the range's first bar danced with this vocabulary (the
-                                     Alternatives list: ranked by the model's fit there)
+                                     Alternatives menu, ``MACHINEDANCING_MT_direct_alternatives``:
+                                     ranked by the model's fit there, each with a thumbnail)
 ``machinedancing.direct_lock``       lock (True) or unlock (False) the range's bars
 ``machinedancing.direct_copy``       the range's bars danced again from the bar under the playhead
 ``machinedancing.direct_mirror``     the range's bars mirrored left to right
@@ -97,25 +98,47 @@ class MACHINEDANCING_OT_direct_redo(_DirectOperator, bpy.types.Operator):
         return core_directing.redo(plan, _music(context, plan, model), lo, hi, seed=seed)
 
 
-def _candidate_items(self, context):
-    """The Alternatives list: the range's first bar's vocabularies, best first, with a strip of each move."""
+#: The most alternatives listed, and the thumbnails' size in the Alternatives menu (× an icon's).
+MAX_ALTERNATIVES = 24
+THUMBNAIL_SCALE = 4.0
+ALTERNATIVE_COLUMNS = 6
+_RANKED: dict = {}
+
+
+def ranked_alternatives(context):
+    """(bar number, current vocabulary, model, [Candidate], best first) for the range's first bar,
+    kept while the action's plan, the range and the model stay the same."""
+    from ..core import directing as core_directing
     from . import directing
+
+    obj = target_armature(context)
+    action = obj.animation_data.action if obj.animation_data is not None else None
+    key = (obj.name, action.get(directing.PLAN_PROPERTY) if action is not None else None, range_frames(context),
+           model_argument(context))
+    if key not in _RANKED:
+        _, plan, _, (lo, _), model = _state(context)
+        ranked = core_directing.candidates(plan, _music(context, plan, model), lo)[:MAX_ALTERNATIVES]
+        _RANKED.clear()
+        _RANKED[key] = (int(plan.numbers()[lo]), int(plan.rendering.vocab[lo]), model, ranked)
+    return _RANKED[key]
+
+
+def _candidate_items(self, context):
+    """The Alternatives as enum items: the range's first bar's vocabularies, best first, each with its
+    thumbnail (``direct_previews``) as its icon."""
+    from . import direct_previews
 
     _CANDIDATE_ITEMS.clear()
     try:
-        from ..core import directing as core_directing
-
-        _, plan, _, (lo, _), model = _state(context)
-        ranked = core_directing.candidates(plan, _music(context, plan, model), lo)
+        _, now, model, ranked = ranked_alternatives(context)
         best = ranked[0].total
-        now = int(plan.rendering.vocab[lo])
-        for c in ranked[:24]:
+        for c in ranked:
             mark = " (now)" if c.vocab == now else ""
-            _CANDIDATE_ITEMS.append((str(c.vocab), f"{c.vocab:4d} {directing.motion_strip(model, c.vocab)} "
-                                     f"{c.total - best:+.1f}{mark}",
+            _CANDIDATE_ITEMS.append((str(c.vocab), f"{c.vocab:4d} {c.total - best:+.1f}{mark}",
                                      f"vocabulary {c.vocab}: {c.total - best:+.1f} nats below the best "
                                      f"(music {c.emission:.1f}, from the bar before {c.from_previous:+.1f}, "
-                                     f"to the bar after {c.to_next:+.1f})"))
+                                     f"to the bar after {c.to_next:+.1f})",
+                                     direct_previews.move_icon(model, c.vocab), c.vocab))
     except Exception as exc:                     # (the list is empty; choosing reports why)
         _CANDIDATE_ITEMS.append(("-1", "no alternatives", str(exc)))
     return _CANDIDATE_ITEMS
@@ -186,6 +209,38 @@ class MACHINEDANCING_OT_direct_mirror(_DirectOperator, bpy.types.Operator):
         return core_directing.mirror_bars(plan, lo, hi)
 
 
+class MACHINEDANCING_MT_direct_alternatives(bpy.types.Menu):
+    """The range's first bar's moves, best first, each a thumbnail of its pose and a button choosing it"""
+
+    bl_idname = "MACHINEDANCING_MT_direct_alternatives"
+    bl_label = "Alternatives"
+
+    def draw(self, context):
+        draw_alternatives(self.layout, context)
+
+
+def draw_alternatives(layout, context) -> None:
+    """The Alternatives menu: a grid of the candidates' thumbnails (``direct_previews``), each above a
+    button that dances it (nats below the best; the current move pressed)."""
+    from . import direct_previews
+
+    layout.operator_context = "EXEC_DEFAULT"
+    try:
+        number, now, model, ranked = ranked_alternatives(context)
+    except Exception as exc:
+        layout.label(text=f"No alternatives: {exc}", icon="ERROR")
+        return
+    layout.label(text=f"Moves for bar {number}, best first (nats below the best)")
+    grid = layout.grid_flow(row_major=True, columns=ALTERNATIVE_COLUMNS, even_columns=True)
+    best = ranked[0].total
+    for c in ranked:
+        col = grid.column(align=True)
+        col.template_icon(icon_value=direct_previews.move_icon(model, c.vocab), scale=THUMBNAIL_SCALE)
+        op = col.operator(MACHINEDANCING_OT_direct_choose.bl_idname, text=f"{c.vocab}  {c.total - best:+.1f}",
+                          depress=c.vocab == now)
+        op.vocab = str(c.vocab)
+
+
 def draw_direct(layout, context) -> None:
     """The panel's Direct part: the range, the operators, the locked bars."""
     from . import directing
@@ -207,7 +262,7 @@ def draw_direct(layout, context) -> None:
     box.label(text=f"Bars {numbers[lo]}–{numbers[hi]} ({where})" if hi > lo else f"Bar {numbers[lo]} ({where})")
     row = box.row(align=True)
     row.operator(MACHINEDANCING_OT_direct_redo.bl_idname, text="Redo", icon="FILE_REFRESH")
-    row.operator_menu_enum(MACHINEDANCING_OT_direct_choose.bl_idname, "vocab", text="Alternatives")
+    row.menu(MACHINEDANCING_MT_direct_alternatives.bl_idname, text="Alternatives", icon="IMAGE_DATA")
     row = box.row(align=True)
     row.operator(MACHINEDANCING_OT_direct_lock.bl_idname, text="Lock", icon="LOCKED").lock = True
     row.operator(MACHINEDANCING_OT_direct_lock.bl_idname, text="Unlock", icon="UNLOCKED").lock = False
@@ -219,4 +274,4 @@ def draw_direct(layout, context) -> None:
 
 
 classes = (MACHINEDANCING_OT_direct_redo, MACHINEDANCING_OT_direct_choose, MACHINEDANCING_OT_direct_lock,
-           MACHINEDANCING_OT_direct_copy, MACHINEDANCING_OT_direct_mirror)
+           MACHINEDANCING_OT_direct_copy, MACHINEDANCING_OT_direct_mirror, MACHINEDANCING_MT_direct_alternatives)

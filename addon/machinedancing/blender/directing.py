@@ -199,20 +199,3 @@ def locked_text(plan) -> str:
             parts.append(f"{numbers[start]}–{numbers[i]}" if i > start else f"{numbers[i]}")
             start = j
     return ", ".join(parts)
-
-
-_STRIP = "▁▂▃▄▅▆▇█"
-
-
-def motion_strip(model, vocab: int, width: int = 8) -> str:
-    """A short text strip of a vocabulary's move: its upper-body speed across the window (block characters)."""
-    from ..core.model.energy import window_speed_per_bar
-
-    t = model.grid_t
-    pose = model.window_poses(int(vocab), t)
-    cuts = np.array_split(np.arange(t.size), width)
-    step = float(np.median(np.diff(t)))
-    speeds = np.array([window_speed_per_bar(pose[c][None], step)[0] if c.size > 1 else 0.0 for c in cuts])
-    top = max(float(np.max(model.vocabulary_speed_per_bar)), 1e-9)
-    levels = np.clip((speeds / top * (len(_STRIP) - 1)).round().astype(int), 0, len(_STRIP) - 1)
-    return "".join(_STRIP[k] for k in levels)

@@ -6,7 +6,8 @@ The entry points the CLI (``generate --plan``) and the Blender panel's Direct pa
 - :func:`plan_of_dance`: the :class:`.model.dance_plan.DancePlan` of a dance ``generate`` made;
 - :func:`dance_of_plan`: the dance a plan gives again (the same poses, the same VMD bytes);
 - the operations on a plan, each giving a new plan: :func:`redo`, :func:`set_vocabulary`,
-  :func:`set_lock`, :func:`copy_bars`, :func:`mirror_bars`; :func:`candidates` ranks one bar's moves;
+  :func:`set_lock`, :func:`copy_bars`, :func:`mirror_bars`; :func:`candidates` ranks one bar's moves,
+  :func:`move_picture` draws one (a thumbnail);
 - :func:`splice`: the previous dance's VMD with the bars the new plan changed danced anew.
 
 What an operation touches.  For the changed bars ``a .. b`` (grid bar numbers), the region runs from
@@ -28,11 +29,12 @@ import numpy as np
 from .errors import UserInputError
 from .model.bar_rendering import BarRendering, render_span
 from .model.dance_plan import DancePlan, model_digest
+from .motion import pose_picture
 from .motion.vmd_layout import VMD_FPS
 
 __all__ = ["LEFT_FADE", "RIGHT_FADE", "PLANT_MARGIN_BARS", "SongMusic", "settings_of", "plan_of_dance",
            "dance_of_plan", "parse_range", "redo", "set_vocabulary", "candidates", "set_lock", "copy_bars",
-           "mirror_bars", "changed_runs", "song_frames", "region_frames", "splice"]
+           "mirror_bars", "PICTURE_TIMES", "move_picture", "changed_runs", "song_frames", "region_frames", "splice"]
 
 #: The fade from the old motion into the new, in bar positions relative to the first changed bar a:
 #: old up to a − 0.8, new from a − 0.5 (where bar a's window starts fading in).
@@ -222,6 +224,19 @@ def candidates(plan: DancePlan, music: SongMusic, index: int):
     from .model.bar_choice import ranked_candidates
 
     return ranked_candidates(music.model, music.emission, plan.rendering.vocab, index)
+
+
+#: Where a move's thumbnail shows its vocabulary, as fractions of its window: two faint poses, then the
+#: solid one at the window's middle.
+PICTURE_TIMES = (0.2, 0.8, 0.5)
+
+
+def move_picture(model, vocab: int, size: int = pose_picture.SIZE) -> np.ndarray:
+    """(size, size, 4) RGBA thumbnail of vocabulary ``vocab``'s move: stick figures of its posterior
+    mean at :data:`PICTURE_TIMES` of its window (``pose_picture.stick_figure``, row 0 at the top)."""
+    t = np.asarray(model.grid_t, dtype=float)
+    times = t[0] + np.asarray(PICTURE_TIMES) * (t[-1] - t[0])
+    return pose_picture.stick_figure(model.window_poses(int(vocab), times), size)
 
 
 def set_lock(plan: DancePlan, lo: int, hi: int, locked: bool) -> DancePlan:
