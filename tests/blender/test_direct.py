@@ -172,6 +172,23 @@ def test_the_panel_shows_the_direct_part_with_its_range_and_locks(scene, tmp_pat
             "machinedancing.direct_mirror"} <= set(ops)
     assert "Bar 6 (playhead)" in main.texts() and "Locked: 6" in main.texts()
     assert [c["menu"] for c in main.calls("menu")] == ["MACHINEDANCING_MT_direct_alternatives"]
+    # the locked bar's marker says so; unlocking and undo put the names back
+    def names():
+        return [m.name for m in markers.beat_markers(scene)]
+
+    assert [n for n in names() if n.endswith(markers.LOCK_MARK)] == ["Bar 6 (locked)"]
+    bpy.ops.ed.undo_push(message="locked")
+    assert bpy.ops.machinedancing.direct_lock(lock=False) == {"FINISHED"}
+    bpy.ops.ed.undo_push(message="unlocked")
+    assert not any(n.endswith(markers.LOCK_MARK) for n in names()) and "Bar 6" in names()
+    assert "No bar locked" in draw().texts()
+    bpy.ops.ed.undo()
+    scene = bpy.context.scene
+    assert [n for n in names() if n.endswith(markers.LOCK_MARK)] == ["Bar 6 (locked)"]
+    assert "Locked: 6" in draw().texts()
+    assert markers.markers_to_grid(scene, time_zero_frame=1).num_bars == plan.grid().num_bars   # still read
+    assert bpy.ops.machinedancing.generate_dance() == {"FINISHED"}              # a new dance: nothing locked
+    assert not any(n.endswith(markers.LOCK_MARK) for n in names())
 
 
 def test_the_alternatives_menu_shows_a_thumbnail_of_each_move(scene, tmp_path, tiny_model):

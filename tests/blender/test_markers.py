@@ -296,3 +296,31 @@ def test_detect_beats_reads_a_song_libsndfile_cannot_without_librosa(scene, tmp_
     errors = d[np.arange(len(grid.times)), np.abs(d).argmin(axis=1)]
     delay = np.median(errors)
     assert 0.0 <= delay < 0.1 and np.abs(errors - delay).max() <= 1.5 / 30.0 and len(grid.times) >= 30
+
+
+def test_locked_bars_are_named_and_survive_the_corrections(scene):
+    grid = _grid(bars=4)
+    unsure = np.zeros(grid.num_beats, bool)
+    unsure[4] = True                                    # Bar 2?
+    markers.grid_to_markers(scene, grid, time_zero_frame=1, fps=30.0, unsure=unsure)
+    bar = {n: f for f, n in _marks(scene)}
+    assert markers.mark_locked_bars(scene, [bar["Bar 2?"], bar["Bar 3"] + 1]) == 2   # within a frame
+    names = [m.name for m in markers.beat_markers(scene)]
+    assert "Bar 2? (locked)" in names and "Bar 3 (locked)" in names
+    assert sum(n.endswith(markers.LOCK_MARK) for n in names) == 2          # bars only, not their beats
+    assert all(markers.is_beat_marker_name(n) for n in names)
+    back = markers.markers_to_grid(scene, time_zero_frame=1, fps=30.0)     # still bar starts
+    np.testing.assert_allclose(back.positions, grid.positions)
+    assert [m.name for m in markers.unsure_markers(scene)] == ["Bar 2? (locked)"]
+    scene.machinedancing.music_source, scene.machinedancing.audio_start_frame = "FILE", 1
+    assert bpy.ops.machinedancing.shift_bars(beats=1) == {"FINISHED"}      # the locked frames are beats now
+    assert not any(m.name.endswith(markers.LOCK_MARK) for m in scene.timeline_markers)
+    assert bpy.ops.machinedancing.shift_bars(beats=-1) == {"FINISHED"}
+    markers.mark_locked_bars(scene, [bar["Bar 3"]])
+    assert bpy.ops.machinedancing.double_tempo() == {"FINISHED"}            # Bar 3 is still a bar start there
+    assert [n for f, n in _marks(scene) if f == bar["Bar 3"]][0].endswith(markers.LOCK_MARK)
+    assert bpy.ops.machinedancing.halve_tempo() == {"FINISHED"}
+    markers.grid_to_markers(scene, grid, time_zero_frame=1, fps=30.0)      # Detect beats again
+    assert [n for f, n in _marks(scene) if f == bar["Bar 3"]] == ["Bar 3 (locked)"]
+    assert markers.mark_locked_bars(scene, []) == 0
+    assert not any(m.name.endswith(markers.LOCK_MARK) for m in scene.timeline_markers)

@@ -10,7 +10,8 @@
 ``machinedancing.direct_mirror``     the range's bars mirrored left to right
 
 The range is the bars of the timeline's preview range when it is on, else the bar under the playhead
-(bars numbered as the beat markers name them).  Each is undoable; keys outside an operation's region
+(bars numbered as the beat markers name them).  The locked bars' markers are named ``Bar 5 (locked)``
+(``markers.mark_locked_bars``) after each.  Each is undoable; keys outside an operation's region
 (one bar either side of its bars), hand edits included, stay as they are (``directing``).
 """
 from __future__ import annotations
@@ -72,12 +73,13 @@ class _DirectOperator:
         raise NotImplementedError
 
     def execute(self, context):
-        from . import directing
+        from . import directing, markers
 
         try:
-            obj, plan, _, (lo, hi), model = _state(context)
+            obj, plan, zero, (lo, hi), model = _state(context)
             new_plan = self.new_plan(context, plan, lo, hi, model)
             done = directing.apply_plan(obj, new_plan, model=model)
+            markers.mark_locked_bars(context.scene, directing.locked_bar_frames(new_plan, zero))
         except Exception as exc:
             return _fail(self, exc)
         bars = ", ".join(f"{a}–{b}" if b > a else f"{a}" for a, b in done["bars"]) or "none"

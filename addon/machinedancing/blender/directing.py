@@ -187,6 +187,15 @@ def store_plan_only(action, plan) -> None:
     action[PLAN_PROPERTY] = json.dumps(plan.to_json(), ensure_ascii=False)
 
 
+def locked_bar_frames(plan, zero_frame: int) -> list[int]:
+    """The scene frames where the plan's locked bars start (its bar markers there: ``markers.LOCK_MARK``)."""
+    idx = np.flatnonzero(plan.locked)
+    if idx.size == 0:
+        return []
+    times = np.asarray(plan.grid().position_to_time(np.asarray(plan.bars, dtype=float)[idx]))
+    return [int(round(zero_frame + t * plan.settings["fps"])) for t in np.atleast_1d(times)]
+
+
 def locked_text(plan) -> str:
     """``1–8, 20``: the locked bars (bar numbers), or ""."""
     numbers = plan.numbers()

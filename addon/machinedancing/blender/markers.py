@@ -4,7 +4,8 @@
 "Detect beats" writes one timeline marker per beat: bar starts are named
 ``Bar 1``, ``Bar 2``, ... and the other beats ``1.2``, ``1.3``, ``1.4`` (bar.beat),
 so downbeats stand out on the timeline; a beat the tracker is unsure of gets a
-``?`` (``Bar 12?``, ``12.3?``: listen there).  Before generating, the user may move,
+``?`` (``Bar 12?``, ``12.3?``: listen there); a bar the Direct part locked is named
+``Bar 5 (locked)`` (:func:`mark_locked_bars`).  Before generating, the user may move,
 delete or add markers: every marker is a beat, and a marker whose name starts
 with "bar" (any case) starts a bar.  With no such marker at all, every fourth
 marker from the first starts a bar (4/4).  Markers are on whole frames, so
@@ -18,7 +19,8 @@ Corrections (:func:`edit_markers`: halve or double the tempo, move the bar start
 by a beat, move the beats by half a beat, ``core.music.beat_edits``) work on the
 markers in place: a marker on a beat that stays is kept and renamed (keeping its
 ``?``), markers of dropped beats are removed, new beats get new markers (the
-beats moved were listened to: no ``?``), and every name follows the new bars.
+beats moved were listened to: no ``?``), and every name follows the new bars.  A ``(locked)``
+stays on a marker that is still a bar start at the same frame, as it does through Detect beats.
 """
 from __future__ import annotations
 
@@ -28,9 +30,11 @@ import numpy as np
 
 from ..core.errors import BeatGridError
 
-_OURS = re.compile(r"^(bar -?\d+|-?\d+\.\d+)\??$", re.IGNORECASE)
+_OURS = re.compile(r"^(bar -?\d+|-?\d+\.\d+)\??( \(locked\))?$", re.IGNORECASE)
 #: Ends the name of a beat marker the tracker is unsure of.
 UNSURE_MARK = "?"
+#: Ends the name of a bar marker whose bar the Direct part locked (after any ``?``: ``Bar 5? (locked)``).
+LOCK_MARK = " (locked)"
 _DOWNBEAT = re.compile(r"^\s*bar", re.IGNORECASE)
 
 
@@ -42,6 +46,36 @@ def scene_fps(scene) -> float:
 def is_beat_marker_name(name: str) -> bool:
     """Whether a marker name is one Detect beats writes (``Bar 3`` or ``3.2``, either with a ``?``)."""
     return bool(_OURS.match(name))
+
+
+def _without_lock(name: str) -> str:
+    return name[:-len(LOCK_MARK)] if name.endswith(LOCK_MARK) else name
+
+
+def is_unsure_name(name: str) -> bool:
+    """Whether a beat marker's name says the tracker was unsure of it (``Bar 12?``, ``12.3? (locked)``)."""
+    return _without_lock(name).endswith(UNSURE_MARK)
+
+
+def _locked_frames(scene) -> list[int]:
+    return [m.frame for m in scene.timeline_markers if is_beat_marker_name(m.name) and m.name.endswith(LOCK_MARK)]
+
+
+def mark_locked_bars(scene, frames) -> int:
+    """Name the bar markers within a frame of ``frames`` (the locked bars' start frames) with
+    :data:`LOCK_MARK`, and no other marker; markers not ours are left alone.  Returns how many are marked."""
+    wanted = np.asarray(sorted(frames), dtype=float)
+    marked = 0
+    for m in scene.timeline_markers:
+        if not is_beat_marker_name(m.name):
+            continue
+        base = _without_lock(m.name)
+        locked = bool(_DOWNBEAT.match(base)) and wanted.size > 0 and float(np.min(np.abs(wanted - m.frame))) <= 1.0
+        name = base + LOCK_MARK if locked else base
+        if m.name != name:
+            m.name = name
+        marked += locked
+    return marked
 
 
 def beat_markers(scene) -> list:
@@ -121,7 +155,7 @@ def marker_names(grid, time_zero_frame: float, fps: float, unsure=None) -> list[
 
 def unsure_markers(scene) -> list:
     """The beat markers the tracker was unsure of (named with :data:`UNSURE_MARK`), sorted by frame."""
-    return [m for m in beat_markers(scene) if is_beat_marker_name(m.name) and m.name.endswith(UNSURE_MARK)]
+    return [m for m in beat_markers(scene) if is_beat_marker_name(m.name) and is_unsure_name(m.name)]
 
 
 def grid_to_markers(scene, grid, time_zero_frame: float, fps: float | None = None, unsure=None) -> int:
@@ -134,12 +168,15 @@ def grid_to_markers(scene, grid, time_zero_frame: float, fps: float | None = Non
         The number of markers written.
     """
     fps = fps or scene_fps(scene)
+    locked = _locked_frames(scene)
     for m in list(scene.timeline_markers):
         if is_beat_marker_name(m.name):
             scene.timeline_markers.remove(m)
     names = marker_names(grid, time_zero_frame, fps, unsure)
     for frame, name in names:
         scene.timeline_markers.new(name, frame=frame)
+    if locked:
+        mark_locked_bars(scene, locked)
     return len(names)
 
 
@@ -157,6 +194,7 @@ def edit_markers(scene, edit, time_zero_frame: float, fps: float | None = None):
     grid = edit(markers_to_grid(scene, time_zero_frame, fps))
     wanted = dict(marker_names(grid, time_zero_frame, fps))
     doubted = {m.frame for m in unsure_markers(scene)}
+    locked = _locked_frames(scene)
     for m in beat_markers(scene):                  # every marker is a beat: keep one per wanted frame
         name = wanted.pop(m.frame, None)
         if name is None:
@@ -165,4 +203,6 @@ def edit_markers(scene, edit, time_zero_frame: float, fps: float | None = None):
             m.name = name + UNSURE_MARK if m.frame in doubted else name
     for frame, name in wanted.items():
         scene.timeline_markers.new(name, frame=frame)
+    if locked:
+        mark_locked_bars(scene, locked)
     return grid

@@ -315,6 +315,8 @@ class MACHINEDANCING_OT_generate_dance(bpy.types.Operator):
         except Exception as exc:
             return _fail(self, exc)
         settings.sections = sections_text(dance)
+        if direction_stored:
+            markers.mark_locked_bars(scene, ())           # a new dance: no bar of it is locked
         keys = _rotation_keys(action, obj)
         seconds = max(i1 - i0, 1) / fps
         self.report({"INFO"}, f"{obj.name}: new action {action.name!r}, frames "
