@@ -235,3 +235,52 @@ def test_the_alternatives_menu_shows_a_thumbnail_of_each_move(scene, tmp_path, t
     direct_previews.free()
     assert direct_previews._COLLECTION is None
     assert direct_previews.move_preview(model, pick).image_size[0] == 96
+
+
+def test_the_joins_in_blender_are_as_smooth_as_the_dance_was(scene, tmp_path, tiny_model):
+    """What the armature plays (Blender's own evaluation, IK included) around a redo: the jerk over
+    the fades and at the region's two edges against the old action's there (the synthetic song's motifs
+    jerk where the fades fall, so the real songs' ratio to the inside is measured in the notes)."""
+    from machinedancing.core import directing as core_directing
+    from machinedancing.core.evaluation import metrics
+    from machinedancing.core.evaluation.direct_measures import splice_jerk
+    from machinedancing.core.evaluation.structure_measures import DanceJoints
+
+    _setup(scene, tmp_path, tiny_model[0])
+    obj = create_standard_armature(with_mannequin=False)
+    scene.machinedancing.target = obj
+    assert bpy.ops.machinedancing.generate_dance() == {"FINISHED"}
+    _, plan, _, zero = directing.read_direction(obj, motion=False)
+    lo, hi = plan.index_of(6), plan.index_of(9)
+    a, b = int(plan.bars[lo]), int(plan.bars[hi])
+    first, last = core_directing.region_frames(plan.grid(), a, b, core_directing.song_frames(plan))
+    f0, f1 = zero + first - 20, zero + last + 20
+    bones = [pb.name for pb in obj.pose.bones]
+
+    def joints():
+        out = []
+        for f in range(f0, f1 + 1):
+            scene.frame_set(f)
+            out.append([tuple(obj.matrix_world @ obj.pose.bones[n].head) for n in bones])
+        return np.array(out) / 0.08                                          # MMD units
+
+    old = joints()
+    scene.use_preview_range = True
+    scene.frame_preview_start, scene.frame_preview_end = int(_bar_frame(plan, 6)) + 1, int(_bar_frame(plan, 10)) - 1
+    assert bpy.ops.machinedancing.direct_redo() == {"FINISHED"}
+    new = joints()
+    assert np.abs(new - old).max() > 0.3                                      # the bars changed
+    times = (np.arange(f0, f1 + 1) - zero) / 30.0
+    joins, inside = splice_jerk(DanceJoints(times, new), plan.grid(), a, b)
+    own_joins, own_inside = splice_jerk(DanceJoints(times, old), plan.grid(), a, b)
+    assert joins <= 1.5 * own_joins, (joins, own_joins, inside, own_inside)
+    jerk_new, jerk_old = metrics.jerk(new, 30.0), metrics.jerk(old, 30.0)
+    mid = np.arange(jerk_new.size) + f0 + 1.5                                 # sample i spans frames i .. i + 3
+    for edge in (zero + first, zero + last):                                 # the boundary segments
+        near = np.abs(mid - edge) <= 6
+        assert jerk_new[near].mean() <= 1.5 * jerk_old[near].mean(), edge
+    # no kick at a join: its peak within the old dance's own (a cut instead of the fades: 2.2 x)
+    p = np.asarray(plan.grid().time_to_position((mid - zero) / 30.0), dtype=float)
+    fades = ((p >= a + core_directing.LEFT_FADE[0]) & (p < a + core_directing.LEFT_FADE[1])) | \
+        ((p >= b + core_directing.RIGHT_FADE[0]) & (p < b + core_directing.RIGHT_FADE[1]))
+    assert jerk_new[fades].max() <= 1.5 * jerk_old.max(), (jerk_new[fades].max(), jerk_old.max())
