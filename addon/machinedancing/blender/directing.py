@@ -187,6 +187,15 @@ def store_plan_only(action, plan) -> None:
     action[PLAN_PROPERTY] = json.dumps(plan.to_json(), ensure_ascii=False)
 
 
+def locked_bar_frames(plan, zero_frame: int) -> list[int]:
+    """The scene frames where the plan's locked bars start (its bar markers there: ``markers.LOCK_MARK``)."""
+    idx = np.flatnonzero(plan.locked)
+    if idx.size == 0:
+        return []
+    times = np.asarray(plan.grid().position_to_time(np.asarray(plan.bars, dtype=float)[idx]))
+    return [int(round(zero_frame + t * plan.settings["fps"])) for t in np.atleast_1d(times)]
+
+
 def locked_text(plan) -> str:
     """``1–8, 20``: the locked bars (bar numbers), or ""."""
     numbers = plan.numbers()
@@ -199,20 +208,3 @@ def locked_text(plan) -> str:
             parts.append(f"{numbers[start]}–{numbers[i]}" if i > start else f"{numbers[i]}")
             start = j
     return ", ".join(parts)
-
-
-_STRIP = "▁▂▃▄▅▆▇█"
-
-
-def motion_strip(model, vocab: int, width: int = 8) -> str:
-    """A short text strip of a vocabulary's move: its upper-body speed across the window (block characters)."""
-    from ..core.model.energy import window_speed_per_bar
-
-    t = model.grid_t
-    pose = model.window_poses(int(vocab), t)
-    cuts = np.array_split(np.arange(t.size), width)
-    step = float(np.median(np.diff(t)))
-    speeds = np.array([window_speed_per_bar(pose[c][None], step)[0] if c.size > 1 else 0.0 for c in cuts])
-    top = max(float(np.max(model.vocabulary_speed_per_bar)), 1e-9)
-    levels = np.clip((speeds / top * (len(_STRIP) - 1)).round().astype(int), 0, len(_STRIP) - 1)
-    return "".join(_STRIP[k] for k in levels)
