@@ -59,3 +59,49 @@ def bench_direct_8_bars() -> dict:
     out["bars of the song"] = int(plan.num_bars)
     out["song seconds"] = float(dance.duration)
     return out
+
+
+def bench_direct_in_blender() -> dict:
+    """Redo and mirror of 8 bars (9-16) of the same song in Blender, warm: the operators on the standard
+    armature after Generate Dance (the splice, the F-curves of the region rewritten, the tracks and the
+    plan stored on the action).  Each operation is timed after a first one has read the song's music."""
+    import bpy
+    import numpy as np
+
+    from benchmarks.bench_blender import _fresh_scene
+    from machinedancing.blender import directing as blender_directing, markers
+    from machinedancing.blender.armature import create_standard_armature
+    from machinedancing.core import directing
+    from machinedancing.core.music.beats import read_beats_file
+
+    song, beats = _song()
+    if beats is None:
+        return {"skipped: the shared songs are not beside the project": 0.0}
+    scene = _fresh_scene()
+    scene.render.fps, scene.render.fps_base = 30, 1.0
+    st = scene.machinedancing
+    st.music_source, st.audio_file, st.audio_start_frame = "FILE", str(song), 1
+    st.model_file = str(_model_path())
+    markers.grid_to_markers(scene, read_beats_file(beats), time_zero_frame=1)
+    obj = create_standard_armature(with_mannequin=False)
+    st.target = obj
+    assert bpy.ops.machinedancing.generate_dance() == {"FINISHED"}
+    _, plan, _, zero = blender_directing.read_direction(obj, motion=False)
+    grid = plan.grid()
+    lo, hi = directing.parse_range("9-16", plan)
+    a, b = int(plan.bars[lo]), int(plan.bars[hi])
+    scene.use_preview_range = True
+    scene.frame_preview_start = int(np.ceil(zero + grid.position_to_time(a) * 30)) + 1
+    scene.frame_preview_end = int(np.floor(zero + grid.position_to_time(b + 1) * 30)) - 1
+    seeds = iter(range(5, 10_000))
+
+    def redo():
+        st.seed = next(seeds)
+        assert bpy.ops.machinedancing.direct_redo() == {"FINISHED"}
+
+    def mirror():
+        assert bpy.ops.machinedancing.direct_mirror() == {"FINISHED"}
+
+    redo()                                                              # reads the song's music once
+    return {"Blender: redo 9-16, warm (s)": best_of(redo, repeat=3),
+            "Blender: mirror 9-16, warm (s)": best_of(mirror, repeat=3)}

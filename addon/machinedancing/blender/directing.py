@@ -31,6 +31,9 @@ VMD_PROPERTY = "machinedancing_vmd"
 ZERO_PROPERTY = "machinedancing_zero_frame"
 #: Frames either side of a region whose keys are turned into F-curve keys with it (their context).
 WINDOW_MARGIN = 120
+#: zlib level of the tracks kept on the action: 1 compresses a 3-minute dance in a third of level 6's
+#: time (0.03 s against 0.09 s for 4 MB of VMD; each Direct operation stores them again), 20 % larger.
+TRACKS_COMPRESSION = 1
 
 
 def store_direction(action, plan, tracks: dict, zero_frame: int, first_frame: int) -> None:
@@ -44,8 +47,12 @@ def store_direction(action, plan, tracks: dict, zero_frame: int, first_frame: in
     shifted = [dc_replace(t, frames=np.asarray(t.frames, dtype=np.int64) + int(first_frame)) for t in tracks.values()]
     data = serialize_vmd(VmdMotion.from_bone_tracks(shifted))
     action[PLAN_PROPERTY] = json.dumps(plan.to_json(), ensure_ascii=False)
-    action[VMD_PROPERTY] = base64.b64encode(zlib.compress(data, 6)).decode("ascii")
+    _store_tracks(action, data)
     action[ZERO_PROPERTY] = int(zero_frame)
+
+
+def _store_tracks(action, vmd_bytes: bytes) -> None:
+    action[VMD_PROPERTY] = base64.b64encode(zlib.compress(vmd_bytes, TRACKS_COMPRESSION)).decode("ascii")
 
 
 def read_direction(obj, *, motion: bool = True):
@@ -110,36 +117,55 @@ def _region_curves(obj, retarget, legs, tracks: dict, s0: int, s1: int, zero_fra
     return curves
 
 
+def _point_arrays(points, names) -> dict:
+    """{name: the points' values} read in bulk (``foreach_get``): "co", "handle_left",
+    "handle_right" as (n, 2) float32, the handle types as (n,) uint8 (the bytes Blender keeps)."""
+    n = len(points)
+    out = {}
+    for name in names:
+        if name.endswith("_type"):
+            a = np.empty(n, dtype=np.uint8)
+        else:
+            a = np.empty(2 * n, dtype=np.float32)
+        points.foreach_get(name, a)
+        out[name] = a if name.endswith("_type") else a.reshape(n, 2)
+    return out
+
+
+_HANDLES = ("handle_left", "handle_right", "handle_left_type", "handle_right_type")
+
+
 def _replace_points(fc, keys, lo: float, hi: float) -> None:
-    """The points of F-curve ``fc`` in scene frames [lo, hi] replaced by those of ``keys`` there."""
+    """The points of F-curve ``fc`` in scene frames [lo, hi] replaced by those of ``keys`` there.
+
+    The points outside keep their handles exactly (Blender recalculates the neighbours' of inserted
+    points; they are put back in bulk): every key outside a region stays the same key.
+    """
     points = fc.keyframe_points
-    kept = [(tuple(p.co), p.handle_left_type, p.handle_right_type, tuple(p.handle_left), tuple(p.handle_right))
-            for p in points if not lo - 1e-6 <= p.co[0] <= hi + 1e-6]
-    for i in range(len(points) - 1, -1, -1):
-        if lo - 1e-6 <= points[i].co[0] <= hi + 1e-6:
-            points.remove(points[i], fast=True)
+    before = _point_arrays(points, ("co",) + _HANDLES)
+    x = before["co"][:, 0]
+    old_inside = (x >= lo - 1e-6) & (x <= hi + 1e-6)
+    kept = {name: before[name][~old_inside] for name in _HANDLES}
+    for i in np.flatnonzero(old_inside)[::-1]:
+        points.remove(points[int(i)], fast=True)
     inside = (keys.frames >= lo - 1e-6) & (keys.frames <= hi + 1e-6)
-    if not inside.any():
+    if inside.any():
+        new = keyframes.FCurveKeys(keys.data_path, keys.index, keys.group, keys.frames[inside], keys.values[inside],
+                                   keys.interpolation if isinstance(keys.interpolation, str)
+                                   else np.asarray(keys.interpolation)[inside],
+                                   None if keys.handles_left is None else keys.handles_left[inside],
+                                   None if keys.handles_right is None else keys.handles_right[inside])
+        keyframes.add_keys(fc, new)
+    else:
         fc.update()
-        return
-    new = keyframes.FCurveKeys(keys.data_path, keys.index, keys.group, keys.frames[inside], keys.values[inside],
-                               keys.interpolation if isinstance(keys.interpolation, str)
-                               else np.asarray(keys.interpolation)[inside],
-                               None if keys.handles_left is None else keys.handles_left[inside],
-                               None if keys.handles_right is None else keys.handles_right[inside])
-    keyframes.add_keys(fc, new)
-    _restore_handles(fc, kept, lo, hi)
-
-
-def _restore_handles(fc, kept: list, lo: float, hi: float) -> None:
-    """Put back the handles of the points outside [lo, hi] as they were (Blender recalculates the
-    neighbours' of inserted points): every key outside a region stays the same key."""
-    outside = [p for p in fc.keyframe_points if not lo - 1e-6 <= p.co[0] <= hi + 1e-6]
-    for point, (co, left_type, right_type, left, right) in zip(outside, kept):
-        if (point.handle_left_type, point.handle_right_type, tuple(point.handle_left),
-                tuple(point.handle_right)) != (left_type, right_type, left, right):
-            point.handle_left_type, point.handle_right_type = left_type, right_type
-            point.handle_left, point.handle_right = left, right
+    after = _point_arrays(points, ("co",) + _HANDLES)
+    x = after["co"][:, 0]
+    outside = ~((x >= lo - 1e-6) & (x <= hi + 1e-6))
+    for name in _HANDLES:
+        if not np.array_equal(after[name][outside], kept[name]):
+            values = after[name].copy()
+            values[outside] = kept[name]
+            points.foreach_set(name, values.ravel())
 
 
 def apply_plan(obj, new_plan, *, model) -> dict:
@@ -177,7 +203,7 @@ def apply_plan(obj, new_plan, *, model) -> dict:
             written += int(np.sum((keys.frames >= zero + first) & (keys.frames <= zero + last)))
     from ..core.motion.vmd_file import serialize_vmd
 
-    action[VMD_PROPERTY] = base64.b64encode(zlib.compress(serialize_vmd(new_motion), 6)).decode("ascii")
+    _store_tracks(action, serialize_vmd(new_motion))
     store_plan_only(action, new_plan)
     numbers = plan.numbers()
     return {"bars": [(int(numbers[lo]), int(numbers[hi])) for lo, hi in runs], "keys": written}

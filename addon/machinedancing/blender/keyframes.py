@@ -190,18 +190,39 @@ def write_keys(fcurve, keys: FCurveKeys) -> None:
 
 def add_keys(fcurve, keys: FCurveKeys) -> None:
     """Add ``keys`` to an F-curve that has points already (none on their frames), leaving those
-    points as they are: each key inserted in frame order, with its interpolation and free handles."""
-    names = {v: k for k, v in _INTERPOLATION.items()}
+    points as they are: each key inserted in frame order (``insert`` with FAST, no recalculation),
+    then their interpolation and free handles written in bulk (``foreach_set``).  ``update()``, which
+    costs milliseconds a curve on an armature's action, runs only where new points need automatic
+    handles (no handles given)."""
+    kp = fcurve.keyframe_points
     n = len(keys.frames)
-    for i in range(n):
-        point = fcurve.keyframe_points.insert(float(keys.frames[i]), float(keys.values[i]), options={"FAST"})
-        point.interpolation = keys.interpolation if isinstance(keys.interpolation, str) \
-            else names[int(np.asarray(keys.interpolation)[i])]
-        if keys.handles_left is not None and keys.handles_right is not None:
-            point.handle_left_type = point.handle_right_type = "FREE"
-            point.handle_left = tuple(float(x) for x in keys.handles_left[i])
-            point.handle_right = tuple(float(x) for x in keys.handles_right[i])
-    fcurve.update()
+    if n == 0:
+        return
+    for f, v in zip(np.asarray(keys.frames, dtype=float), np.asarray(keys.values, dtype=float)):
+        kp.insert(float(f), float(v), options={"FAST"})
+    m = len(kp)
+    co = np.empty(2 * m, dtype=np.float32)
+    kp.foreach_get("co", co)
+    x = co[0::2]
+    at = np.searchsorted(x, np.asarray(keys.frames, dtype=np.float32))   # where the new points went
+
+    def set_at(name: str, values, width: int, dtype) -> None:
+        a = np.empty(m * width, dtype=dtype)
+        kp.foreach_get(name, a)
+        a = a.reshape(m, width) if width > 1 else a
+        a[at] = values
+        kp.foreach_set(name, a.ravel())
+
+    interpolation = (_INTERPOLATION[keys.interpolation] if isinstance(keys.interpolation, str)
+                     else np.asarray(keys.interpolation, dtype=np.uint8))
+    set_at("interpolation", interpolation, 1, np.uint8)
+    if keys.handles_left is not None and keys.handles_right is not None:
+        set_at("handle_left_type", _HANDLE_TYPE["FREE"], 1, np.uint8)
+        set_at("handle_right_type", _HANDLE_TYPE["FREE"], 1, np.uint8)
+        set_at("handle_left", np.asarray(keys.handles_left, dtype=np.float32), 2, np.float32)
+        set_at("handle_right", np.asarray(keys.handles_right, dtype=np.float32), 2, np.float32)
+    else:                                   # new points with automatic handles: update() places them
+        fcurve.update()
 
 
 # --------------------------------------------------------------------------- bones
