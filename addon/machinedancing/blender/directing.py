@@ -117,57 +117,6 @@ def _region_curves(obj, retarget, legs, tracks: dict, s0: int, s1: int, zero_fra
     return curves
 
 
-def _point_arrays(points, names) -> dict:
-    """{name: the points' values} read in bulk (``foreach_get``): "co", "handle_left",
-    "handle_right" as (n, 2) float32, the handle types as (n,) uint8 (the bytes Blender keeps)."""
-    n = len(points)
-    out = {}
-    for name in names:
-        if name.endswith("_type"):
-            a = np.empty(n, dtype=np.uint8)
-        else:
-            a = np.empty(2 * n, dtype=np.float32)
-        points.foreach_get(name, a)
-        out[name] = a if name.endswith("_type") else a.reshape(n, 2)
-    return out
-
-
-_HANDLES = ("handle_left", "handle_right", "handle_left_type", "handle_right_type")
-
-
-def _replace_points(fc, keys, lo: float, hi: float) -> None:
-    """The points of F-curve ``fc`` in scene frames [lo, hi] replaced by those of ``keys`` there.
-
-    The points outside keep their handles exactly (Blender recalculates the neighbours' of inserted
-    points; they are put back in bulk): every key outside a region stays the same key.
-    """
-    points = fc.keyframe_points
-    before = _point_arrays(points, ("co",) + _HANDLES)
-    x = before["co"][:, 0]
-    old_inside = (x >= lo - 1e-6) & (x <= hi + 1e-6)
-    kept = {name: before[name][~old_inside] for name in _HANDLES}
-    for i in np.flatnonzero(old_inside)[::-1]:
-        points.remove(points[int(i)], fast=True)
-    inside = (keys.frames >= lo - 1e-6) & (keys.frames <= hi + 1e-6)
-    if inside.any():
-        new = keyframes.FCurveKeys(keys.data_path, keys.index, keys.group, keys.frames[inside], keys.values[inside],
-                                   keys.interpolation if isinstance(keys.interpolation, str)
-                                   else np.asarray(keys.interpolation)[inside],
-                                   None if keys.handles_left is None else keys.handles_left[inside],
-                                   None if keys.handles_right is None else keys.handles_right[inside])
-        keyframes.add_keys(fc, new)
-    else:
-        fc.update()
-    after = _point_arrays(points, ("co",) + _HANDLES)
-    x = after["co"][:, 0]
-    outside = ~((x >= lo - 1e-6) & (x <= hi + 1e-6))
-    for name in _HANDLES:
-        if not np.array_equal(after[name][outside], kept[name]):
-            values = after[name].copy()
-            values[outside] = kept[name]
-            points.foreach_set(name, values.ravel())
-
-
 def apply_plan(obj, new_plan, *, model) -> dict:
     """Direct ``obj``'s action to ``new_plan``: the changed bars' regions keyed anew (module doc).
 
@@ -199,7 +148,7 @@ def apply_plan(obj, new_plan, *, model) -> dict:
             fc = by_path.get((keys.data_path, keys.index))
             if fc is None:
                 continue
-            _replace_points(fc, keys, zero + first, zero + last)
+            keyframes.replace_keys_between(fc, keys, zero + first, zero + last)
             written += int(np.sum((keys.frames >= zero + first) & (keys.frames <= zero + last)))
     from ..core.motion.vmd_file import serialize_vmd
 

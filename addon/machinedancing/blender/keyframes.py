@@ -188,41 +188,77 @@ def write_keys(fcurve, keys: FCurveKeys) -> None:
         fcurve.update()
 
 
-def add_keys(fcurve, keys: FCurveKeys) -> None:
-    """Add ``keys`` to an F-curve that has points already (none on their frames), leaving those
-    points as they are: each key inserted in frame order (``insert`` with FAST, no recalculation),
-    then their interpolation and free handles written in bulk (``foreach_set``).  ``update()``, which
-    costs milliseconds a curve on an armature's action, runs only where new points need automatic
-    handles (no handles given)."""
-    kp = fcurve.keyframe_points
-    n = len(keys.frames)
-    if n == 0:
-        return
-    for f, v in zip(np.asarray(keys.frames, dtype=float), np.asarray(keys.values, dtype=float)):
-        kp.insert(float(f), float(v), options={"FAST"})
-    m = len(kp)
-    co = np.empty(2 * m, dtype=np.float32)
-    kp.foreach_get("co", co)
-    x = co[0::2]
-    at = np.searchsorted(x, np.asarray(keys.frames, dtype=np.float32))   # where the new points went
+#: Every stored field of a keyframe point (``bpy.types.Keyframe``, the same in 4.2 and 5.0; ``co_ui``
+#: is ``co`` seen by the UI): (name, dtype, width).  Enums as uint8, the bytes Blender keeps them in.
+_POINT_FIELDS = (("co", np.float32, 2), ("handle_left", np.float32, 2), ("handle_right", np.float32, 2),
+                 ("handle_left_type", np.uint8, 1), ("handle_right_type", np.uint8, 1),
+                 ("interpolation", np.uint8, 1), ("type", np.uint8, 1), ("easing", np.uint8, 1),
+                 ("back", np.float32, 1), ("amplitude", np.float32, 1), ("period", np.float32, 1),
+                 ("select_control_point", bool, 1), ("select_left_handle", bool, 1),
+                 ("select_right_handle", bool, 1))
 
-    def set_at(name: str, values, width: int, dtype) -> None:
-        a = np.empty(m * width, dtype=dtype)
+
+def _read_points(kp) -> dict:
+    n = len(kp)
+    out = {}
+    for name, dtype, width in _POINT_FIELDS:
+        a = np.empty(n * width, dtype=dtype)
         kp.foreach_get(name, a)
-        a = a.reshape(m, width) if width > 1 else a
-        a[at] = values
-        kp.foreach_set(name, a.ravel())
+        out[name] = a.reshape(n, width) if width > 1 else a
+    return out
 
-    interpolation = (_INTERPOLATION[keys.interpolation] if isinstance(keys.interpolation, str)
-                     else np.asarray(keys.interpolation, dtype=np.uint8))
-    set_at("interpolation", interpolation, 1, np.uint8)
-    if keys.handles_left is not None and keys.handles_right is not None:
-        set_at("handle_left_type", _HANDLE_TYPE["FREE"], 1, np.uint8)
-        set_at("handle_right_type", _HANDLE_TYPE["FREE"], 1, np.uint8)
-        set_at("handle_left", np.asarray(keys.handles_left, dtype=np.float32), 2, np.float32)
-        set_at("handle_right", np.asarray(keys.handles_right, dtype=np.float32), 2, np.float32)
-    else:                                   # new points with automatic handles: update() places them
-        fcurve.update()
+
+def replace_keys_between(fcurve, keys: FCurveKeys, lo: float, hi: float) -> None:
+    """The points of ``fcurve`` in frames [lo, hi] replaced by ``keys``' points there; every point
+    outside keeps every field as it was (its handles too: Blender is not asked to recalculate them).
+
+    The whole curve is rewritten in bulk (``foreach_get`` / ``foreach_set`` of every field, in frame
+    order), the collection only grown or shrunk at its end: no per-point insert or remove, and no
+    ``update()`` (milliseconds a curve on an armature's action) unless new points need automatic
+    handles (``keys`` without handles).  New points get Blender's defaults for the fields ``keys``
+    does not give (keyframe type, easing, selection).
+    """
+    kp = fcurve.keyframe_points
+    old = _read_points(kp)
+    x = old["co"][:, 0]
+    keep = ~((x >= lo - 1e-6) & (x <= hi + 1e-6))
+    frames = np.asarray(keys.frames, dtype=float)
+    inside = (frames >= lo - 1e-6) & (frames <= hi + 1e-6)
+    k = int(inside.sum())
+    total = int(keep.sum()) + k
+    grow = total - len(kp)
+    if grow > 0:
+        kp.add(grow)
+    for _ in range(-grow):
+        kp.remove(kp[len(kp) - 1], fast=True)
+    if grow > 0:
+        fresh = _read_points(kp)
+    else:                                   # a point as ``keyframe_points.add`` makes it, for the defaults
+        kp.add(1)
+        fresh = _read_points(kp)
+        kp.remove(kp[len(kp) - 1], fast=True)
+    new = {name: np.repeat(fresh[name][-1:], k, axis=0) for name, _, _ in _POINT_FIELDS}
+    new["co"][:, 0] = frames[inside]
+    new["co"][:, 1] = np.asarray(keys.values, dtype=float)[inside]
+    new["interpolation"][:] = (_INTERPOLATION[keys.interpolation] if isinstance(keys.interpolation, str)
+                               else np.asarray(keys.interpolation, dtype=np.uint8)[inside])
+    handles = keys.handles_left is not None and keys.handles_right is not None
+    if handles:
+        new["handle_left_type"][:] = new["handle_right_type"][:] = _HANDLE_TYPE["FREE"]
+        new["handle_left"][:] = np.asarray(keys.handles_left, dtype=np.float32)[inside]
+        new["handle_right"][:] = np.asarray(keys.handles_right, dtype=np.float32)[inside]
+    order = np.argsort(np.concatenate([x[keep], new["co"][:, 0]]), kind="stable")
+    merged = {name: np.concatenate([old[name][keep], new[name]])[order] for name, _, _ in _POINT_FIELDS}
+    for name, _, _ in _POINT_FIELDS:
+        kp.foreach_set(name, merged[name].ravel())
+    if not handles:                         # automatic handles for the new points: update() places them,
+        fcurve.update()                     # and may move the neighbours': those are put back
+        placed = _read_points(kp)
+        was_kept = order < int(keep.sum())
+        for name in ("handle_left", "handle_right", "handle_left_type", "handle_right_type"):
+            if not np.array_equal(placed[name][was_kept], merged[name][was_kept]):
+                placed[name][was_kept] = merged[name][was_kept]
+                kp.foreach_set(name, placed[name].ravel())
 
 
 # --------------------------------------------------------------------------- bones
