@@ -208,6 +208,20 @@ def _read_points(kp) -> dict:
     return out
 
 
+_NEW_POINT: dict = {}
+
+
+def _new_point_fields(kp) -> dict:
+    """{field: (1, …) values} of a point as ``keyframe_points.add`` makes it (the same in every curve
+    of a Blender session: read once, from a point added to ``kp`` and removed again)."""
+    if not _NEW_POINT:
+        kp.add(1)
+        fields = _read_points(kp)
+        kp.remove(kp[len(kp) - 1], fast=True)
+        _NEW_POINT.update({name: values[-1:].copy() for name, values in fields.items()})
+    return _NEW_POINT
+
+
 def replace_keys_between(fcurve, keys: FCurveKeys, lo: float, hi: float) -> None:
     """The points of ``fcurve`` in frames [lo, hi] replaced by ``keys``' points there; every point
     outside keeps every field as it was (its handles too: Blender is not asked to recalculate them).
@@ -231,13 +245,8 @@ def replace_keys_between(fcurve, keys: FCurveKeys, lo: float, hi: float) -> None
         kp.add(grow)
     for _ in range(-grow):
         kp.remove(kp[len(kp) - 1], fast=True)
-    if grow > 0:
-        fresh = _read_points(kp)
-    else:                                   # a point as ``keyframe_points.add`` makes it, for the defaults
-        kp.add(1)
-        fresh = _read_points(kp)
-        kp.remove(kp[len(kp) - 1], fast=True)
-    new = {name: np.repeat(fresh[name][-1:], k, axis=0) for name, _, _ in _POINT_FIELDS}
+    default = _new_point_fields(kp)
+    new = {name: np.repeat(default[name], k, axis=0) for name, _, _ in _POINT_FIELDS}
     new["co"][:, 0] = frames[inside]
     new["co"][:, 1] = np.asarray(keys.values, dtype=float)[inside]
     new["interpolation"][:] = (_INTERPOLATION[keys.interpolation] if isinstance(keys.interpolation, str)
