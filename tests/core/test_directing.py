@@ -121,6 +121,15 @@ def test_lock_survives_a_redo_of_the_whole_song(song, tmp_path):
         directing.mirror_bars(locked, lo, lo)
 
 
+
+def test_locked_bars_and_changed_runs_are_named_by_bar_number(song):
+    _, _, plan, _, _ = song
+    locked = directing.set_lock(plan, *directing.parse_range("3-5", plan), True)
+    locked = directing.set_lock(locked, *directing.parse_range("9", plan), True)
+    assert directing.locked_runs(locked) == [(3, 5), (9, 9)]
+    assert directing.bar_runs_text(directing.locked_runs(locked)) == "3–5, 9"
+    assert directing.bar_runs_text([]) == ""
+
 def test_copy_is_its_source_and_mirror_its_mirror_image(song, tmp_path):
     _, model, plan, data, _ = song
     old = _vmd(data, tmp_path)

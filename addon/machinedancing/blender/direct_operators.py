@@ -73,6 +73,7 @@ class _DirectOperator:
         raise NotImplementedError
 
     def execute(self, context):
+        from ..core import directing as core_directing
         from . import directing, markers
 
         try:
@@ -82,7 +83,7 @@ class _DirectOperator:
             markers.mark_locked_bars(context.scene, directing.locked_bar_frames(new_plan, zero))
         except Exception as exc:
             return _fail(self, exc)
-        bars = ", ".join(f"{a}–{b}" if b > a else f"{a}" for a, b in done["bars"]) or "none"
+        bars = core_directing.bar_runs_text(done["bars"]) or "none"
         self.report({"INFO"}, f"{obj.name}: {self.bl_label.lower()}; bars changed: {bars}")
         return {"FINISHED"}
 

@@ -46,7 +46,7 @@ def store_direction(action, plan, tracks: dict, zero_frame: int, first_frame: in
 
     shifted = [dc_replace(t, frames=np.asarray(t.frames, dtype=np.int64) + int(first_frame)) for t in tracks.values()]
     data = serialize_vmd(VmdMotion.from_bone_tracks(shifted))
-    action[PLAN_PROPERTY] = json.dumps(plan.to_json(), ensure_ascii=False)
+    store_plan_only(action, plan)
     _store_tracks(action, data)
     action[ZERO_PROPERTY] = int(zero_frame)
 
@@ -173,13 +173,6 @@ def locked_bar_frames(plan, zero_frame: int) -> list[int]:
 
 def locked_text(plan) -> str:
     """``1–8, 20``: the locked bars (bar numbers), or ""."""
-    numbers = plan.numbers()
-    idx = np.flatnonzero(plan.locked)
-    if idx.size == 0:
-        return ""
-    parts, start = [], idx[0]
-    for i, j in zip(idx, np.r_[idx[1:], -10]):
-        if j != i + 1:
-            parts.append(f"{numbers[start]}–{numbers[i]}" if i > start else f"{numbers[i]}")
-            start = j
-    return ", ".join(parts)
+    from ..core import directing
+
+    return directing.bar_runs_text(directing.locked_runs(plan))

@@ -238,9 +238,8 @@ def replace_keys_between(fcurve, keys: FCurveKeys, lo: float, hi: float) -> None
     keep = ~((x >= lo - 1e-6) & (x <= hi + 1e-6))
     frames = np.asarray(keys.frames, dtype=float)
     inside = (frames >= lo - 1e-6) & (frames <= hi + 1e-6)
-    k = int(inside.sum())
-    total = int(keep.sum()) + k
-    grow = total - len(kp)
+    k, n_kept = int(inside.sum()), int(keep.sum())
+    grow = n_kept + k - len(kp)
     if grow > 0:
         kp.add(grow)
     for _ in range(-grow):
@@ -263,7 +262,7 @@ def replace_keys_between(fcurve, keys: FCurveKeys, lo: float, hi: float) -> None
     if not handles:                         # automatic handles for the new points: update() places them,
         fcurve.update()                     # and may move the neighbours': those are put back
         placed = _read_points(kp)
-        was_kept = order < int(keep.sum())
+        was_kept = order < n_kept
         for name in ("handle_left", "handle_right", "handle_left_type", "handle_right_type"):
             if not np.array_equal(placed[name][was_kept], merged[name][was_kept]):
                 placed[name][was_kept] = merged[name][was_kept]

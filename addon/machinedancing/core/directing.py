@@ -34,7 +34,7 @@ from .motion.vmd_layout import VMD_FPS
 
 __all__ = ["LEFT_FADE", "RIGHT_FADE", "PLANT_MARGIN_BARS", "SongMusic", "settings_of", "plan_of_dance",
            "dance_of_plan", "parse_range", "redo", "set_vocabulary", "candidates", "set_lock", "copy_bars",
-           "mirror_bars", "PICTURE_TIMES", "move_picture", "changed_runs", "song_frames", "region_frames", "splice"]
+           "mirror_bars", "PICTURE_TIMES", "move_picture", "changed_runs", "bar_runs_text", "locked_runs", "song_frames", "region_frames", "splice"]
 
 #: The fade from the old motion into the new, in bar positions relative to the first changed bar a:
 #: old up to a − 0.8, new from a − 0.5 (where bar a's window starts fading in).
@@ -285,6 +285,24 @@ def changed_runs(old: BarRendering, new: BarRendering) -> list[tuple[int, int]]:
         else:
             runs.append([i, i])
     return [(a, b) for a, b in runs]
+
+
+
+def bar_runs_text(runs) -> str:
+    """``1–8, 20``: runs of bars given as (first, last) bar numbers (as the markers name them), or ""."""
+    return ", ".join(f"{a}–{b}" if b > a else f"{a}" for a, b in runs)
+
+
+def locked_runs(plan: DancePlan) -> list[tuple[int, int]]:
+    """(first, last) bar numbers of each run of consecutive locked bars."""
+    numbers = plan.numbers()
+    runs: list[list[int]] = []
+    for i in np.flatnonzero(plan.locked).tolist():
+        if runs and i == runs[-1][1] + 1:
+            runs[-1][1] = i
+        else:
+            runs.append([i, i])
+    return [(int(numbers[a]), int(numbers[b])) for a, b in runs]
 
 
 # ----------------------------------------------------------------------------- splicing the VMD

@@ -185,8 +185,9 @@ def _run_operation(args, op: str, plan, model) -> int:
     with all_or_none():                                       # the edited dance and its plan, or neither
         write_vmd(motion, args.output)
         write_plan(new_plan, out_plan)
-    runs = directing.changed_runs(plan.rendering, new_plan.rendering)
     numbers = plan.numbers()
-    changed = ", ".join(f"{numbers[a]}–{numbers[b]}" if b > a else f"{numbers[a]}" for a, b in runs) or "none"
+    changed = directing.bar_runs_text((numbers[a], numbers[b])
+                                      for a, b in directing.changed_runs(plan.rendering, new_plan.rendering))
+    changed = changed or "none"
     print(f"{args.output}: {what} (bars changed: {changed}); plan {out_plan}")
     return 0
