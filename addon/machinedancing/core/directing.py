@@ -360,12 +360,10 @@ def _new_tracks(model, plan: DancePlan, first: int, last: int, n_frames: int):
     if not s["ik_legs"]:
         return planted[cut], None, feet.contacts[cut]
     keyed = planted.copy()
-    if s.get("leg_fk") == "planted":               # (Blender's actions key the planted legs' rotations)
-        legs = {name: loc[cut] for name, loc in ik_bone_locations(planted).items()}
-        return keyed[cut], legs, feet.contacts[cut]
-    for name in LEG_BONES:
-        cols = pose_rotation_slice(POSE_ROTATION_BONES.index(name))
-        keyed[:, cols] = feet.ik_start[:, cols]
+    if s.get("leg_fk") != "planted":               # (Blender's actions key the planted legs' rotations)
+        for name in LEG_BONES:
+            cols = pose_rotation_slice(POSE_ROTATION_BONES.index(name))
+            keyed[:, cols] = feet.ik_start[:, cols]
     legs = {name: loc[cut] for name, loc in ik_bone_locations(planted).items()}
     return keyed[cut], legs, feet.contacts[cut]
 
@@ -455,10 +453,11 @@ def _splice_region(motion, plan: DancePlan, model, a: int, b: int):
         else:
             spans.append(Span(ka, rotations=rot[part]))
     if s["every_frame"]:
-        reduced = [(np.arange(sp.start, sp.start + (sp.locations if sp.rotations is None else sp.rotations).shape[0]),
-                    None, None) for sp in spans]
-        reduced = [(f, targets[j][f - first][:, :3] if spans[j].rotations is None else targets[j][f - first][:, 3:],
-                    np.broadcast_to(LINEAR_CURVES, (f.size, 4, 4))) for j, (f, _, _) in enumerate(reduced)]
+        reduced = []
+        for j, sp in enumerate(spans):
+            f = np.arange(sp.start, sp.start + (sp.locations if sp.rotations is None else sp.rotations).shape[0])
+            values = targets[j][f - first][:, :3] if sp.rotations is None else targets[j][f - first][:, 3:]
+            reduced.append((f, values, np.broadcast_to(LINEAR_CURVES, (f.size, 4, 4))))
     else:
         preferred = preferred_frames(grid, n_frames, VMD_FPS)
         fk = [j for j, sp in enumerate(spans) if sp.held is None]
