@@ -35,7 +35,7 @@ from pathlib import Path
 
 from .errors import UserInputError
 
-__all__ = ["check_output_path", "atomic_output", "all_or_none", "write_bytes_atomic", "savez_atomic",
+__all__ = ["check_output_path", "atomic_output", "all_or_none", "write_bytes_atomic", "write_text_atomic", "savez_atomic",
            "npz_bytes", "abandon_temporaries", "when_not_committing"]
 
 #: The temporary files' and commit records' names: ``.NAME~mdPID-TOKEN[.SUFFIX]``.
@@ -280,11 +280,16 @@ def when_not_committing(action) -> None:
         action()
 
 
-def write_bytes_atomic(path, data: bytes) -> None:
-    """Write ``data`` to ``path`` (see :func:`atomic_output`)."""
-    with atomic_output(path) as tmp:
+def write_bytes_atomic(path, data: bytes, *, suffix: str | None = None) -> None:
+    """Write ``data`` to ``path`` (see :func:`atomic_output`; ``suffix``: the temporary's)."""
+    with atomic_output(path, suffix=suffix) as tmp:
         with open(tmp, "wb") as f:
             f.write(data)
+
+
+def write_text_atomic(path, text: str, *, suffix: str | None = None) -> None:
+    """Write ``text`` to ``path`` as UTF-8 (see :func:`write_bytes_atomic`)."""
+    write_bytes_atomic(path, text.encode("utf-8"), suffix=suffix)
 
 
 def npz_bytes(arrays: dict, *, compress: bool) -> bytes:
@@ -309,7 +314,4 @@ def npz_bytes(arrays: dict, *, compress: bool) -> bytes:
 
 def savez_atomic(path, arrays: dict, *, compress: bool = True) -> None:
     """Write ``arrays`` as an ``.npz`` at ``path`` (see :func:`atomic_output`, :func:`npz_bytes`)."""
-    data = npz_bytes(arrays, compress=compress)
-    with atomic_output(path, suffix=".npz") as tmp:
-        with open(tmp, "wb") as f:
-            f.write(data)
+    write_bytes_atomic(path, npz_bytes(arrays, compress=compress), suffix=".npz")

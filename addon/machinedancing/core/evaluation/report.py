@@ -11,6 +11,7 @@ import numpy as np
 
 from .figures import figure_filmstrip, figure_speed_vs_beats, figure_vocabulary_timeline
 from .protocol import METRIC_COLUMNS, EvaluationResult, check_targets, frame_times_of, method_stats, overall
+from ..fileio import atomic_output, write_text_atomic
 
 __all__ = ["write_report"]
 
@@ -88,7 +89,6 @@ def write_report(result: EvaluationResult, outdir, *, command: str = "", songs: 
     ``songs`` (``song_checks.whole_song_checks``) adds the whole-song section, with the
     contact sheets ``outdir/sheets/NAME.png`` that ``blender_scripts/report_sheets.py`` renders
     (linked when present)."""
-    from ..fileio import atomic_output
 
     outdir = Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)
@@ -227,14 +227,12 @@ def write_report(result: EvaluationResult, outdir, *, command: str = "", songs: 
               ""]
     text = "\n".join(lines) + "\n"
     report = outdir / "report.md"
-    with atomic_output(report) as tmp:
-        tmp.write_text(text, encoding="utf-8")
+    write_text_atomic(report, text)
     from ..model.generation import _json_default  # the model file's JSON rules (numpy scalars, arrays, paths)
 
     saved = result.to_json()
     if songs:
         saved["whole_songs"] = songs
-    with atomic_output(outdir / "results.json") as tmp:
-        tmp.write_text(json.dumps(saved, indent=1, ensure_ascii=False, default=_json_default) + "\n",
-                       encoding="utf-8")
+    write_text_atomic(outdir / "results.json",
+                      json.dumps(saved, indent=1, ensure_ascii=False, default=_json_default) + "\n")
     return report

@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import UserInputError
-from ..fileio import atomic_output
+from ..fileio import write_text_atomic
 from .bar_rendering import BarRendering
 
 __all__ = ["PLAN_FORMAT", "PLAN_VERSION", "PlanFileError", "DancePlan", "file_digest", "model_digest",
@@ -174,8 +174,7 @@ class DancePlan:
 def write_plan(plan: DancePlan, path) -> None:
     """Write ``plan`` as JSON, atomically."""
     text = json.dumps(plan.to_json(), ensure_ascii=False, indent=1)
-    with atomic_output(path, suffix=".json") as tmp:
-        Path(tmp).write_text(text + "\n", encoding="utf-8")
+    write_text_atomic(path, text + "\n", suffix=".json")
 
 
 def _fail(path, what: str):
