@@ -27,6 +27,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from .errors import UserInputError
+from .runs import true_runs
 from .model.bar_rendering import BarRendering, render_span
 from .model.dance_plan import DancePlan, model_digest
 from .motion import pose_picture
@@ -296,13 +297,7 @@ def bar_runs_text(runs) -> str:
 def locked_runs(plan: DancePlan) -> list[tuple[int, int]]:
     """(first, last) bar numbers of each run of consecutive locked bars."""
     numbers = plan.numbers()
-    runs: list[list[int]] = []
-    for i in np.flatnonzero(plan.locked).tolist():
-        if runs and i == runs[-1][1] + 1:
-            runs[-1][1] = i
-        else:
-            runs.append([i, i])
-    return [(int(numbers[a]), int(numbers[b])) for a, b in runs]
+    return [(int(numbers[a]), int(numbers[b - 1])) for a, b in zip(*true_runs(plan.locked))]
 
 
 # ----------------------------------------------------------------------------- splicing the VMD

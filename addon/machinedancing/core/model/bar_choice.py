@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..runs import true_runs
 from . import hmm
 
 __all__ = ["FORBIDDEN", "Candidate", "redo_path", "ranked_candidates"]
@@ -38,14 +39,6 @@ class Candidate:
     to_next: float
 
 
-def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
-    idx = np.flatnonzero(mask)
-    if idx.size == 0:
-        return []
-    cuts = np.flatnonzero(np.diff(idx) > 1)
-    starts = np.r_[idx[0], idx[cuts + 1]]
-    stops = np.r_[idx[cuts], idx[-1]]
-    return list(zip(starts.tolist(), stops.tolist()))
 
 
 def redo_path(model, emission: np.ndarray, path: np.ndarray, lo: int, hi: int, *, locked=None,
@@ -71,7 +64,8 @@ def redo_path(model, emission: np.ndarray, path: np.ndarray, lo: int, hi: int, *
     banned[empty] = False
     banned[empty, path[lo:hi + 1][empty]] = True
     out = path.copy()
-    for r0, r1 in _runs(free):
+    starts, stops = true_runs(free)
+    for r0, r1 in zip(starts.tolist(), (stops - 1).tolist()):
         s0, s1 = max(r0 - 1, 0), min(r1 + 1, n_bars - 1)
         e = emission[s0:s1 + 1].copy()
         inner = slice(r0 - s0, r1 - s0 + 1)

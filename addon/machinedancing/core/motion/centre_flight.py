@@ -29,6 +29,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..runs import true_runs
+
 __all__ = ["concave_majorant", "flight_offsets"]
 
 
@@ -57,8 +59,7 @@ def flight_offsets(centre, free) -> np.ndarray:
     if centre.ndim != 2 or centre.shape[1] != 3 or free.shape != centre.shape[:1]:
         raise ValueError(f"centre must be (T, 3) and free (T,), got {centre.shape} and {free.shape}")
     out = np.zeros_like(centre)
-    edges = np.diff(np.r_[0, free.astype(np.int8), 0])
-    for a, b in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)):
+    for a, b in zip(*true_runs(free)):
         if a == 0 or b == free.size:
             continue
         seg = centre[a - 1:b + 1]                                   # the run and its two standing frames

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..runs import true_runs
 from . import quat
 from .keyreduce import ReducedKeys, Tolerance, TrackSamples, preferred_frames, reduce_tracks
 from .keysegments import LINEAR_CURVE_BYTES
@@ -104,12 +105,6 @@ def ik_goals_from_locations(locations, rotations=None) -> dict:
     return out
 
 
-def _runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """First and last frames (inclusive) of the True runs of ``mask (T,)``."""
-    edges = np.diff(np.r_[0, mask.astype(np.int8), 0])
-    return np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1
-
-
 def reduce_held(track: TrackSamples, held, *, fps: float, preferred=None, tolerance: Tolerance | None = None
                 ) -> ReducedKeys:
     """:func:`.keyreduce.reduce_tracks` of one location track ``(T, 3)`` that holds still on runs of
@@ -169,9 +164,9 @@ def held_series(locations, held) -> HeldSeries | None:
     held = np.asarray(held, dtype=bool)
     # the held steps that do not move (a foot standing on its toe while the heel lifts moves its ankle)
     still = held[:-1] & held[1:] & np.all(np.abs(np.diff(loc, axis=0)) <= HOLD_SPREAD / 10.0, axis=1)
-    starts, last_steps = _runs(still)
-    runs = [(a, b + 1) for a, b in zip(starts.tolist(), last_steps.tolist())
-            if b + 1 - a >= 2 and np.max(np.abs(loc[a:b + 2] - loc[a])) <= HOLD_SPREAD]
+    starts, stops = true_runs(still)                # still steps a .. b - 1: frames a .. b
+    runs = [(a, b) for a, b in zip(starts.tolist(), stops.tolist())
+            if b - a >= 2 and np.max(np.abs(loc[a:b + 1] - loc[a])) <= HOLD_SPREAD]
     if not runs:
         return None
     kept = np.ones(T, dtype=bool)

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..runs import true_runs
 from .skeleton import STANDARD
 
 __all__ = ["SOLE_POINTS", "SOLE_FLOOR_LEVELS", "FLOOR_SOFTNESS", "CONTACT_HEIGHT", "CONTACT_SPEED",
@@ -87,18 +88,12 @@ def clean_runs(mask, *, min_frames: int, max_gap: int) -> np.ndarray:
     for p in range(mask.shape[1]):
         col = mask[:, p]
         for value, limit in ((False, max_gap), (True, min_frames - 1)):
-            starts, stops = _runs(col == value)
+            starts, stops = true_runs(col == value)
             for a, b in zip(starts, stops):
                 inner = a > 0 and b < col.size       # a gap must lie between two runs
                 if b - a <= limit and (value or inner):
                     col[a:b] = not value
     return mask
-
-
-def _runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Starts and stops (exclusive) of the True runs of ``mask (T,)``."""
-    edges = np.diff(np.r_[0, mask.astype(np.int8), 0])
-    return np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
 
 
 def detect_contacts(soles, fps: float, *, height: float = CONTACT_HEIGHT, speed: float = CONTACT_SPEED,

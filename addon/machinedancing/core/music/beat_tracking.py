@@ -58,6 +58,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..runs import true_runs
 from .bar_repetition import prefer_repeating
 from .beat_evidence import EvidenceWeights, SongFeatures, bar_evidence, beat_evidence, rough_period
 from .beat_phase import PhaseWeights, better_parity, half_beat_choice, phase_cues, phase_margins
@@ -417,9 +418,8 @@ def unsure_beats(margins: np.ndarray, shifts: np.ndarray, threshold: float) -> n
     """(B,) bool: runs of at least :data:`MIN_UNSURE_RUN` beats of ``margins (B,)`` below ``threshold``, and
     the beats within :data:`SHIFT_REACH` beats of a beat of ``shifts`` (the shift lies between s and s + 1)."""
     low = np.asarray(margins) < threshold
-    edges = np.flatnonzero(np.diff(np.r_[0, low.astype(int), 0]))
     out = np.zeros(len(low), dtype=bool)
-    for a, b in zip(edges[0::2], edges[1::2]):
+    for a, b in zip(*true_runs(low)):
         if b - a >= MIN_UNSURE_RUN:
             out[a:b] = True
     for s in np.asarray(shifts, dtype=int):

@@ -35,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import BeatGridError
+from ..runs import true_runs
 
 BEATS_PER_BAR = 4
 #: Shortest bar a grid may have anywhere (seconds): 0.2 s is 1200 BPM in 4/4.  Shorter bars
@@ -377,9 +378,8 @@ class BeatTracking:
 def unsure_spans(times, unsure) -> list[tuple[float, float]]:
     """(first, last) times of each run of consecutive True in ``unsure (B,)`` over ``times (B,)``."""
     flags = np.asarray(unsure, dtype=bool)
-    edges = np.flatnonzero(np.diff(np.r_[0, flags.astype(int), 0]))
     times = np.asarray(times, dtype=float)
-    return [(float(times[a]), float(times[b - 1])) for a, b in zip(edges[0::2], edges[1::2])]
+    return [(float(times[a]), float(times[b - 1])) for a, b in zip(*true_runs(flags))]
 
 
 def format_spans(spans: list[tuple[float, float]], limit: int = 8) -> str:
